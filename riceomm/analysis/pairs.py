@@ -1,0 +1,63 @@
+"""Bead pairs within a cut-off under periodic boundaries."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def _pair_keys(i, j, n):
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    return lo.astype(np.int64) * n + hi
+
+
+def interacting_pairs(positions, box, cutoff: float, excluded=None):
+    """Pairs of beads closer than ``cutoff`` in the minimum image, less excluded pairs.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (n, 3)
+        Bead positions [sigma] (any image).
+    box : ndarray, shape (3,) or (3, 3)
+        Orthorhombic edge lengths, or box vectors as rows (OpenMM reduced triclinic form) [sigma].
+    cutoff : float
+        [sigma]; must be below half of every box height.
+    excluded : ndarray of int, shape (m, 2), optional
+        Pairs that do not interact.
+
+    Returns
+    -------
+    i, j : ndarray of int, shape (n_pairs,)
+    rij : ndarray, shape (n_pairs, 3)
+        Minimum-image separation x_i - x_j [sigma].
+    """
+    x = np.asarray(positions, dtype=float)
+    n = len(x)
+    box = np.asarray(box, dtype=float)
+    if box.shape == (3,):
+        wrapped = np.mod(x, box)
+        wrapped[wrapped >= box] = 0.0  # guard float round-up at the edge
+        pairs = cKDTree(wrapped, boxsize=box).query_pairs(cutoff, output_type="ndarray")
+        i, j = pairs[:, 0], pairs[:, 1]
+        rij = x[i] - x[j]
+        rij -= box * np.round(rij / box)
+    else:
+        i, j, rij = _triclinic_pairs(x, box, cutoff)
+    if excluded is not None and len(excluded) and len(i):
+        ex = np.unique(_pair_keys(excluded[:, 0], excluded[:, 1], n))
+        keep = ~np.isin(_pair_keys(i, j, n), ex)
+        i, j, rij = i[keep], j[keep], rij[keep]
+    return i, j, rij
+
+
+def _triclinic_pairs(x, vectors, cutoff):
+    """Brute-force minimum image in a reduced triclinic box (as OpenMM applies it); O(n^2), for small tests."""
+    a, b, c = vectors
+    i, j = np.triu_indices(len(x), k=1)
+    d = x[i] - x[j]
+    d -= np.outer(np.round(d[:, 2] / c[2]), c)
+    d -= np.outer(np.round(d[:, 1] / b[1]), b)
+    d -= np.outer(np.round(d[:, 0] / a[0]), a)
+    r = np.linalg.norm(d, axis=1)
+    keep = r < cutoff
+    return i[keep], j[keep], d[keep]

@@ -1,0 +1,49 @@
+"""Grain hardness: bond-angle stiffness K on every bonded triplet of a grain."""
+
+from __future__ import annotations
+
+import openmm
+
+from .base import Effect, check_number
+
+
+class GrainHardness(Effect):
+    r"""Harmonic bond-angle potential inside each grain (OpenMM ``HarmonicAngleForce``).
+
+    .. math::
+
+        U = \sum_{(i,j,k)} \tfrac{1}{2}\, s K\, (\theta_{ijk} - \theta^0_{ijk})^2
+
+    with :math:`\theta^0` the angle in the undeformed grain and :math:`s` the live strength.
+
+    Parameters
+    ----------
+    K : float
+        Angle stiffness [epsilon / rad^2], >= 0. Paper's Simulation 1: 10 ... 1000.
+    """
+
+    parameters = {"K": (100.0, "bond-angle stiffness [epsilon/rad^2]")}
+    group = 1
+    intra_grain = True
+
+    def _validate(self, v):
+        return {"K": check_number("K", v["K"], low=0.0)}
+
+    def add_to(self, system, model) -> None:
+        force = openmm.HarmonicAngleForce()
+        force.setForceGroup(self.group)
+        force.setName("GrainHardness")
+        k = self["K"] * self.strength
+        for i, j, l, th in model.angles():
+            force.addAngle(i, j, l, th, k)
+        system.addForce(force)
+        self._forces = [force]
+
+    def set_strength(self, context, value: float) -> None:
+        self.strength = check_number("GrainHardness.strength", value, low=0.0)
+        (force,) = self._forces
+        k = self["K"] * self.strength
+        for n in range(force.getNumAngles()):
+            i, j, l, th, _ = force.getAngleParameters(n)
+            force.setAngleParameters(n, i, j, l, th, k)
+        force.updateParametersInContext(context)

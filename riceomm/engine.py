@@ -1,0 +1,88 @@
+"""Simulation set-up: Langevin NVT integrator, platform, Simulation object."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, asdict
+
+import numpy as np
+import openmm
+from openmm import app
+
+from . import units
+from .effects.base import check_number
+from .model.assembly import GrainAssembly, build_system, build_topology
+from .platforms import get_platform
+
+
+class SimulationBlewUpError(RuntimeError):
+    """Energies or positions became NaN/inf during a run."""
+
+
+@dataclass(frozen=True)
+class EngineSettings:
+    """Integrator and platform settings (reduced units).
+
+    Parameters
+    ----------
+    temperature : float
+        kT / epsilon. Default: the paper's 298 K with epsilon = 1 eV, 0.02568.
+    friction : float
+        Langevin friction [1/tau]. Default 0.5, the Kremer-Grest value (the paper's NVT_Kremer_Grest).
+    dt : float
+        Time step [tau]. Paper: 0.001.
+    platform : str
+        Reference, CPU, CUDA or OpenCL.
+    threads : int or None
+        CPU threads (None: all cores).
+    bonds : str
+        "constraints" (rigid bonds, reference) or "harmonic".
+    bond_k : float
+        Harmonic bond stiffness [epsilon/sigma^2] when bonds = "harmonic".
+    """
+
+    temperature: float = units.PAPER_REDUCED_TEMPERATURE
+    friction: float = 0.5
+    dt: float = 0.001
+    platform: str = "CPU"
+    threads: int | None = None
+    bonds: str = "constraints"
+    bond_k: float = 5000.0
+
+    def __post_init__(self):
+        check_number("temperature", self.temperature, low=0.0)
+        check_number("friction", self.friction, low=0.0)
+        check_number("dt", self.dt, low=0.0, low_open=True)
+        get_platform(self.platform, self.threads)  # validates the name early
+
+    def to_dict(self):
+        return asdict(self)
+
+
+def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, seed: int,
+                    friction: float | None = None) -> app.Simulation:
+    """A Simulation of the assembly with Langevin NVT dynamics, positions and a seeded RNG set."""
+    system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k)
+    gamma = settings.friction if friction is None else friction
+    integrator = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
+                                                 units.friction(gamma), units.time(settings.dt))
+    integrator.setRandomNumberSeed(int(seed) % 2**31)
+    integrator.setConstraintTolerance(1e-6)
+    platform, props = get_platform(settings.platform, settings.threads)
+    sim = app.Simulation(build_topology(assembly), system, integrator, platform, props)
+    sim.context.setPositions(assembly.positions)
+    if settings.temperature > 0:
+        sim.context.setVelocitiesToTemperature(units.temperature(settings.temperature), int(seed) % 2**31)
+    return sim
+
+
+def read_state(context, velocities=False, energy=False):
+    """Positions [sigma] (n,3), box edges [sigma] (3,), and optionally velocities [sigma/tau] and energy [epsilon]."""
+    st = context.getState(getPositions=True, getVelocities=velocities, getEnergy=energy)
+    out = {"positions": st.getPositions(asNumpy=True).value_in_unit(units.LENGTH),
+           "box": np.diag(st.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()}
+    if velocities:
+        out["velocities"] = st.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
+    if energy:
+        out["potential"] = st.getPotentialEnergy().value_in_unit(units.ENERGY)
+        out["kinetic"] = st.getKineticEnergy().value_in_unit(units.ENERGY)
+    return out

@@ -1,0 +1,173 @@
+"""A set of grains in a periodic box, and its OpenMM System and Topology."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import openmm
+from openmm import app
+
+from .. import units
+from .grain import Grain
+
+
+class BoxTooSmallError(ValueError):
+    """A periodic box edge fell below twice the largest cut-off."""
+
+
+def check_box(box, cutoff: float, what: str = "box") -> None:
+    """Raise BoxTooSmallError unless every box edge [sigma] is at least 2 * cutoff [sigma]."""
+    box = np.asarray(box, dtype=float)
+    if np.any(box < 2 * cutoff):
+        axis = "xyz"[int(np.argmin(box))]
+        raise BoxTooSmallError(
+            f"{what} edge L{axis}={box.min():.4g} sigma is below twice the cutoff (2 x {cutoff:.4g} sigma); "
+            f"box={np.round(box, 4).tolist()} sigma. Replicate the cell (replicate_z) or stop at a lower strain."
+        )
+
+
+@dataclass
+class GrainAssembly:
+    """``n_grains`` copies of one grain template in an orthorhombic periodic box.
+
+    Attributes
+    ----------
+    grain : Grain
+        The template (reference geometry, bonds, angles, exclusions).
+    positions : ndarray, shape (n_grains * n_beads, 3)
+        Bead positions [sigma], stored grain by grain, each grain unwrapped (contiguous).
+    box : ndarray, shape (3,)
+        Box edge lengths [sigma].
+    """
+
+    grain: Grain
+    positions: np.ndarray
+    box: np.ndarray
+
+    def __post_init__(self):
+        self.positions = np.asarray(self.positions, dtype=float)
+        self.box = np.asarray(self.box, dtype=float)
+        nb = self.grain.n_beads
+        if self.positions.ndim != 2 or self.positions.shape[1] != 3 or len(self.positions) % nb:
+            raise ValueError(f"positions shape {self.positions.shape} is not (n_grains*{nb}, 3)")
+        if self.box.shape != (3,) or np.any(self.box <= 0):
+            raise ValueError(f"box={self.box!r} must be three positive edge lengths [sigma]")
+
+    @property
+    def n_beads(self) -> int:
+        return self.grain.n_beads
+
+    @property
+    def n_grains(self) -> int:
+        return len(self.positions) // self.grain.n_beads
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.positions)
+
+    @property
+    def grain_index(self) -> np.ndarray:
+        """Grain of each bead, shape (n_particles,)."""
+        return np.arange(self.n_particles) // self.n_beads
+
+    def _tile(self, pairs: np.ndarray) -> np.ndarray:
+        off = (np.arange(self.n_grains) * self.n_beads)[:, None, None]
+        return (pairs[None] + off).reshape(-1, pairs.shape[1])
+
+    def bonds(self) -> np.ndarray:
+        return self._tile(self.grain.bonds)
+
+    def excluded_pairs(self) -> np.ndarray:
+        return self._tile(self.grain.excluded_pairs)
+
+    def angles(self):
+        """Yield (i, j, k, theta0 [rad]) for every angle of every grain."""
+        tri, th = self.grain.angles, self.grain.theta0
+        for g in range(self.n_grains):
+            o = g * self.n_beads
+            for (i, j, k), t in zip(tri, th):
+                yield int(i + o), int(j + o), int(k + o), float(t)
+
+    def centres(self, positions=None) -> np.ndarray:
+        """Grain centres of mass [sigma], shape (n_grains, 3) (equal bead masses)."""
+        p = self.positions if positions is None else positions
+        return p.reshape(self.n_grains, self.n_beads, 3).mean(axis=1)
+
+    def replicated(self, nx: int = 1, ny: int = 1, nz: int = 1) -> "GrainAssembly":
+        """The same packing tiled nx x ny x nz times (grains stay whole)."""
+        blocks = []
+        for ix in range(nx):
+            for iy in range(ny):
+                for iz in range(nz):
+                    blocks.append(self.positions + self.box * np.array([ix, iy, iz]))
+        return GrainAssembly(self.grain, np.concatenate(blocks), self.box * np.array([nx, ny, nz]))
+
+
+def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
+                 bonds: str = "constraints", bond_k: float = 5000.0) -> openmm.System:
+    """The OpenMM System of an assembly: beads, bonds, and the forces of each effect.
+
+    Parameters
+    ----------
+    effects : iterable of Effect
+        Physical terms; each adds its own forces.
+    bead_mass : float
+        Mass of one bead [m].
+    bonds : {"constraints", "harmonic"}
+        Rigid bonds as OpenMM constraints (the reference model of the design card), or stiff
+        harmonic bonds of stiffness ``bond_k`` [epsilon/sigma^2].
+    """
+    if bonds not in ("constraints", "harmonic"):
+        raise ValueError(f"bonds={bonds!r} must be 'constraints' or 'harmonic'")
+    system = openmm.System()
+    for _ in range(assembly.n_particles):
+        system.addParticle(units.mass(bead_mass))
+    b = assembly.grain.spec.bond_length
+    if bonds == "constraints":
+        for i, j in assembly.bonds():
+            system.addConstraint(int(i), int(j), b)
+    else:
+        hb = openmm.HarmonicBondForce()
+        hb.setName("StiffBonds")
+        hb.setForceGroup(4)
+        for i, j in assembly.bonds():
+            hb.addBond(int(i), int(j), b, bond_k)
+        system.addForce(hb)
+    set_box(system, assembly.box)
+    for effect in effects:
+        effect.add_to(system, assembly)
+    cutoffs = [e.cutoff for e in effects if getattr(e, "pairwise", False)]
+    if cutoffs:
+        check_box(assembly.box, max(cutoffs))
+    return system
+
+
+def box_vectors(box):
+    """Orthorhombic box edges [sigma] -> OpenMM box vectors."""
+    lx, ly, lz = (float(x) for x in box)
+    return (openmm.Vec3(lx, 0, 0) * units.LENGTH, openmm.Vec3(0, ly, 0) * units.LENGTH,
+            openmm.Vec3(0, 0, lz) * units.LENGTH)
+
+
+def set_box(system_or_context, box) -> None:
+    a, b, c = box_vectors(box)
+    if isinstance(system_or_context, openmm.System):
+        system_or_context.setDefaultPeriodicBoxVectors(a, b, c)
+    else:
+        system_or_context.setPeriodicBoxVectors(a, b, c)
+
+
+def build_topology(assembly: GrainAssembly) -> app.Topology:
+    """OpenMM Topology: one chain, one residue ``GRN`` per grain, one atom per bead, bonds as in the grain."""
+    top = app.Topology()
+    chain = top.addChain()
+    atoms = []
+    for g in range(assembly.n_grains):
+        res = top.addResidue("GRN", chain, id=str(g + 1))
+        for k in range(assembly.n_beads):
+            atoms.append(top.addAtom(f"B{k}", None, res))
+    for i, j in assembly.bonds():
+        top.addBond(atoms[int(i)], atoms[int(j)])
+    top.setPeriodicBoxVectors(box_vectors(assembly.box))
+    return top

@@ -1,0 +1,34 @@
+"""OpenMM platform selection with clear errors."""
+
+from __future__ import annotations
+
+import os
+
+import openmm
+
+PLATFORM_NAMES = ("Reference", "CPU", "CUDA", "OpenCL")
+
+
+def available_platforms() -> list[str]:
+    return [openmm.Platform.getPlatform(i).getName() for i in range(openmm.Platform.getNumPlatforms())]
+
+
+def get_platform(name: str, threads: int | None = None):
+    """Return ``(platform, properties)`` for a platform name (Reference, CPU, CUDA, OpenCL)."""
+    if name not in PLATFORM_NAMES:
+        raise ValueError(f"platform={name!r} is unknown; choose one of {', '.join(PLATFORM_NAMES)}")
+    if name not in available_platforms():
+        raise ValueError(f"platform={name!r} is not available on this machine "
+                         f"(available: {', '.join(available_platforms())}); for CUDA install openmm-cuda-12")
+    props = {}
+    if name == "CPU":
+        n = threads or int(os.environ.get("OPENMM_CPU_THREADS", 0)) or os.cpu_count() or 1
+        props["Threads"] = str(n)
+    if name in ("CUDA", "OpenCL"):
+        props["Precision"] = "mixed"
+    return openmm.Platform.getPlatformByName(name), props
+
+
+def make_context(system, integrator, platform: str = "CPU", threads: int | None = None):
+    plat, props = get_platform(platform, threads)
+    return openmm.Context(system, integrator, plat, props)

@@ -1,0 +1,1 @@
+"""Protocols: time-dependent box schedules, triggers, and the runs built from them."""
