@@ -16,7 +16,7 @@ import numpy as np
 import openmm
 from scipy.spatial.transform import Rotation
 
-from ..analysis.freevolume import body_radius, free_volume_fraction
+from ..analysis.freevolume import BEAD_RADIUS, PROBE_RADIUS, free_volume_fraction
 from ..effects import SoftRepulsion
 from ..effects.base import check_number
 from .assembly import GrainAssembly
@@ -53,7 +53,7 @@ class PackingSpec:
     tolerance: float = 0.005
     compress_time: float = 4.0
     relax_time: float = 1.0
-    probe_radius: float = 0.0
+    probe_radius: float = PROBE_RADIUS
     max_iterations: int = 8
 
     def __post_init__(self):
@@ -86,9 +86,9 @@ def loose_assembly(grain: Grain, grid, seed: int) -> GrainAssembly:
     return GrainAssembly(grain, pos, voxel * np.asarray(grid, dtype=float))
 
 
-def measure_free_volume(assembly: GrainAssembly, probe_radius: float = 0.0, spacing: float = 0.2) -> float:
-    return free_volume_fraction(assembly.positions, assembly.box,
-                                body_radius(assembly.grain.spec.bond_length), probe_radius, spacing)
+def measure_free_volume(assembly: GrainAssembly, probe_radius: float = PROBE_RADIUS, spacing: float = 0.2) -> float:
+    """The paper's free-volume fraction of an assembly (bead radius sigma/2, probe radius given)."""
+    return free_volume_fraction(assembly.positions, assembly.box, BEAD_RADIUS, probe_radius, spacing)
 
 
 def pack(grain: Grain, spec: PackingSpec, effects, settings, log=print):

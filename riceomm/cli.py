@@ -1,0 +1,101 @@
+"""Command line: ``python -m riceomm protocol|measurements|...``.
+
+User errors (bad parameter values, unknown names, a box below twice the cutoff, a run that
+blows up) end with a one-line message and exit code 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+from .platforms import PLATFORM_NAMES
+
+
+def _add_protocol(sub):
+    p = sub.add_parser("protocol", help="run a protocol (sim1 ... sim4 or a protocols/*.toml file)",
+                       description="Run one of the paper's Simulations 1-4 (or your own protocol file) "
+                                   "as a sweep of compression runs. All quantities in reduced LJ units.")
+    p.add_argument("name", nargs="?", help="protocol name (sim1, sim2, sim3, sim4) or path to a .toml file")
+    p.add_argument("--list", action="store_true", help="list the available protocols and systems")
+    p.add_argument("--scale", default="full",
+                   help="'full' = the paper's size (27 grains x 125 beads, paper step counts); 'quick' = a "
+                        "reduced system (8 grains) and faster compression, about a minute per run on 2 cores")
+    p.add_argument("--out", default="runs", help="output folder (default: ./runs); each protocol writes "
+                                                 "OUT/NAME[-SCALE]/")
+    p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES, help="OpenMM platform (default CPU)")
+    p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all cores)")
+    p.add_argument("--seed", type=int, default=None, help="seed of orientations, packing and Langevin noise "
+                                                          "(default: the system file's)")
+    p.add_argument("--steps", type=int, default=None, help="override total_steps of every run [steps of dt]")
+    p.add_argument("--output-interval", type=int, default=None, help="override steps between frames")
+    p.add_argument("--dt", type=float, default=0.001, help="time step [tau] (paper: 0.001)")
+    p.add_argument("--temperature", type=float, default=None,
+                   help="kT/epsilon (default 0.02568: 298 K with epsilon = 1 eV)")
+    p.add_argument("--friction", type=float, default=0.5, help="Langevin friction [1/tau] (default 0.5)")
+    p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
+                   help="run only the sweep points with this value (e.g. --only K=100 --only K=1000)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_protocol)
+
+
+def _run_protocol(args) -> int:
+    from .engine import EngineSettings
+    from .protocols.runner import run_protocol
+    from .protocols.sweep import available
+
+    if args.list or not args.name:
+        print("protocols:", ", ".join(available("protocols")))
+        print("systems:  ", ", ".join(available("systems")))
+        return 0 if args.list else 2
+    kw = {"dt": args.dt, "friction": args.friction, "platform": args.platform, "threads": args.threads}
+    if args.temperature is not None:
+        kw["temperature"] = args.temperature
+    engine = EngineSettings(**kw)
+    overrides = {}
+    if args.steps is not None:
+        overrides["total_steps"] = args.steps
+    if args.output_interval is not None:
+        overrides["output_interval"] = args.output_interval
+    only = {}
+    for item in args.only:
+        if "=" not in item:
+            raise ValueError(f"--only {item!r} must be KEY=VALUE")
+        k, v = item.split("=", 1)
+        only.setdefault(k, []).append(float(v))
+    run_protocol(args.name, scale=args.scale, out_root=Path(args.out), engine=engine, seed=args.seed,
+                 overrides=overrides, only=only, progress=not args.no_progress)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m riceomm",
+                                     description="riceomm: coarse-grained dynamics of rice-ball grain packing.")
+    parser.add_argument("--version", action="version", version=f"riceomm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_protocol(sub)
+    from .measurements.cli import register as register_measurements
+    register_measurements(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    from .engine import SimulationBlewUpError
+    from .measurements import MeasurementFileError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, SimulationBlewUpError, MeasurementFileError, FileNotFoundError) as exc:
+        print(f"riceomm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"riceomm {args.command}: interrupted; rerun the same command to resume from the checkpoint",
+              file=sys.stderr)
+        return 130

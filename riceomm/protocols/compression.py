@@ -1,0 +1,347 @@
+"""Uniaxial compression of a grain-filling model under Langevin NVT: the paper's Simulations 1-4.
+
+A run: packing (cached, shared by a sweep) -> the run's own System -> minimisation and a short
+relaxation -> compression along z by a box schedule, with a frame (CSV row, trajectory frame,
+checkpoint) every ``output_interval`` steps. It stops at the end of the steps, at ``max_strain``
+or when the force on the compression face exceeds ``max_force``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field, asdict
+from pathlib import Path
+
+import numpy as np
+import openmm
+
+from .. import __version__, units
+from ..analysis.contacts import coordination_number, grain_contacts
+from ..analysis.stress import grain_stress
+from ..effects import GrainHardness, LJAdhesion, effect_from_dict
+from ..effects.base import check_number
+from ..engine import EngineSettings, SimulationBlewUpError, make_simulation, read_state
+from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json
+from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system
+from ..model.grain import GrainSpec, build_grain
+from ..model.packing import PackingSpec, pack
+from .progress import Progress
+from .schedule import Periodic, UniaxialTrueStrain
+from .updaters import BoxResize
+
+STRESS_UNIT = "epsilon/sigma^3"
+COLUMNS = [
+    "run", "step", "time [tau]", "strain", "true_strain",
+    "stress_zz [epsilon/sigma^3]", "stress_xx [epsilon/sigma^3]", "stress_yy [epsilon/sigma^3]",
+    "stress_zz_virial [epsilon/sigma^3]", "stress_xx_virial [epsilon/sigma^3]", "stress_yy_virial [epsilon/sigma^3]",
+    "force_z [epsilon/sigma]", "box_x [sigma]", "box_y [sigma]", "box_z [sigma]",
+    "potential_energy [epsilon]", "kinetic_energy [epsilon]", "n_contacts", "coordination_number",
+    "K [epsilon/rad^2]", "epsilon [epsilon]", "cutoff [sigma]", "free_volume_target",
+    "compression_rate [1/tau]",
+]
+
+
+@dataclass(frozen=True)
+class CompressionSpec:
+    """The compression protocol (reduced units).
+
+    Parameters
+    ----------
+    compression_rate : float
+        True strain rate [1/tau] (paper: 0.0005 ... 0.1; Simulations 1-3: 0.005).
+    total_steps : int
+        Steps of the compression (paper: 400 000 at rate 0.005).
+    output_interval : int
+        Steps between frames (paper: 1000).
+    rescale_interval : int
+        Steps between box rescales; the strain per rescale is rate x dt x rescale_interval.
+    poisson_ratio : float
+        Lateral true strain per axial true strain (paper: 0.2).
+    max_force : float
+        Stop when the force on the compression face exceeds this [epsilon/sigma] (paper: 1e9).
+    max_strain : float
+        Stop at this engineering strain (the measurements go to 0.8).
+    replicate_z : int or "auto"
+        Copies of the packing stacked along z. "auto": the fewest for which the box stays
+        at least twice the cutoff up to the final strain.
+    relax_time : float
+        Relaxation with the run's own parameters before compression [tau].
+    """
+
+    compression_rate: float = 0.005
+    total_steps: int = 400_000
+    output_interval: int = 1000
+    rescale_interval: int = 10
+    poisson_ratio: float = 0.2
+    max_force: float = 1e9
+    max_strain: float = 0.8
+    replicate_z: object = "auto"
+    relax_time: float = 1.0
+
+    def __post_init__(self):
+        check_number("compression_rate", self.compression_rate, low=0.0, low_open=True)
+        for name in ("total_steps", "output_interval", "rescale_interval"):
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ValueError(f"{name}={v!r} steps must be a positive integer")
+        check_number("poisson_ratio", self.poisson_ratio, low=0.0, high=0.5)
+        check_number("max_force", self.max_force, low=0.0, low_open=True)
+        check_number("max_strain", self.max_strain, low=0.0, high=1.0, low_open=True, high_open=True)
+        check_number("relax_time", self.relax_time, low=0.0)
+        if self.replicate_z != "auto" and (int(self.replicate_z) != self.replicate_z or self.replicate_z < 1):
+            raise ValueError(f"replicate_z={self.replicate_z!r} must be 'auto' or a positive integer")
+
+
+@dataclass
+class RunConfig:
+    """Everything needed to replay one compression run."""
+
+    name: str = "run"
+    K: float = 100.0
+    epsilon: float = 1.0
+    cutoff: float = 2.5
+    seed: int = 1
+    grain: GrainSpec = field(default_factory=GrainSpec)
+    packing: PackingSpec = field(default_factory=PackingSpec)
+    compression: CompressionSpec = field(default_factory=CompressionSpec)
+    engine: EngineSettings = field(default_factory=EngineSettings)
+    packing_K: float = 100.0
+    packing_epsilon: float = 1.0
+    extra_effects: list = field(default_factory=list)
+
+    def __post_init__(self):
+        self.effects()  # validates K, epsilon, cutoff and extra effects
+
+    def effects(self):
+        return [GrainHardness(K=self.K), LJAdhesion(epsilon=self.epsilon, cutoff=self.cutoff)] + \
+            [effect_from_dict(d) for d in self.extra_effects]
+
+    def packing_effects(self):
+        return [GrainHardness(K=self.packing_K), LJAdhesion(epsilon=self.packing_epsilon, cutoff=self.cutoff)]
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "K": self.K, "epsilon": self.epsilon, "cutoff": self.cutoff,
+                "seed": self.seed, "grain": self.grain.to_dict(), "packing": self.packing.to_dict(),
+                "compression": asdict(self.compression), "engine": self.engine.to_dict(),
+                "packing_K": self.packing_K, "packing_epsilon": self.packing_epsilon,
+                "extra_effects": list(self.extra_effects)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RunConfig":
+        d = dict(d)
+        d["grain"] = GrainSpec.from_dict(d.get("grain", {}))
+        d["packing"] = PackingSpec.from_dict(d.get("packing", {}))
+        d["compression"] = CompressionSpec(**d.get("compression", {}))
+        d["engine"] = EngineSettings(**d.get("engine", {}))
+        return cls(**d)
+
+    def physics_dict(self) -> dict:
+        """The part of the config that determines the result (not platform or threads)."""
+        d = self.to_dict()
+        d["engine"] = {k: v for k, v in d["engine"].items() if k not in ("platform", "threads")}
+        d.pop("name")
+        return d
+
+    def packing_key(self) -> str:
+        d = {"grain": self.grain.to_dict(), "packing": self.packing.to_dict(), "K": self.packing_K,
+             "epsilon": self.packing_epsilon, "cutoff": self.cutoff, "seed": self.seed,
+             "engine": {k: v for k, v in self.engine.to_dict().items() if k not in ("platform", "threads")}}
+        return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def get_packing(config: RunConfig, cache_dir, log=print):
+    """Load the run's packing from ``cache_dir`` or build and store it. Returns (assembly, info)."""
+    grain = build_grain(config.grain)
+    cache_dir = Path(cache_dir)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    path = cache_dir / f"packing-{config.packing_key()}.npz"
+    if path.exists():
+        z = np.load(path, allow_pickle=False)
+        info = json.loads(str(z["info"]))
+        return GrainAssembly(grain, z["positions"], z["box"]), info
+    log(f"packing {config.packing.grid} grains to free volume {config.packing.free_volume} (seed {config.seed})")
+    asm, info = pack(grain, config.packing, config.packing_effects(), config.engine, log=log)
+    import io as _io
+    buf = _io.BytesIO()
+    np.savez(buf, positions=asm.positions, box=asm.box, info=json.dumps(info))
+    atomic_write_bytes(path, buf.getvalue())
+    return asm, info
+
+
+def replication_needed(box_z: float, cutoff: float, final_strain: float) -> int:
+    """Fewest copies along z for which the box stays >= 2 cutoff up to ``final_strain``."""
+    return max(1, math.ceil(2 * cutoff / (box_z * (1 - final_strain)) - 1e-12))
+
+
+class FrameReporter:
+    """Every ``interval`` steps: grain stress, contacts, one CSV row and one trajectory frame."""
+
+    def __init__(self, interval, config, assembly, schedule, table, traj, start_step=0):
+        self.interval, self.config, self.asm = interval, config, assembly
+        self.schedule, self.table, self.traj, self.start_step = schedule, table, traj, start_step
+        self.pair_effects = [e for e in config.effects() if e.pairwise]
+        self.excluded = assembly.excluded_pairs()
+        self.stop_reason = None
+        self.frames = traj_frames = 0
+        self.last = None
+
+    def describeNextReport(self, simulation):
+        r = (simulation.currentStep - self.start_step) % self.interval
+        return {"steps": self.interval - r if r else self.interval, "periodic": False,
+                "include": ["positions", "velocities", "energy"]}
+
+    def report(self, simulation, state):
+        self.write_frame(simulation.currentStep, state)
+
+    def write_frame(self, step, state):
+        pos = state.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
+        vel = state.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
+        box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()
+        pe = state.getPotentialEnergy().value_in_unit(units.ENERGY)
+        ke = state.getKineticEnergy().value_in_unit(units.ENERGY)
+        if not (np.isfinite(pe) and np.isfinite(ke) and np.all(np.isfinite(pos))):
+            raise SimulationBlewUpError(
+                f"run {self.config.name!r} blew up at step {step}: potential energy {pe} epsilon, "
+                f"kinetic {ke} epsilon. Frames up to the previous output are kept; try a smaller dt "
+                f"(dt={self.config.engine.dt} tau) or a slower compression_rate.")
+        # The reported stress is computed from exactly what the trajectory stores (float32).
+        pos32 = pos.astype(np.float32).astype(float)
+        vel32 = vel.astype(np.float32).astype(float)
+        row = frame_row(self.config, self.asm.n_beads, self.asm.n_grains, pos32, vel32, box, step,
+                        self.schedule, self.pair_effects, self.excluded, pe, ke, self.start_step)
+        self.table.write(row)
+        self.traj.write(pos32, vel32, box, row["time [tau]"], pe, ke)
+        self.frames += 1
+        self.last = row
+        if row["force_z [epsilon/sigma]"] > self.config.compression.max_force:
+            self.stop_reason = "max_force"
+
+
+def frame_row(config, n_beads, n_grains, pos, vel, box, step, schedule, pair_effects, excluded, pe, ke,
+              start_step=0) -> dict:
+    """One output row: stress (total and virial), force on the compression face, contacts, parameters."""
+    s = grain_stress(pos, box, n_beads, pair_effects, excluded, vel)
+    tot, vir = s.total, s.configurational
+    contacts = grain_contacts(pos, box, n_beads)
+    strain = schedule.engineering_strain(box)
+    return {
+        "run": config.name, "step": step, "time [tau]": (step - start_step) * config.engine.dt,
+        "strain": strain, "true_strain": -math.log(1 - strain),
+        "stress_zz [epsilon/sigma^3]": tot[2, 2], "stress_xx [epsilon/sigma^3]": tot[0, 0],
+        "stress_yy [epsilon/sigma^3]": tot[1, 1], "stress_zz_virial [epsilon/sigma^3]": vir[2, 2],
+        "stress_xx_virial [epsilon/sigma^3]": vir[0, 0], "stress_yy_virial [epsilon/sigma^3]": vir[1, 1],
+        "force_z [epsilon/sigma]": tot[2, 2] * box[0] * box[1],
+        "box_x [sigma]": box[0], "box_y [sigma]": box[1], "box_z [sigma]": box[2],
+        "potential_energy [epsilon]": pe, "kinetic_energy [epsilon]": ke,
+        "n_contacts": len(contacts), "coordination_number": coordination_number(contacts, n_grains),
+        "K [epsilon/rad^2]": config.K, "epsilon [epsilon]": config.epsilon, "cutoff [sigma]": config.cutoff,
+        "free_volume_target": config.packing.free_volume,
+        "compression_rate [1/tau]": config.compression.compression_rate,
+    }
+
+
+def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, progress=True):
+    """Run (or resume, or reuse) one compression into ``out_dir``; returns the frame table (DataFrame)."""
+    import pandas as pd
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    run_json, csv_path = out / "run.json", out / "frames.csv"
+    ckpt, ckpt_meta = out / "checkpoint.chk", out / "checkpoint.json"
+    if run_json.exists():
+        old = json.loads(run_json.read_text())
+        if RunConfig.from_dict(old["config"]).physics_dict() != config.physics_dict():
+            raise ValueError(f"output folder {out} holds a different run (see its run.json); "
+                             "choose another output folder")
+        if old.get("status") == "done" and csv_path.exists():
+            log(f"{config.name}: already done, reusing {csv_path}")
+            return pd.read_csv(csv_path)
+
+    comp = config.compression
+    asm, pack_info = get_packing(config, packing_cache or out / "packings", log=log)
+    dt = config.engine.dt
+    n_end = min(comp.total_steps, math.ceil(-math.log(1 - comp.max_strain) / comp.compression_rate / dt))
+    n_end = min(comp.total_steps, math.ceil(n_end / comp.output_interval) * comp.output_interval)
+    final_strain = 1 - math.exp(-comp.compression_rate * n_end * dt)
+    nz = replication_needed(asm.box[2], config.cutoff, final_strain) if comp.replicate_z == "auto" \
+        else int(comp.replicate_z)
+    asm = asm.replicated(1, 1, nz)
+    strain_limit = 1 - 2 * config.cutoff / asm.box[2]
+    if final_strain > strain_limit:
+        raise BoxTooSmallError(
+            f"replicate_z={nz}: the box (Lz0={asm.box[2]:.3f} sigma) falls below twice the cutoff "
+            f"({2 * config.cutoff} sigma) at strain {strain_limit:.3f}, before the protocol's final strain "
+            f"{final_strain:.3f}; use replicate_z='auto' or a lower max_strain")
+
+    effects = config.effects()
+    sim = make_simulation(asm, effects, config.engine, config.seed)
+    resume = ckpt.exists() and ckpt_meta.exists() and run_json.exists()
+    if resume:
+        meta = json.loads(ckpt_meta.read_text())
+        sim.context.loadCheckpoint(ckpt.read_bytes())
+        sim.currentStep = meta["step"]
+        box0 = np.asarray(meta["box0"])
+        log(f"{config.name}: resuming at step {meta['step']} ({meta['frames']} frames kept)")
+    else:
+        openmm.LocalEnergyMinimizer.minimize(sim.context, 1e-3, 2000)
+        sim.step(int(round(comp.relax_time / dt)))
+        sim.currentStep = 0
+        box0 = read_state(sim.context)["box"]
+        meta = {"step": 0, "frames": 0, "box0": box0.tolist()}
+    schedule = UniaxialTrueStrain(tuple(box0), comp.compression_rate, comp.poisson_ratio)
+    info = {"config": config.to_dict(), "status": "running", "riceomm_version": __version__,
+            "openmm_version": openmm.__version__, "replicate_z": nz, "n_grains": asm.n_grains,
+            "n_beads_per_grain": asm.n_beads, "box0 [sigma]": box0.tolist(), "end_step": n_end,
+            "final_strain": final_strain, "strain_limit_2cutoff": strain_limit, "packing": pack_info,
+            "units": "reduced LJ: sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, "
+                     "1 epsilon = 1 kJ/mol, 1 mass = 1 Da, 1 tau = 1 ps"}
+    atomic_write_json(run_json, info)
+    atomic_write_bytes(out / "system.xml", openmm.XmlSerializer.serialize(sim.system).encode())
+    np.save(out / "excluded_pairs.npy", asm.excluded_pairs())
+
+    table = CsvTable(csv_path, COLUMNS, keep_until_step=meta["step"] if resume else None)
+    traj = Hdf5Trajectory(out / "trajectory.h5", sim.topology, keep_frames=meta["frames"] if resume else None)
+    cutoff = max(e.cutoff for e in effects if e.pairwise)
+    frames = FrameReporter(comp.output_interval, config, asm, schedule, table, traj)
+    frames.frames = meta["frames"]
+    if not resume:
+        frames.write_frame(0, sim.context.getState(getPositions=True, getVelocities=True, getEnergy=True))
+        _checkpoint(sim, ckpt, ckpt_meta, 0, frames.frames, box0)
+    sim.reporters += [BoxResize(Periodic(comp.rescale_interval), schedule, dt, asm.n_beads, cutoff), frames]
+    bar = Progress(n_end, config.name, start_step=sim.currentStep) if progress else None
+    reason = "end_of_protocol"
+    try:
+        while sim.currentStep < n_end:
+            n = min(comp.output_interval - sim.currentStep % comp.output_interval, n_end - sim.currentStep)
+            try:
+                sim.step(n)
+            except openmm.OpenMMException as exc:
+                raise SimulationBlewUpError(
+                    f"run {config.name!r} blew up between steps {sim.currentStep - n} and {sim.currentStep}: {exc}. "
+                    "Frames up to the last output are kept.") from None
+            if sim.currentStep % comp.output_interval == 0:
+                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0)
+            if bar:
+                last = frames.last or {}
+                bar.update(sim.currentStep, f"strain {last.get('strain', 0):.3f}")
+            if frames.stop_reason:
+                reason = frames.stop_reason
+                break
+        if sim.currentStep >= n_end and n_end < comp.total_steps:
+            reason = "max_strain"
+    finally:
+        if bar:
+            bar.close()
+        table.close()
+        traj.close()
+    info.update(status="done", stop_reason=reason, last_step=sim.currentStep)
+    atomic_write_json(run_json, info)
+    log(f"{config.name}: done ({reason}) at step {sim.currentStep}, strain {frames.last['strain']:.3f}")
+    return pd.read_csv(csv_path)
+
+
+def _checkpoint(sim, path, meta_path, step, frames, box0):
+    atomic_write_bytes(path, sim.context.createCheckpoint())
+    atomic_write_json(meta_path, {"step": step, "frames": frames, "box0": list(map(float, box0))})

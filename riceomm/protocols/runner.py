@@ -1,0 +1,43 @@
+"""Run a whole protocol: every sweep point, a combined table and the stress-strain figure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from ..analysis.plots import plot_stress_strain
+from ..engine import EngineSettings
+from .compression import run_compression
+from .sweep import Protocol
+
+
+def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: EngineSettings | None = None,
+                 seed=None, overrides=None, only=None, progress=True, log=print):
+    """Run (or resume) every run of a protocol; returns the combined frame table (DataFrame)."""
+    proto = Protocol(name, scale)
+    engine = engine or EngineSettings()
+    configs = proto.configs(engine, seed, overrides)
+    if only:
+        points = proto.points()
+        for k in only:
+            if k not in proto.sweep:
+                raise ValueError(f"--only {k}: {k!r} is not swept by {proto.name} (swept: {', '.join(proto.sweep)})")
+        keep = [c for c, p in zip(configs, points) if all(any(abs(float(p[k]) - v) < 1e-12 for v in vs) for k, vs in only.items())]
+        if not keep:
+            raise ValueError(f"--only {only}: no sweep point of {proto.name} matches")
+        configs = keep
+    out = Path(out_root) / (proto.name if scale == "full" else f"{proto.name}-{scale}")
+    out.mkdir(parents=True, exist_ok=True)
+    log(f"{proto.title} ({proto.figure}), scale {scale}: {len(configs)} run(s) -> {out}")
+    tables = []
+    for cfg in configs:
+        tables.append(run_compression(cfg, out / cfg.name, packing_cache=Path(out_root) / "packings",
+                                      log=log, progress=progress))
+    frames = pd.concat(tables, ignore_index=True)
+    frames.to_csv(out / "frames_all.csv", index=False)
+    png = plot_stress_strain(frames, out / "stress_strain.png",
+                             title=f"{proto.title}\n{proto.name}, scale {scale} (cf. paper {proto.figure})",
+                             legend_title=proto.swept_label())
+    log(f"wrote {out / 'frames_all.csv'} and {png}")
+    return frames

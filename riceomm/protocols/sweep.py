@@ -1,0 +1,128 @@
+"""Declarative protocols (``protocols/*.toml``) and systems (``systems/*.toml``), and their sweeps.
+
+A protocol file names a system, the parameters of every run (``[run]``), a sweep (``[sweep]``:
+a product of lists, or ``mode = "zip"`` for lists taken together) and reduced scales
+(``[scale.NAME]``: overrides of the system, the run parameters and optionally the sweep).
+"""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+from ..engine import EngineSettings
+from ..model.grain import GrainSpec
+from ..model.packing import PackingSpec
+from .compression import CompressionSpec, RunConfig
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+RUN_KEYS = {"K", "epsilon", "cutoff", "seed", "packing_K", "packing_epsilon"}
+COMPRESSION_KEYS = set(CompressionSpec.__dataclass_fields__)
+PACKING_KEYS = {"free_volume"}
+UNITS = {"K": "epsilon/rad^2", "epsilon": "epsilon", "cutoff": "sigma", "free_volume": "",
+         "compression_rate": "1/tau", "total_steps": "steps", "output_interval": "steps"}
+
+
+class ProtocolError(ValueError):
+    """A protocol or system file is missing or malformed."""
+
+
+def search_dirs(kind: str) -> list[Path]:
+    """Folders searched for ``protocols`` or ``systems`` files: ./kind, then the source tree's."""
+    dirs = [Path.cwd() / kind, REPO_ROOT / kind]
+    return [d for i, d in enumerate(dirs) if d.is_dir() and d not in dirs[:i]]
+
+
+def available(kind: str) -> list[str]:
+    return sorted({p.stem for d in search_dirs(kind) for p in d.glob("*.toml")})
+
+
+def find_file(kind: str, name: str) -> Path:
+    p = Path(name)
+    if p.suffix == ".toml" and p.exists():
+        return p
+    for d in search_dirs(kind):
+        if (d / f"{name}.toml").exists():
+            return d / f"{name}.toml"
+    raise ProtocolError(f"{kind[:-1]} {name!r} not found; available: {', '.join(available(kind)) or 'none'} "
+                        f"(searched {', '.join(map(str, search_dirs(kind))) or 'no folders'})")
+
+
+def _read(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ProtocolError(f"{path}: {exc}") from None
+
+
+def load_system(name: str) -> tuple[GrainSpec, PackingSpec]:
+    path = find_file("systems", name)
+    d = _read(path)
+    try:
+        grain = GrainSpec(**d.get("grain", {}))
+        packing = PackingSpec.from_dict(d.get("packing", {}))
+    except TypeError as exc:
+        raise ProtocolError(f"{path}: {exc}") from None
+    return grain, packing
+
+
+class Protocol:
+    """A sweep of compression runs read from a protocol file."""
+
+    def __init__(self, name: str, scale: str = "full"):
+        self.path = find_file("protocols", name)
+        d = _read(self.path)
+        self.name = d.get("name", self.path.stem)
+        self.title = d.get("title", self.name)
+        self.figure = d.get("figure", "")
+        scales = d.get("scale", {})
+        if scale != "full" and scale not in scales:
+            raise ProtocolError(f"scale={scale!r} is not defined in {self.path}; "
+                                f"choose one of: full, {', '.join(scales)}")
+        self.scale = scale
+        over = dict(scales.get(scale, {})) if scale != "full" else {}
+        self.system = over.pop("system", d.get("system", "paper27"))
+        sweep = over.pop("sweep", d.get("sweep", {}))
+        self.run_params = {**d.get("run", {}), **over}
+        self.sweep = dict(sweep)
+        self.mode = self.sweep.pop("mode", "product")
+        unknown = set(self.run_params) | set(self.sweep)
+        unknown -= RUN_KEYS | COMPRESSION_KEYS | PACKING_KEYS
+        if unknown:
+            raise ProtocolError(f"{self.path}: unknown parameter(s) {sorted(unknown)}")
+        if self.mode not in ("product", "zip"):
+            raise ProtocolError(f"{self.path}: sweep mode={self.mode!r} must be 'product' or 'zip'")
+        if self.mode == "zip" and len({len(v) for v in self.sweep.values()}) > 1:
+            raise ProtocolError(f"{self.path}: zipped sweep lists differ in length")
+
+    def points(self) -> list[dict]:
+        keys = list(self.sweep)
+        if not keys:
+            return [{}]
+        values = zip(*self.sweep.values()) if self.mode == "zip" else itertools.product(*self.sweep.values())
+        return [dict(zip(keys, v)) for v in values]
+
+    def configs(self, engine: EngineSettings, seed: int | None = None, overrides: dict | None = None):
+        """One RunConfig per sweep point; ``overrides`` (e.g. total_steps) win over the file."""
+        grain, packing = load_system(self.system)
+        out = []
+        for point in self.points():
+            params = {**self.run_params, **point, **(overrides or {})}
+            if seed is not None:
+                params["seed"] = seed
+            label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in point.items()) \
+                or "base"
+            pk = replace(packing, free_volume=params.pop("free_volume", packing.free_volume),
+                         seed=params.get("seed", packing.seed))
+            comp = CompressionSpec(**{k: params[k] for k in COMPRESSION_KEYS if k in params})
+            run = {k: params[k] for k in RUN_KEYS if k in params}
+            run.setdefault("seed", packing.seed)
+            out.append(RunConfig(name=label, grain=grain, packing=pk, compression=comp, engine=engine, **run))
+        return out
+
+    def swept_label(self) -> str:
+        keys = [k for k in self.sweep if k not in ("total_steps", "output_interval")]
+        return ", ".join(f"{k} [{UNITS.get(k, '')}]" if UNITS.get(k) else k for k in keys) or "run"
