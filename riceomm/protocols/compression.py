@@ -209,6 +209,7 @@ class FrameReporter:
         # The reported stress is computed from exactly what the trajectory stores (float32).
         pos32 = pos.astype(np.float32).astype(float)
         vel32 = vel.astype(np.float32).astype(float)
+        box = box.astype(np.float32).astype(float)
         row = frame_row(self.config, self.asm.n_beads, self.asm.n_grains, pos32, vel32, box, step,
                         self.schedule, self.pair_effects, self.excluded, pe, ke, self.start_step)
         self.table.write(row)

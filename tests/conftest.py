@@ -1,0 +1,45 @@
+"""Shared fixtures. Every random source is seeded; packings are built once per test session."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from riceomm.engine import EngineSettings
+from riceomm.model.grain import GrainSpec, build_grain
+from riceomm.model.packing import PackingSpec, pack
+from riceomm.effects import GrainHardness, LJAdhesion
+from riceomm.platforms import available_platforms
+
+#: Platforms to compare: Reference always; CPU where present (it is on every PyPI build).
+PLATFORMS = [p for p in ("Reference", "CPU") if p in available_platforms()]
+
+
+class PointModel:
+    """Minimal stand-in for a GrainAssembly: n free beads, given exclusions and angles."""
+
+    def __init__(self, n, excluded=(), angles=()):
+        self.n_particles = n
+        self._excl = np.asarray(excluded, dtype=int).reshape(-1, 2)
+        self._angles = list(angles)
+
+    def excluded_pairs(self):
+        return self._excl
+
+    def angles(self):
+        return iter(self._angles)
+
+
+@pytest.fixture(scope="session")
+def small_grain():
+    """A 30-bead grain: same construction as the paper's, cheap enough for the Reference platform."""
+    return build_grain(GrainSpec(n_beads=30))
+
+
+@pytest.fixture(scope="session")
+def small_packing(small_grain):
+    """8 small grains packed to 30 % free volume (CPU platform for speed; seed 3)."""
+    spec = PackingSpec(grid=(2, 2, 2), free_volume=0.30, seed=3, compress_time=1.0, relax_time=0.5)
+    asm, info = pack(small_grain, spec, [GrainHardness(K=100), LJAdhesion()], EngineSettings(platform="CPU"),
+                     log=lambda *a: None)
+    return asm, info

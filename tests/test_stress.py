@@ -1,0 +1,82 @@
+"""Grain-level virial stress = minus the strain derivative of the energy (Reference platform)."""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm
+import pytest
+
+from riceomm.analysis import grain_stress
+from riceomm.effects import GrainHardness, LJAdhesion
+from riceomm.model.assembly import GrainAssembly, build_system
+from riceomm.platforms import make_context
+
+
+def _compressed(small_packing, factor=0.96):
+    asm, _ = small_packing
+    x = asm.positions.reshape(asm.n_grains, asm.n_beads, 3)
+    c = x.mean(axis=1, keepdims=True)
+    return GrainAssembly(asm.grain, (x + c * (factor - 1)).reshape(-1, 3), asm.box * factor)
+
+
+def _energy(ctx, asm, F):
+    """Energy [epsilon] after the affine map F of grain centres and box (grains move rigidly)."""
+    x = asm.positions.reshape(asm.n_grains, asm.n_beads, 3)
+    c = x.mean(axis=1, keepdims=True)
+    xn = x + (c @ F.T - c)
+    vecs = (F @ np.diag(asm.box)).T  # rows: box vectors a, b, c
+    ctx.setPeriodicBoxVectors(*[openmm.Vec3(*v) for v in vecs])
+    ctx.setPositions(xn.reshape(-1, 3))
+    return ctx.getState(getEnergy=True).getPotentialEnergy()._value
+
+
+@pytest.mark.parametrize("cutoff", [2.5, 2 ** (1 / 6)])
+def test_virial_equals_minus_strain_derivative(small_packing, cutoff):
+    asm = _compressed(small_packing)
+    lj = LJAdhesion(epsilon=1.0, cutoff=cutoff)
+    effects = [GrainHardness(K=100.0), lj]
+    ctx = make_context(build_system(asm, effects), openmm.VerletIntegrator(0.001), "Reference")
+    s = grain_stress(asm.positions, asm.box, asm.n_beads, [lj], asm.excluded_pairs())
+    W = s.virial
+    scale = np.abs(np.diag(W)).max()
+    assert scale > 1.0  # the packing is really loaded
+    h = 1e-5
+    # displacement gradient e_ab = du_a/dx_b; OpenMM's reduced box allows a <= b
+    for a, b in [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]:
+        E = np.zeros((3, 3))
+        E[a, b] = h
+        dU = (_energy(ctx, asm, np.eye(3) + E) - _energy(ctx, asm, np.eye(3) - E)) / (2 * h)
+        # -dU/de_ab = sum_pairs f_a R_b = W[b, a]; double precision, O(h^2) error ~ 1e-10 relative
+        assert -dU == pytest.approx(W[b, a], rel=1e-4, abs=1e-4 * scale), (a, b)
+
+
+def test_triclinic_pair_search_matches_orthorhombic(small_packing):
+    asm = _compressed(small_packing)
+    lj = LJAdhesion()
+    s1 = grain_stress(asm.positions, asm.box, asm.n_beads, [lj], asm.excluded_pairs())
+    s2 = grain_stress(asm.positions, np.diag(asm.box), asm.n_beads, [lj], asm.excluded_pairs())
+    np.testing.assert_allclose(s1.virial, s2.virial, rtol=1e-10, atol=1e-10)
+
+
+def test_kinetic_part_is_grain_momentum_flux():
+    rng = np.random.default_rng(11)
+    n_beads, n_grains = 5, 4
+    pos = rng.uniform(0, 10, size=(n_beads * n_grains, 3))
+    vel = rng.normal(size=pos.shape)
+    s = grain_stress(pos, np.full(3, 10.0), n_beads, [], np.zeros((0, 2), int), velocities=vel, bead_mass=2.0)
+    V = vel.reshape(n_grains, n_beads, 3).mean(axis=1)
+    ref = sum(2.0 * n_beads * np.outer(v, v) for v in V)
+    np.testing.assert_allclose(s.kinetic, ref, rtol=1e-12)
+    np.testing.assert_allclose(s.total, ref / 1000.0, rtol=1e-12)
+
+
+def test_intra_grain_pairs_do_not_stress():
+    """Two beads of one grain in the same image: equal and opposite, R_IJ = 0, no contribution."""
+    lj = LJAdhesion()
+    pos = np.array([[5.0, 5, 5], [6.1, 5, 5]])
+    s = grain_stress(pos, np.full(3, 10.0), 2, [lj], np.zeros((0, 2), int))
+    assert np.all(s.virial == 0)
+    s2 = grain_stress(pos, np.full(3, 10.0), 1, [lj], np.zeros((0, 2), int))  # now two grains of one bead
+    r = 1.1
+    f = 24 * (2 * r**-12 - r**-6) / r
+    assert s2.virial[0, 0] == pytest.approx(r * f, rel=1e-12)
