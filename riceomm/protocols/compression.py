@@ -289,7 +289,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
         openmm.LocalEnergyMinimizer.minimize(sim.context, 1e-3, 2000)
         sim.step(int(round(comp.relax_time / dt)))
         sim.currentStep = 0
-        box0 = read_state(sim.context)["box"]
+        box0 = read_state(sim.context)["box"].astype(np.float32).astype(float)  # as the trajectory stores it
         meta = {"step": 0, "frames": 0, "box0": box0.tolist()}
     schedule = UniaxialTrueStrain(tuple(box0), comp.compression_rate, comp.poisson_ratio)
     info = {"config": config.to_dict(), "status": "running", "riceomm_version": __version__,

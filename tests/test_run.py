@@ -1,0 +1,117 @@
+"""A whole compression run on a small system: files, re-analysis through mdtraj, checkpoint/resume."""
+
+from __future__ import annotations
+
+import json
+
+import mdtraj as md
+import numpy as np
+import openmm
+import pandas as pd
+import pytest
+
+from riceomm.analysis.trajectory import recompute_frames
+from riceomm.engine import EngineSettings
+from riceomm.model.grain import GrainSpec
+from riceomm.model.packing import PackingSpec
+from riceomm.protocols import compression as C
+
+from conftest import PLATFORMS
+
+
+def small_config(name="small", platform="Reference", **comp):
+    kw = dict(compression_rate=0.5, total_steps=400, output_interval=100, max_strain=0.5, relax_time=0.1)
+    kw.update(comp)
+    return C.RunConfig(name=name, K=100.0, epsilon=1.0, seed=3, grain=GrainSpec(n_beads=30),
+                       packing=PackingSpec(grid=(2, 2, 2), free_volume=0.30, seed=3, compress_time=1.0,
+                                           relax_time=0.5),
+                       compression=C.CompressionSpec(**kw), engine=EngineSettings(platform=platform))
+
+
+@pytest.fixture(scope="session")
+def cache(tmp_path_factory):
+    """Packing cache; the packing (platform-independent key) is built on CPU for speed."""
+    path = tmp_path_factory.mktemp("packings")
+    C.get_packing(small_config(platform="CPU" if "CPU" in PLATFORMS else "Reference"), path, log=lambda *a: None)
+    return path
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory, cache):
+    out = tmp_path_factory.mktemp("run")
+    df = C.run_compression(small_config(), out, packing_cache=cache, log=lambda *a: None, progress=False)
+    return out, df
+
+
+def test_outputs(finished_run):
+    out, df = finished_run
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "done"
+    assert set(C.COLUMNS) == set(df.columns)
+    assert all("[" in c for c in df.columns if c.startswith("stress"))  # units in the names
+    assert df["step"].tolist() == [0, 100, 200, 300, 400]
+    # engineering strain follows the true-strain schedule 1 - exp(-rate t); the box is piecewise
+    # constant between rescales, so a frame sees the box set one rescale interval (10 steps) earlier
+    lag = np.where(df["step"] > 0, 10 * 0.001, 0.0)
+    np.testing.assert_allclose(df["strain"], 1 - np.exp(-0.5 * (df["time [tau]"] - lag)), atol=1e-6)
+    # lateral box grows with Poisson ratio 0.2 in true strain
+    np.testing.assert_allclose(np.log(df["box_x [sigma]"] / df["box_x [sigma]"][0]),
+                               0.2 * df["true_strain"], atol=1e-5)
+    assert (df["stress_zz [epsilon/sigma^3]"] - df["stress_zz_virial [epsilon/sigma^3]"]).abs().max() > 0
+    # the System round-trips through XML
+    system = openmm.XmlSerializer.deserialize((out / "system.xml").read_text())
+    assert system.getNumParticles() == info["n_grains"] * 30
+    assert system.getNumConstraints() > 0
+    traj = md.load(str(out / "trajectory.h5"))
+    assert traj.n_frames == len(df) and traj.n_residues == info["n_grains"]
+    assert all(r.n_atoms == 30 for r in traj.topology.residues)
+    np.testing.assert_allclose(traj.unitcell_lengths[:, 2], df["box_z [sigma]"], rtol=1e-6)
+
+
+def test_recomputed_from_trajectory_equals_reported(finished_run):
+    out, df = finished_run
+    again = recompute_frames(out)
+    for col in ("strain", "stress_zz [epsilon/sigma^3]", "stress_xx [epsilon/sigma^3]",
+                "stress_zz_virial [epsilon/sigma^3]", "force_z [epsilon/sigma]", "coordination_number"):
+        np.testing.assert_allclose(again[col], df[col], rtol=1e-9, atol=1e-9, err_msg=col)
+
+
+def test_done_run_is_reused(finished_run, cache):
+    out, df = finished_run
+    again = C.run_compression(small_config(), out, packing_cache=cache, log=lambda *a: None, progress=False)
+    pd.testing.assert_frame_equal(again, df)
+    with pytest.raises(ValueError, match="holds a different run"):
+        C.run_compression(small_config(compression_rate=0.25), out, packing_cache=cache, log=lambda *a: None,
+                          progress=False)
+
+
+def test_interrupted_run_resumes_where_it_stopped(tmp_path, cache, finished_run, monkeypatch):
+    _, reference = finished_run
+    original = C.FrameReporter.write_frame
+
+    def crash(self, step, state):
+        if step == 300:
+            raise KeyboardInterrupt
+        return original(self, step, state)
+
+    monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
+    with pytest.raises(KeyboardInterrupt):
+        C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
+    part = pd.read_csv(tmp_path / "frames.csv")
+    assert part["step"].tolist() == [0, 100, 200]  # what was computed is kept
+    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
+    done = C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
+    assert done["step"].tolist() == [0, 100, 200, 300, 400]
+    assert md.load(str(tmp_path / "trajectory.h5")).n_frames == 5
+    # the checkpoint carries positions, velocities and the RNG: the resumed run is the same run
+    np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], reference["stress_zz [epsilon/sigma^3]"],
+                               rtol=1e-6, atol=1e-8)
+
+
+def test_replication_reaches_the_strain(finished_run):
+    out, _ = finished_run
+    info = json.loads((out / "run.json").read_text())
+    assert info["replicate_z"] == C.replication_needed(info["box0 [sigma]"][2] / info["replicate_z"], 2.5,
+                                                       info["final_strain"])
+    assert info["strain_limit_2cutoff"] >= info["final_strain"]
+    assert C.replication_needed(15.0, 2.5, 0.8) == 2 and C.replication_needed(15.0, 2.5, 0.6) == 1
