@@ -10,6 +10,7 @@ from openmm import app
 
 from . import units
 from .effects.base import check_number
+from .effects.fast_lj import INTEGRATION_GROUPS
 from .model.assembly import GrainAssembly, build_system, build_topology
 from .platforms import get_platform
 
@@ -38,6 +39,9 @@ class EngineSettings:
         "constraints" (rigid bonds, reference) or "harmonic".
     bond_k : float
         Harmonic bond stiffness [epsilon/sigma^2] when bonds = "harmonic".
+    lj : str
+        "custom" (CustomNonbondedForce, reference) or "nonbonded" (the same LJ on OpenMM's
+        NonbondedForce: identical forces and energies, faster; ``riceomm.effects.fast_lj``).
     """
 
     temperature: float = units.PAPER_REDUCED_TEMPERATURE
@@ -47,26 +51,33 @@ class EngineSettings:
     threads: int | None = None
     bonds: str = "constraints"
     bond_k: float = 5000.0
+    lj: str = "custom"
 
     def __post_init__(self):
         check_number("temperature", self.temperature, low=0.0)
         check_number("friction", self.friction, low=0.0)
         check_number("dt", self.dt, low=0.0, low_open=True)
         get_platform(self.platform, self.threads)  # validates the name early
+        if self.lj not in ("custom", "nonbonded"):
+            raise ValueError(f"lj={self.lj!r} must be 'custom' or 'nonbonded'")
 
     def to_dict(self):
-        return asdict(self)
+        d = asdict(self)
+        if d["lj"] == "custom":  # keep the default's dict (and the packing-cache keys made from it) unchanged
+            del d["lj"]
+        return d
 
 
 def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, seed: int,
                     friction: float | None = None) -> app.Simulation:
     """A Simulation of the assembly with Langevin NVT dynamics, positions and a seeded RNG set."""
-    system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k)
+    system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj)
     gamma = settings.friction if friction is None else friction
     integrator = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
                                                  units.friction(gamma), units.time(settings.dt))
     integrator.setRandomNumberSeed(int(seed) % 2**31)
-    integrator.setConstraintTolerance(1e-6)
+    integrator.setConstraintTolerance(float(__import__("os").environ.get("RICEOMM_CTOL", "1e-6")))
+    integrator.setIntegrationForceGroups(set(INTEGRATION_GROUPS))  # energy-only terms (fast_lj) are not integrated
     platform, props = get_platform(settings.platform, settings.threads)
     sim = app.Simulation(build_topology(assembly), system, integrator, platform, props)
     sim.context.setPositions(assembly.positions)

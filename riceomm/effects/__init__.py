@@ -8,5 +8,7 @@ and ``to_dict``/``from_dict`` so that a run can be written down and replayed.
 from .base import Effect, effect_from_dict, EFFECT_TYPES
 from .hardness import GrainHardness
 from .adhesion import LJAdhesion, SoftRepulsion
+from .core import GrainCore
+from .fast_lj import FastLJAdhesion
 
-__all__ = ["Effect", "effect_from_dict", "EFFECT_TYPES", "GrainHardness", "LJAdhesion", "SoftRepulsion"]
+__all__ = ["Effect", "effect_from_dict", "EFFECT_TYPES", "GrainHardness", "LJAdhesion", "SoftRepulsion", "FastLJAdhesion"]

@@ -105,7 +105,7 @@ class GrainAssembly:
 
 
 def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
-                 bonds: str = "constraints", bond_k: float = 5000.0) -> openmm.System:
+                 bonds: str = "constraints", bond_k: float = 5000.0, lj: str = "custom") -> openmm.System:
     """The OpenMM System of an assembly: beads, bonds, and the forces of each effect.
 
     Parameters
@@ -117,9 +117,18 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
     bonds : {"constraints", "harmonic"}
         Rigid bonds as OpenMM constraints (the reference model of the design card), or stiff
         harmonic bonds of stiffness ``bond_k`` [epsilon/sigma^2].
+    lj : {"custom", "nonbonded"}
+        Kernel of the LJ adhesion: "custom" (``LJAdhesion``'s CustomNonbondedForce, reference) or
+        "nonbonded" (every plain ``LJAdhesion`` is built as its ``FastLJAdhesion`` twin on OpenMM's
+        NonbondedForce: identical forces and energies, cheaper; see ``riceomm.effects.fast_lj``).
     """
     if bonds not in ("constraints", "harmonic"):
         raise ValueError(f"bonds={bonds!r} must be 'constraints' or 'harmonic'")
+    if lj not in ("custom", "nonbonded"):
+        raise ValueError(f"lj={lj!r} must be 'custom' or 'nonbonded'")
+    if lj == "nonbonded":
+        from ..effects import FastLJAdhesion, LJAdhesion
+        effects = [FastLJAdhesion.like(e) if type(e) is LJAdhesion else e for e in effects]
     system = openmm.System()
     for _ in range(assembly.n_particles):
         system.addParticle(units.mass(bead_mass))

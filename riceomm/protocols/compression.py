@@ -20,7 +20,7 @@ import openmm
 from .. import __version__, units
 from ..analysis.contacts import coordination_number, grain_contacts
 from ..analysis.stress import grain_stress
-from ..effects import GrainHardness, LJAdhesion, effect_from_dict
+from ..effects import GrainCore, GrainHardness, LJAdhesion, effect_from_dict
 from ..effects.base import check_number
 from ..engine import EngineSettings, SimulationBlewUpError, make_simulation, read_state
 from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json
@@ -115,11 +115,12 @@ class RunConfig:
         self.effects()  # validates K, epsilon, cutoff and extra effects
 
     def effects(self):
-        return [GrainHardness(K=self.K), LJAdhesion(epsilon=self.epsilon, cutoff=self.cutoff)] + \
+        return [GrainHardness(K=self.K), GrainCore(), LJAdhesion(epsilon=self.epsilon, cutoff=self.cutoff)] + \
             [effect_from_dict(d) for d in self.extra_effects]
 
     def packing_effects(self):
-        return [GrainHardness(K=self.packing_K), LJAdhesion(epsilon=self.packing_epsilon, cutoff=self.cutoff)]
+        return [GrainHardness(K=self.packing_K), GrainCore(),
+                LJAdhesion(epsilon=self.packing_epsilon, cutoff=self.cutoff)]
 
     def to_dict(self) -> dict:
         return {"name": self.name, "K": self.K, "epsilon": self.epsilon, "cutoff": self.cutoff,

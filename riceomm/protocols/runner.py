@@ -17,6 +17,10 @@ def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: 
     """Run (or resume) every run of a protocol; returns the combined frame table (DataFrame)."""
     proto = Protocol(name, scale)
     engine = engine or EngineSettings()
+    if proto.kind != "compression":
+        from ..virtual.registry import run_virtual_protocol
+        return run_virtual_protocol(proto, out_root=Path(out_root), engine=engine, seed=seed, overrides=overrides,
+                                    only=only, log=log)
     configs = proto.configs(engine, seed, overrides)
     if only:
         points = proto.points()

@@ -78,6 +78,7 @@ class Protocol:
         self.name = d.get("name", self.path.stem)
         self.title = d.get("title", self.name)
         self.figure = d.get("figure", "")
+        self.kind = d.get("kind", "compression")  # or a virtual lab test (riceomm.virtual.registry)
         scales = d.get("scale", {})
         if scale != "full" and scale not in scales:
             raise ProtocolError(f"scale={scale!r} is not defined in {self.path}; "
@@ -91,7 +92,7 @@ class Protocol:
         self.mode = self.sweep.pop("mode", "product")
         unknown = set(self.run_params) | set(self.sweep)
         unknown -= RUN_KEYS | COMPRESSION_KEYS | PACKING_KEYS
-        if unknown:
+        if unknown and self.kind == "compression":
             raise ProtocolError(f"{self.path}: unknown parameter(s) {sorted(unknown)}")
         if self.mode not in ("product", "zip"):
             raise ProtocolError(f"{self.path}: sweep mode={self.mode!r} must be 'product' or 'zip'")
@@ -121,6 +122,17 @@ class Protocol:
             run = {k: params[k] for k in RUN_KEYS if k in params}
             run.setdefault("seed", packing.seed)
             out.append(RunConfig(name=label, grain=grain, packing=pk, compression=comp, engine=engine, **run))
+        return out
+
+    def point_params(self, seed=None, overrides=None) -> list[tuple[str, dict]]:
+        """(label, parameters) of each sweep point, for protocols that are not compressions."""
+        out = []
+        for point in self.points():
+            params = {**self.run_params, **point, **(overrides or {})}
+            if seed is not None:
+                params["seed"] = seed
+            label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in point.items())
+            out.append((label or "base", params))
         return out
 
     def swept_label(self) -> str:

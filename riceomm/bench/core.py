@@ -1,0 +1,479 @@
+"""Timings of the riceomm engine: representations, set-up cost vs size, and where a step's time goes.
+
+Everything here measures; nothing asserts a time. All numbers are best-of-N over interleaved
+repeats (the representations are timed in turn, N rounds), so a load that comes and goes on a
+shared machine disturbs every representation alike and the best round is the least disturbed.
+
+Representations (``REPRESENTATIONS``) are named engine settings of one model:
+
+=================  ============  ==========  ========  =========================================
+name               bonds         LJ kernel   dt [tau]  status
+=================  ============  ==========  ========  =========================================
+reference          constraints   custom      0.001     the physical reference (paper's model)
+reference-nb       constraints   nonbonded   0.001     identical forces and energies, faster kernel
+harmonic           harmonic      custom      0.001     stiff bonds (k = 5000 epsilon/sigma^2)
+harmonic-nb        harmonic      nonbonded   0.001     stiff bonds + native LJ kernel
+fast               harmonic      nonbonded   0.002     candidate fast default (see benchmarks/)
+=================  ============  ==========  ========  =========================================
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform as _platform
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import openmm
+
+from .. import __version__, units
+from ..effects import GrainHardness, LJAdhesion
+from ..engine import EngineSettings, make_simulation
+from ..model.assembly import GrainAssembly, build_system
+from ..platforms import get_platform
+
+DEFAULT_CACHE = Path(os.environ.get("RICEOMM_BENCH_CACHE", Path(tempfile.gettempdir()) / "bench-packings"))
+
+#: name -> EngineSettings overrides (see module docstring).
+REPRESENTATIONS = {
+    "reference": dict(bonds="constraints", lj="custom", dt=0.001),
+    "reference-nb": dict(bonds="constraints", lj="nonbonded", dt=0.001),
+    "harmonic": dict(bonds="harmonic", lj="custom", dt=0.001),
+    "harmonic-nb": dict(bonds="harmonic", lj="nonbonded", dt=0.001),
+    "fast": dict(bonds="harmonic", lj="nonbonded", dt=0.002),
+}
+
+#: The paper's Simulation 1 at K = 100: true strain rate, steps cap, output interval, rescale interval.
+PAPER_RUN = dict(K=100.0, epsilon=1.0, cutoff=2.5, compression_rate=0.005, total_time=400.0,
+                 max_strain=0.8, output_interval_tau=1.0, rescale_interval=10)
+
+
+def engine_settings(rep: str, platform: str = "CPU", threads: int | None = None) -> EngineSettings:
+    if rep not in REPRESENTATIONS:
+        raise ValueError(f"representation {rep!r} is unknown; known: {', '.join(REPRESENTATIONS)}")
+    return EngineSettings(platform=platform, threads=threads, **REPRESENTATIONS[rep])
+
+
+def model_effects(K: float = 100.0, epsilon: float = 1.0, cutoff: float = 2.5):
+    return [GrainHardness(K=K), LJAdhesion(epsilon=epsilon, cutoff=cutoff)]
+
+
+def load_packing(system: str = "paper27", cache_dir=DEFAULT_CACHE, log=print) -> GrainAssembly:
+    """The system's default packing (30 % free volume, seed 1), built once and cached."""
+    from ..protocols.compression import RunConfig, get_packing
+    from ..protocols.sweep import load_system
+
+    grain, packing = load_system(system)
+    asm, _ = get_packing(RunConfig(grain=grain, packing=packing, engine=EngineSettings(platform="CPU")),
+                         cache_dir, log=log)
+    return asm
+
+
+def sized_assembly(n_grains: int, packings: dict) -> GrainAssembly:
+    """An assembly of ``n_grains`` tiled from a cached packing (``packings``: n -> assembly).
+
+    8 and 27 are packings; 64 = 8 x (2,2,2), 216 = 27 x (2,2,2); other cubes n = m^3 tile the 8
+    or 27 packing when they divide it, and 54 = 27 x (1,1,2) (the paper's replicated run).
+    """
+    if n_grains in packings:
+        return packings[n_grains]
+    for base in (27, 8):
+        if base in packings and n_grains % base == 0:
+            k = n_grains // base
+            m = round(k ** (1 / 3))
+            if m**3 == k:
+                return packings[base].replicated(m, m, m)
+            if k <= 4:
+                return packings[base].replicated(1, 1, k)
+    raise ValueError(f"no packing tiles to {n_grains} grains (have {sorted(packings)})")
+
+
+# --------------------------------------------------------------------------- set-up timing
+
+def time_setup(asm: GrainAssembly, settings: EngineSettings, effects=None) -> dict:
+    """Seconds to build the System and to create the Context (with positions) of one assembly."""
+    effects = model_effects() if effects is None else effects
+    t0 = time.perf_counter()
+    system = build_system(asm, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj)
+    t1 = time.perf_counter()
+    integ = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
+                                            units.friction(settings.friction), units.time(settings.dt))
+    integ.setConstraintTolerance(1e-6)
+    plat, props = get_platform(settings.platform, settings.threads)
+    ctx = openmm.Context(system, integ, plat, props)
+    ctx.setPositions(asm.positions)
+    ctx.getState(getEnergy=True)  # first force evaluation: lazy set-up included
+    t2 = time.perf_counter()
+    del ctx, integ
+    return {"system_s": t1 - t0, "context_s": t2 - t1, "total_s": t2 - t0}
+
+
+def setup_scaling(packings: dict, sizes, reps, platform="CPU", threads=None, max_predicted_s=120.0,
+                  log=print) -> dict:
+    """Set-up time per representation and size; a size whose linear-or-worse extrapolation from
+    the previous one exceeds ``max_predicted_s`` is skipped (reported as such)."""
+    out = {}
+    for rep in reps:
+        st = engine_settings(rep, platform, threads)
+        rows, prev = [], None
+        for n in sizes:
+            asm = sized_assembly(n, packings)
+            if prev is not None:
+                exp = max(1.0, prev["growth_exponent"] if prev.get("growth_exponent") else 1.0)
+                pred = prev["total_s"] * (n / prev["n_grains"]) ** exp
+                if pred > max_predicted_s:
+                    rows.append({"n_grains": n, "skipped": f"predicted {pred:.0f} s > {max_predicted_s:.0f} s"})
+                    log(f"  setup {rep:13s} {n:4d} grains: skipped (predicted {pred:.0f} s)")
+                    continue
+            t = time_setup(asm, st)
+            row = {"n_grains": n, "n_particles": asm.n_particles, **t}
+            if prev is not None:
+                row["growth_exponent"] = math.log(t["total_s"] / prev["total_s"]) / math.log(n / prev["n_grains"])
+            rows.append(row)
+            prev = row
+            log(f"  setup {rep:13s} {n:4d} grains: system {t['system_s']:.2f} s, context {t['context_s']:.2f} s"
+                + (f", growth exponent {row['growth_exponent']:.2f}" if "growth_exponent" in row else ""))
+        out[rep] = rows
+    return out
+
+
+# --------------------------------------------------------------------------- step timing
+
+@dataclass
+class Timed:
+    """A Simulation ready to be timed, with an optional box-rescale reporter (as in a run)."""
+
+    name: str
+    sim: object
+    dt: float
+    rescale: object = None
+
+
+def make_timed(name: str, asm: GrainAssembly, settings: EngineSettings, effects=None, seed: int = 1,
+               rescale_interval: int | None = None, compression_rate: float = 0.005) -> Timed:
+    from ..protocols.schedule import Periodic, UniaxialTrueStrain
+    from ..protocols.updaters import BoxResize
+
+    effects = model_effects() if effects is None else effects
+    sim = make_simulation(asm, effects, settings, seed)
+    openmm.LocalEnergyMinimizer.minimize(sim.context, 1e-3, 200)
+    rescale = None
+    if rescale_interval:
+        # a gentle compression (box shrinks 0.5 %/tau) so that the rescale does real work
+        cutoff = max(e.cutoff for e in effects if e.pairwise)
+        rescale = BoxResize(Periodic(rescale_interval), UniaxialTrueStrain(tuple(asm.box), compression_rate),
+                            settings.dt, asm.n_beads, cutoff)
+    return Timed(name, sim, settings.dt, rescale)
+
+
+def _run_steps(t: Timed, n: int, with_rescale: bool) -> float:
+    if with_rescale and t.rescale is not None:
+        t.sim.reporters[:] = [t.rescale]
+        t0 = time.perf_counter()
+        t.sim.step(n)
+        return time.perf_counter() - t0
+    t.sim.reporters[:] = []
+    t0 = time.perf_counter()
+    t.sim.context.getIntegrator().step(n)
+    t.sim.context.getState(getEnergy=False)  # sync
+    return time.perf_counter() - t0
+
+
+def time_steps(items, n_steps: int, repeats: int, with_rescale: bool = False, warmup: int = 20) -> dict:
+    """Best-of-``repeats`` steps/s of each Timed, interleaved round by round."""
+    for t in items:
+        _run_steps(t, warmup, with_rescale)
+    best = {t.name: math.inf for t in items}
+    all_rounds = {t.name: [] for t in items}
+    for _ in range(repeats):
+        for t in items:
+            s = _run_steps(t, n_steps, with_rescale)
+            all_rounds[t.name].append(n_steps / s)
+            best[t.name] = min(best[t.name], s)
+    return {t.name: {"steps_per_s": n_steps / best[t.name], "dt_tau": t.dt,
+                     "tau_per_wall_hour": n_steps / best[t.name] * t.dt * 3600.0,
+                     "rounds_steps_per_s": [round(x, 1) for x in all_rounds[t.name]]} for t in items}
+
+
+# --------------------------------------------------------------------------- profile
+
+def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0) -> openmm.System:
+    """A System with the particles, the box, and one part of the model only."""
+    from ..effects import FastLJAdhesion
+    from ..model.assembly import set_box
+
+    s = openmm.System()
+    for _ in range(asm.n_particles):
+        s.addParticle(units.mass(1.0))
+    set_box(s, asm.box)
+    b = asm.grain.spec.bond_length
+    if component == "constraints":
+        for i, j in asm.bonds():
+            s.addConstraint(int(i), int(j), b)
+    elif component == "harmonic_bonds":
+        hb = openmm.HarmonicBondForce()
+        for i, j in asm.bonds():
+            hb.addBond(int(i), int(j), b, bond_k)
+        s.addForce(hb)
+    elif component == "angles":
+        GrainHardness(K=K).add_to(s, asm)
+    elif component == "lj_custom":
+        LJAdhesion().add_to(s, asm)
+    elif component == "lj_nonbonded":
+        FastLJAdhesion().add_to(s, asm)
+    elif component != "integrator":
+        raise ValueError(component)
+    return s
+
+
+PROFILE_COMPONENTS = ("integrator", "constraints", "harmonic_bonds", "angles", "lj_custom", "lj_nonbonded")
+
+
+def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps=200, repeats=3,
+                       dt=0.001) -> dict:
+    """Per-step cost [ms] of each part of the model, from separate Contexts (one part each).
+
+    ``integrator`` is a Langevin step with no force at all; every other part is reported as its
+    Context's step time minus that baseline, i.e. the time the part adds to a step.
+    """
+    from ..effects.fast_lj import INTEGRATION_GROUPS
+
+    items = []
+    for comp in PROFILE_COMPONENTS:
+        s = _component_system(asm, comp)
+        integ = openmm.LangevinMiddleIntegrator(units.temperature(units.PAPER_REDUCED_TEMPERATURE),
+                                                units.friction(0.5), units.time(dt))
+        integ.setConstraintTolerance(1e-6)
+        integ.setIntegrationForceGroups(set(INTEGRATION_GROUPS))
+        integ.setRandomNumberSeed(1)
+        plat, props = get_platform(platform, threads)
+        ctx = openmm.Context(s, integ, plat, props)
+        ctx.setPositions(asm.positions)
+        if comp == "constraints":
+            ctx.applyConstraints(1e-6)
+        ctx.setVelocitiesToTemperature(units.temperature(units.PAPER_REDUCED_TEMPERATURE), 1)
+
+        class _Sim:  # the attributes _run_steps needs
+            context = ctx
+            reporters = []
+        items.append(Timed(comp, _Sim(), dt))
+    res = time_steps(items, n_steps, repeats)
+    base_ms = 1000.0 / res["integrator"]["steps_per_s"]
+    out = {"integrator_ms": base_ms}
+    for comp in PROFILE_COMPONENTS[1:]:
+        out[f"{comp}_ms"] = 1000.0 / res[comp]["steps_per_s"] - base_ms
+    return out
+
+
+def profile_run_overheads(asm: GrainAssembly, settings: EngineSettings, n_steps=200, repeats=3,
+                          rescale_interval=10, output_interval=1000) -> dict:
+    """Costs outside the force/constraint kernels, per step [ms]: box rescale (every
+    ``rescale_interval`` steps, as in a compression run), stress + contacts analysis and
+    output (CSV row, HDF5 frame, checkpoint) each ``output_interval`` steps."""
+    from ..analysis.contacts import coordination_number, grain_contacts
+    from ..analysis.stress import grain_stress
+    from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes
+
+    effects = model_effects()
+    t = make_timed("run", asm, settings, effects, rescale_interval=rescale_interval)
+    plain = time_steps([t], n_steps, repeats, with_rescale=False)["run"]["steps_per_s"]
+    resc = time_steps([t], n_steps, repeats, with_rescale=True)["run"]["steps_per_s"]
+    ctx = t.sim.context
+    st = ctx.getState(getPositions=True, getVelocities=True, getEnergy=True)
+    pos = st.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
+    vel = st.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
+    box = np.asarray(asm.box)
+    pair_effects = [e for e in effects if e.pairwise]
+    excl = asm.excluded_pairs()
+
+    def best(fn, n=3):
+        b = math.inf
+        for _ in range(n):
+            t0 = time.perf_counter()
+            fn()
+            b = min(b, time.perf_counter() - t0)
+        return b
+
+    def state():
+        ctx.getState(getPositions=True, getVelocities=True, getEnergy=True)
+
+    def analysis():
+        grain_stress(pos, box, asm.n_beads, pair_effects, excl, vel)
+        coordination_number(grain_contacts(pos, box, asm.n_beads), asm.n_grains)
+
+    with tempfile.TemporaryDirectory() as d:
+        table = CsvTable(Path(d) / "f.csv", ["a", "b"])
+        traj = Hdf5Trajectory(Path(d) / "t.h5", t.sim.topology)
+
+        def io():
+            table.write({"a": 1.0, "b": 2.0})
+            traj.write(pos.astype(np.float32), vel.astype(np.float32), box, 0.0, 0.0, 0.0)
+            atomic_write_bytes(Path(d) / "c.chk", ctx.createCheckpoint())
+        t_state, t_an, t_io = best(state), best(analysis), best(io)
+        table.close()
+        traj.close()
+    return {
+        "md_steps_per_s": plain, "md_with_rescale_steps_per_s": resc,
+        "step_ms": 1000.0 / plain,
+        "box_rescale_ms_per_step": 1000.0 / resc - 1000.0 / plain,
+        "frame_state_ms_per_step": 1000.0 * t_state / output_interval,
+        "stress_analysis_ms_per_step": 1000.0 * t_an / output_interval,
+        "io_ms_per_step": 1000.0 * t_io / output_interval,
+        "per_frame_s": {"state": t_state, "stress_contacts": t_an, "csv_hdf5_checkpoint": t_io},
+        "rescale_interval": rescale_interval, "output_interval": output_interval,
+    }
+
+
+# --------------------------------------------------------------------------- time to solution
+
+def paper_run_steps(dt: float) -> int:
+    """Steps of Simulation 1 (K = 100) at time step dt: to strain 0.8 at true rate 0.005/tau,
+    rounded up to whole output frames (1 tau), capped at 400 tau."""
+    p = PAPER_RUN
+    t_end = min(p["total_time"], -math.log(1 - p["max_strain"]) / p["compression_rate"])
+    frame = p["output_interval_tau"]
+    return int(round(math.ceil(t_end / frame - 1e-9) * frame / dt))
+
+
+def time_to_solution(steps_per_s: float, dt: float, setup_s: float, overhead_ms_per_step: float = 0.0) -> dict:
+    n = paper_run_steps(dt)
+    wall = setup_s + n * (1.0 / steps_per_s + overhead_ms_per_step / 1000.0)
+    return {"steps": n, "dt_tau": dt, "wall_s": wall, "wall_min": wall / 60.0}
+
+
+def environment(platform: str, threads: int | None) -> dict:
+    plat, props = get_platform(platform, threads)
+    return {"riceomm_version": __version__, "openmm_version": openmm.__version__, "platform": platform,
+            "threads": int(props["Threads"]) if "Threads" in props else None,
+            "platform_properties": props, "cpu_count": os.cpu_count(), "machine": _platform.machine(),
+            "processor": _platform.processor() or _platform.platform(),
+            "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None}
+
+
+# --------------------------------------------------------------------------- the benchmark
+
+def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: int | None = None,
+              lammps: bool = True, cache_dir=DEFAULT_CACHE, reps=None, log=print) -> dict:
+    """The whole benchmark as one JSON-able dict (see ``benchmarks/README.md`` for the fields)."""
+    t_start = time.perf_counter()
+    reps = list(reps or REPRESENTATIONS)
+    sizes = list(sizes or ((8, 27) if quick else (8, 27, 64, 216)))
+    n_steps, repeats = (100, 2) if quick else (300, 3)
+    result = {"benchmark": "riceomm bench", "quick": quick, "environment": environment(platform, threads),
+              "method": f"best of {repeats} interleaved rounds of {n_steps} steps; a shared machine's load "
+                        "can only slow a round, so the best round is reported (all rounds are listed)",
+              "representations": {k: dict(v) for k, v in REPRESENTATIONS.items() if k in reps}}
+    packings = {8: load_packing("quick8", cache_dir, log)}
+    if not quick or 27 in sizes or True:
+        packings[27] = load_packing("paper27", cache_dir, log)
+    main = packings[27]
+
+    # set-up scaling: the constrained reference and the fast representation
+    setup_reps = [r for r in ("reference", "fast") if r in reps] or reps[:1]
+    log("set-up time vs grain count")
+    result["setup"] = setup_scaling(packings, sizes, setup_reps, platform, threads,
+                                    max_predicted_s=30.0 if quick else 150.0, log=log)
+
+    # steps/s per representation, 27 grains, bare MD loop and with the run's box rescale
+    log(f"steps/s, 27 grains ({main.n_particles} beads), {len(reps)} representations")
+    timed = [make_timed(r, main, engine_settings(r, platform, threads), rescale_interval=10) for r in reps]
+    md = time_steps(timed, n_steps, repeats)
+    md_r = time_steps(timed, n_steps, repeats, with_rescale=True)
+    result["steps_27"] = {r: {**md[r], "with_rescale_steps_per_s": md_r[r]["steps_per_s"],
+                              "with_rescale_tau_per_wall_hour": md_r[r]["tau_per_wall_hour"]} for r in reps}
+    for r in reps:
+        log(f"  {r:13s} {md[r]['steps_per_s']:7.1f} steps/s ({md_r[r]['steps_per_s']:.1f} with rescale), "
+            f"{md_r[r]['tau_per_wall_hour']:.0f} tau/h")
+    del timed
+
+    # profile: where a step goes (27 grains)
+    log("profile (27 grains): per-step cost of each part, separate Contexts")
+    result["profile_27"] = {"components_ms_per_step": profile_components(main, platform, threads, n_steps, repeats)}
+    for r in [x for x in ("reference", "fast") if x in reps]:
+        result["profile_27"][r] = profile_run_overheads(main, engine_settings(r, platform, threads),
+                                                        n_steps, repeats)
+    for k, v in result["profile_27"]["components_ms_per_step"].items():
+        log(f"  {k:22s} {v:7.3f} ms/step")
+
+    # the paper's Simulation 1 at K = 100 (54 grains: the packing stacked twice along z)
+    log("time to solution, Simulation 1 at K = 100 (54 grains)")
+    run_asm = main.replicated(1, 1, 2)
+    tts_reps = [r for r in ("reference", "reference-nb", "fast") if r in reps]
+    timed = [make_timed(r, run_asm, engine_settings(r, platform, threads), rescale_interval=10) for r in tts_reps]
+    md54 = time_steps(timed, max(50, n_steps // 2), repeats, with_rescale=True)
+    tts = {}
+    for r in tts_reps:
+        st = engine_settings(r, platform, threads)
+        setup = time_setup(run_asm, st)["total_s"] if r != "reference" or not quick else float("nan")
+        ov = result["profile_27"].get(r, result["profile_27"].get("fast", {}))
+        frame_ms = 2 * (ov.get("stress_analysis_ms_per_step", 0) + ov.get("io_ms_per_step", 0)
+                        + ov.get("frame_state_ms_per_step", 0))  # 54 grains: twice the 27-grain analysis
+        frame_ms *= 0.001 / st.dt  # frames every 1 tau
+        tts[r] = {"steps_per_s_54": md54[r]["steps_per_s"], "setup_s": setup,
+                  **time_to_solution(md54[r]["steps_per_s"], st.dt, 0.0 if math.isnan(setup) else setup, frame_ms)}
+        log(f"  {r:13s} {md54[r]['steps_per_s']:.1f} steps/s on 54 grains -> {tts[r]['wall_min']:.1f} min")
+    result["paper_run"] = {"run": "Simulation 1, K = 100, 322 tau to strain 0.8, 54 grains (27 x 2 along z)",
+                           **{r: v for r, v in tts.items()}}
+    del timed
+
+    if lammps:
+        from .lammps import lammps_bench
+        log("LAMMPS, same configuration (27 grains, harmonic bonds)")
+        result["lammps"] = lammps_bench(main, n_steps=max(n_steps, 500), repeats=repeats, log=log,
+                                        paper_asm=run_asm)
+        if result["lammps"].get("available"):
+            result["lammps_ratio"] = compare_lammps(result)
+    else:
+        result["lammps"] = {"available": False, "reason": "--no-lammps"}
+    result["targets"] = targets(result)
+    result["bench_wall_s"] = time.perf_counter() - t_start
+    return result
+
+
+def compare_lammps(result: dict) -> dict:
+    """riceomm/LAMMPS ratios, steps/s (27 grains, with rescale) and time to solution (54 grains)."""
+    lmp = result["lammps"]
+    lbest = lmp["best"]
+    out = {"lammps_best_config": lbest["config"], "lammps_steps_per_s_27": lbest["steps_per_s"],
+           "lammps_dt_tau": lmp["dt_tau"]}
+    for r, v in result["steps_27"].items():
+        out[r] = {"steps_per_s_ratio": v["with_rescale_steps_per_s"] / lbest["steps_per_s"],
+                  "tau_per_wall_ratio": (v["with_rescale_steps_per_s"] * v["dt_tau"])
+                  / (lbest["steps_per_s"] * lmp["dt_tau"])}
+    if "paper_run" in lmp:
+        for r, v in result["paper_run"].items():
+            if isinstance(v, dict) and "wall_s" in v:
+                out[r]["time_to_solution_ratio_lammps_over_riceomm"] = lmp["paper_run"]["wall_s"] / v["wall_s"]
+    return out
+
+
+def targets(result: dict) -> dict:
+    """The issue's targets, met or not, from this run's numbers."""
+    t = {}
+    s27 = result["steps_27"]
+    best_rep = max(s27, key=lambda r: s27[r]["with_rescale_tau_per_wall_hour"])
+    eq = s27[best_rep]["with_rescale_tau_per_wall_hour"] / 3.6  # tau/h -> equivalent dt=0.001 steps/s
+    t["steps_per_s_670"] = {"best_representation": best_rep, "equivalent_steps_per_s_dt0.001": eq, "met": eq >= 670}
+    ref = s27.get("reference")
+    if ref:
+        t["steps_per_s_670"]["reference_steps_per_s"] = ref["with_rescale_steps_per_s"]
+    pr = {r: v for r, v in result["paper_run"].items() if isinstance(v, dict) and "wall_s" in v}
+    if pr:
+        b = min(pr, key=lambda r: pr[r]["wall_s"])
+        t["paper_run_10_min"] = {"best_representation": b, "wall_min": pr[b]["wall_min"], "met": pr[b]["wall_min"] <= 10}
+    for rep, rows in result["setup"].items():
+        r27 = [r for r in rows if r.get("n_grains") == 27 and "total_s" in r]
+        exps = [r["growth_exponent"] for r in rows if "growth_exponent" in r]
+        t[f"setup_{rep}"] = {"total_s_27": r27[0]["total_s"] if r27 else None,
+                             "under_2s": bool(r27 and r27[0]["total_s"] < 2.0),
+                             "max_growth_exponent": max(exps) if exps else None,
+                             "at_most_linear": bool(exps) and max(exps) <= 1.15,
+                             "skipped_sizes": [r["n_grains"] for r in rows if "skipped" in r]}
+    if "lammps_ratio" in result:
+        lr = result["lammps_ratio"]
+        t["ahead_of_lammps"] = {r: {k: v for k, v in lr[r].items()} for r in s27 if r in lr}
+    return t

@@ -1,0 +1,61 @@
+"""Excluded volume inside a grain: beads two bonds apart may not overlap."""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm
+
+from .base import Effect, check_number
+
+
+class GrainCore(Effect):
+    r"""WCA repulsion between the two outer beads of every bonded triplet (1-3 pairs) of a grain.
+
+    .. math::
+
+        U(r) = s\,4\varepsilon_c\left[\left(\tfrac{\sigma_c}{r}\right)^{12} - \left(\tfrac{\sigma_c}{r}\right)^{6}
+               + \tfrac14\right], \qquad r < 2^{1/6}\sigma_c
+
+    Adhesion is switched off inside a grain (its elasticity is the constraints plus K), which
+    would let a soft grain fold two bonds onto each other until two beads overlap - unphysical,
+    and fatal to the constraint solver. With sigma_c = 0.85 sigma the range 2^(1/6) sigma_c =
+    0.954 sigma lies below the shortest 1-3 distance of the undeformed grain (1 sigma, the 60
+    degree triplets), so the term is exactly zero at rest and K alone sets the small-strain hardness.
+
+    Parameters
+    ----------
+    epsilon : float
+        [epsilon], > 0.
+    sigma : float
+        [sigma], in (0, 2^(-1/6)) so that the undeformed grain feels nothing.
+    """
+
+    parameters = {"epsilon": (1.0, "[epsilon]"), "sigma": (0.85, "[sigma]")}
+    group = 6
+    intra_grain = True
+
+    def _validate(self, v):
+        return {"epsilon": check_number("epsilon", v["epsilon"], low=0.0, low_open=True),
+                "sigma": check_number("sigma", v["sigma"], low=0.0, high=2 ** (-1 / 6), low_open=True,
+                                      high_open=True)}
+
+    def add_to(self, system, model) -> None:
+        rc = 2 ** (1 / 6) * self["sigma"]
+        force = openmm.CustomBondForce(
+            f"core_strength*step({rc:.17g} - r)*4*{self['epsilon']:.17g}*(sr6*sr6 - sr6 + 0.25);"
+            f"sr6=({self['sigma']:.17g}/r)^6")
+        force.setName("GrainCore")
+        force.setForceGroup(self.group)
+        force.addGlobalParameter("core_strength", self.strength)
+        force.setUsesPeriodicBoundaryConditions(True)
+        pairs = set()
+        for i, _j, k, _th in model.angles():
+            pairs.add((min(i, k), max(i, k)))
+        for i, k in sorted(pairs):
+            force.addBond(i, k, [])
+        system.addForce(force)
+        self._forces = [force]
+
+    def set_strength(self, context, value: float) -> None:
+        self.strength = check_number("GrainCore.strength", value, low=0.0)
+        context.setParameter("core_strength", self.strength)
