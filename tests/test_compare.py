@@ -1,0 +1,73 @@
+"""The comparison's uncertainty bookkeeping is honest: model-vs-itself z-scores are N(0, 1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from riceomm.analysis import free_volume_fraction
+from riceomm.compare import compare, standardized_residual, summarize
+from riceomm.compare.core import measured_table
+from riceomm.measurements import load_paper_measurements
+from riceomm.model.grain import GrainSpec, build_grain
+from riceomm.model.packing import loose_assembly
+
+
+def test_z_is_standard_normal_for_same_distribution():
+    rng = np.random.default_rng(2024)
+    n_cond = 4000
+    a = rng.normal(3.0, 0.7, size=(n_cond, 5))
+    b = rng.normal(3.0, 0.7, size=(n_cond, 5))
+    z = standardized_residual(a.mean(1), a.std(1, ddof=1), 5, b.mean(1), b.std(1, ddof=1), 5)
+    # sampling error of the mean ~ 1/sqrt(4000) = 0.016, of the variance ~ sqrt(2/4000) = 0.022
+    assert abs(z.mean()) < 0.06
+    assert abs(z.var() - 1) < 0.1
+    assert stats.kstest(z, "norm").pvalue > 0.001
+    # a real offset of 3 standard errors is seen
+    z_off = standardized_residual(a.mean(1), a.std(1, ddof=1), 5, b.mean(1) + 3 * 0.7 * np.sqrt(2 / 5),
+                                  b.std(1, ddof=1), 5)
+    assert 2.0 < np.median(z_off) < 3.5
+
+
+def _model_output(seeds, conditions, grain):
+    """Free-volume fraction of randomly oriented grains (the model's packing geometry) per condition."""
+    rows = []
+    for c, shrink in enumerate(conditions):
+        for s in seeds:
+            asm = loose_assembly(grain, (2, 2, 2), seed=1000 * c + s)
+            x = asm.positions.reshape(asm.n_grains, asm.n_beads, 3)
+            cen = x.mean(axis=1, keepdims=True)
+            pos = (x + cen * (shrink - 1)).reshape(-1, 3)
+            rows.append({"observable": "test_free_volume", "fill_mass_g": float(c),
+                         "value": free_volume_fraction(pos, asm.box * shrink, spacing=0.35)})
+    return pd.DataFrame(rows)
+
+
+def test_model_against_its_own_output_is_consistent():
+    grain = build_grain(GrainSpec(n_beads=30))
+    conditions = np.linspace(0.55, 0.9, 24)
+    meas_runs = _model_output(range(5), conditions, grain)
+    sim = _model_output(range(5, 10), conditions, grain)
+    meas = (meas_runs.groupby(["observable", "fill_mass_g"])["value"].agg(["mean", "std", "count"]).reset_index()
+            .rename(columns={"std": "sd", "count": "n"}))
+    meas["unit"] = "1"
+    res = compare(meas, sim)
+    assert len(res) == len(conditions)
+    summ = summarize(res)
+    lo, hi = summ["chi2_per_dof_99pct_range"]
+    assert lo < summ["chi2_per_dof"] < hi, summ
+    # and a biased model is caught
+    biased = sim.assign(value=sim["value"] + 0.02)
+    assert summarize(compare(meas, biased))["chi2_per_dof"] > hi
+
+
+def test_measured_table_folds_ranges_and_missing_sd():
+    m = measured_table(load_paper_measurements())
+    infl = m[m["observable"] == "rice_ball_inflection_strain"]
+    assert len(infl) == 1
+    assert infl["mean"].iloc[0] == pytest.approx(0.25) and infl["sd_used"].iloc[0] == pytest.approx(0.025)
+    cn = m[(m["observable"] == "rice_ball_coordination_number") & (m["fill_mass_g"] == 20) &
+           (m["speed_mm_s"] == 0.1) & (m["table"].astype(str).str.contains("5"))]
+    assert cn["sd_used"].iloc[0] == pytest.approx(0.5)  # printed "6" with no sd: half the last digit
