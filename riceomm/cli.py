@@ -78,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_protocol(sub)
     from .measurements.cli import register as register_measurements
     register_measurements(sub)
+    from .compare.cli import register as register_compare
+    register_compare(sub)
     return parser
 
 

@@ -1,0 +1,33 @@
+"""Stress-strain curve features as the paper's Fig. 2 defines them."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def inflection_point(strain, stress, max_strain: float | None = None):
+    """Strain and stress where the curve turns from convex upward (concave) to convex downward.
+
+    The curve is fitted by a cubic least-squares polynomial over [0, max_strain]; a cubic has one
+    inflection, at strain = -b / (3a), and it is the concave-to-convex kind when a > 0. The fit
+    smooths the thermal and rearrangement noise of simulated curves, which makes a pointwise
+    second derivative useless. Returns ``(strain, stress)`` (stress in the input's unit), or
+    ``None`` when the curve has no such inflection inside the fitted range.
+
+    strain, stress : array-like, shape (n,)
+    """
+    e = np.asarray(strain, dtype=float)
+    s = np.asarray(stress, dtype=float)
+    keep = np.isfinite(e) & np.isfinite(s)
+    if max_strain is not None:
+        keep &= e <= max_strain
+    e, s = e[keep], s[keep]
+    if len(e) < 5:
+        return None
+    a, b, c, d = np.polyfit(e, s, 3)
+    if a <= 0:
+        return None
+    x = -b / (3 * a)
+    if not (e.min() < x < e.max()):
+        return None
+    return float(x), float(np.polyval([a, b, c, d], x))

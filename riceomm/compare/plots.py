@@ -1,0 +1,86 @@
+"""Figures of the comparison: simulated vs measured, residual map, stress-strain with the measured range."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+
+def plot_sim_vs_measured(res: pd.DataFrame, path) -> Path:
+    """One panel per observable: simulated mean +- sd against measured mean +- sd, with y = x."""
+    obs = list(res["observable"].unique())
+    n = len(obs)
+    cols = min(3, n)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.8 * rows), dpi=110, squeeze=False)
+    for ax, o in zip(axes.ravel(), obs):
+        d = res[res["observable"] == o]
+        bad = d["flag"].to_numpy()
+        ax.errorbar(d["measured"][~bad], d["simulated"][~bad], xerr=d["sd"][~bad], yerr=d["sim_sd"][~bad],
+                    fmt="o", ms=4, color="tab:blue", label="|z| <= 2")
+        ax.errorbar(d["measured"][bad], d["simulated"][bad], xerr=d["sd"][bad], yerr=d["sim_sd"][bad],
+                    fmt="s", ms=4, color="tab:red", label="|z| > 2")
+        lo = np.nanmin(np.r_[d["measured"] - d["sd"], d["simulated"] - d["sim_sd"]])
+        hi = np.nanmax(np.r_[d["measured"] + d["sd"], d["simulated"] + d["sim_sd"]])
+        pad = 0.05 * (hi - lo if hi > lo else 1.0)
+        ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], color="0.5", lw=0.8)
+        unit = d["unit"].iloc[0]
+        ax.set_xlabel(f"measured [{unit}]")
+        ax.set_ylabel(f"simulated [{unit}]")
+        ax.set_title(o, fontsize=9)
+        ax.legend(fontsize=7)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_residual_map(res: pd.DataFrame, observable: str, path) -> Path | None:
+    """z over the paper's condition grid, fill mass x molding speed (Table 3's layout)."""
+    d = res[(res["observable"] == observable) & res["fill_mass_g"].notna() & res["speed_mm_s"].notna()]
+    if d.empty:
+        return None
+    grid = d.pivot_table(index="fill_mass_g", columns="speed_mm_s", values="z", aggfunc="mean")
+    fig, ax = plt.subplots(figsize=(5.5, 4.2), dpi=110)
+    lim = max(3.0, float(np.nanmax(np.abs(grid.to_numpy()))))
+    im = ax.imshow(grid.to_numpy(), cmap="RdBu_r", vmin=-lim, vmax=lim, origin="lower", aspect="auto")
+    ax.set_xticks(range(grid.shape[1]), [f"{v:g}" for v in grid.columns])
+    ax.set_yticks(range(grid.shape[0]), [f"{v:g}" for v in grid.index])
+    for (i, j), z in np.ndenumerate(grid.to_numpy()):
+        if np.isfinite(z):
+            ax.text(j, i, f"{z:+.1f}", ha="center", va="center", fontsize=8)
+    ax.set_xlabel("molding speed [mm/s]")
+    ax.set_ylabel("fill mass [g]")
+    ax.set_title(f"{observable}: z = (sim - meas)/se", fontsize=9)
+    fig.colorbar(im, ax=ax, label="z")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_curve_with_range(frames: pd.DataFrame, strain_range, path, stress_col="stress [kPa]",
+                          inflections=None) -> Path:
+    """Stress-strain curves with the measured inflection-strain range shaded."""
+    fig, ax = plt.subplots(figsize=(6, 4.2), dpi=110)
+    ax.axvspan(*strain_range, color="tab:orange", alpha=0.2, label="measured inflection strain")
+    for run, df in frames.groupby("run", sort=False):
+        ax.plot(df["strain"], df[stress_col], lw=1.2, label=run)
+    if inflections is not None:
+        for s in inflections:
+            ax.axvline(s, color="k", lw=0.6, ls=":")
+    ax.set_xlabel("strain")
+    ax.set_ylabel(stress_col)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,47 @@
+"""A Markdown report gathering the comparison's table, figure of merit and figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+
+def write_report(out_dir, residuals: pd.DataFrame, summary: dict, figures: dict, model: dict,
+                 previous: dict | None = None) -> Path:
+    """Write ``report.md`` (+ ``residuals.csv``, ``summary.json``) into ``out_dir``."""
+    out = Path(out_dir)
+    residuals.to_csv(out / "residuals.csv", index=False)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    lines = ["# riceomm: model vs measurements", "", "## Model", "", "```json", json.dumps(model, indent=2), "```",
+             "", "## Figure of merit", "",
+             f"chi^2 per degree of freedom: **{summary['chi2_per_dof']:.3g}** over {summary['dof']} "
+             f"observable-conditions ({summary['n_flagged']} with |z| > 2; the 99 % range for a model "
+             f"that matches is {summary['chi2_per_dof_99pct_range'][0]:.2f}-"
+             f"{summary['chi2_per_dof_99pct_range'][1]:.2f})", "",
+             "| observable | chi^2/dof | n | flagged |" + (" change |" if previous else ""),
+             "|---|---|---|---|" + ("---|" if previous else "")]
+    for obs, p in summary["per_observable"].items():
+        row = f"| {obs} | {p['chi2_per_dof']:.3g} | {p['n']} | {p['n_flagged']} |"
+        if previous:
+            old = previous.get("per_observable", {}).get(obs, {}).get("chi2_per_dof")
+            row += f" {p['chi2_per_dof'] - old:+.3g} |" if old is not None else " new |"
+        lines.append(row)
+    lines += ["", "## Where it fails (|z| > 2)", ""]
+    bad = residuals[residuals["flag"]].sort_values("z", key=abs, ascending=False)
+    if bad.empty:
+        lines.append("Nothing flagged.")
+    else:
+        lines += ["| observable | condition | measured | sd | simulated | sim sd | unit | z |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for _, r in bad.iterrows():
+            lines.append(f"| {r['observable']} | {r['condition']} | {r['measured']:.4g} | {r['sd']:.2g} | "
+                         f"{r['simulated']:.4g} | {r['sim_sd']:.2g} | {r['unit']} | {r['z']:+.2f} |")
+    lines += ["", "## Figures", ""]
+    for title, path in figures.items():
+        if path:
+            lines += [f"### {title}", "", f"![{title}]({Path(path).name})", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,23 @@
+"""Inflection point of a stress-strain curve against analytic cubics."""
+
+import numpy as np
+import pytest
+
+from riceomm.analysis.curves import inflection_point
+
+
+def test_cubic_inflection_exact():
+    e = np.linspace(0, 0.8, 81)
+    s = 10 * (e - 0.25) ** 3 + 2 * e
+    x, y = inflection_point(e, s)
+    assert x == pytest.approx(0.25, abs=1e-9)
+    assert y == pytest.approx(0.5, abs=1e-9)
+
+
+def test_noisy_curve_and_no_inflection():
+    rng = np.random.default_rng(3)
+    e = np.linspace(0, 0.8, 200)
+    s = 10 * (e - 0.3) ** 3 + e + rng.normal(0, 0.01, e.size)
+    x, _ = inflection_point(e, s)
+    assert x == pytest.approx(0.3, abs=0.02)
+    assert inflection_point(e, -(e**3)) is None       # convex-downward to upward: not the paper's kind
