@@ -10,7 +10,7 @@ from openmm import app
 
 from . import units
 from .effects.base import check_number
-from .effects.fast_lj import INTEGRATION_GROUPS
+from .effects.fast_lj import ENERGY_ONLY_GROUP, INTEGRATION_GROUPS
 from .model.assembly import GrainAssembly, build_system, build_topology
 from .platforms import get_platform
 
@@ -77,7 +77,8 @@ def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, 
                                                  units.friction(gamma), units.time(settings.dt))
     integrator.setRandomNumberSeed(int(seed) % 2**31)
     integrator.setConstraintTolerance(float(__import__("os").environ.get("RICEOMM_CTOL", "1e-6")))
-    integrator.setIntegrationForceGroups(set(INTEGRATION_GROUPS))  # energy-only terms (fast_lj) are not integrated
+    if any(f.getForceGroup() == ENERGY_ONLY_GROUP for f in system.getForces()):
+        integrator.setIntegrationForceGroups(set(INTEGRATION_GROUPS))  # energy-only terms (fast_lj) are not integrated
     platform, props = get_platform(settings.platform, settings.threads)
     sim = app.Simulation(build_topology(assembly), system, integrator, platform, props)
     sim.context.setPositions(assembly.positions)

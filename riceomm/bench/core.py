@@ -59,7 +59,10 @@ def engine_settings(rep: str, platform: str = "CPU", threads: int | None = None)
 
 
 def model_effects(K: float = 100.0, epsilon: float = 1.0, cutoff: float = 2.5):
-    return [GrainHardness(K=K), LJAdhesion(epsilon=epsilon, cutoff=cutoff)]
+    """The run's effects, exactly as a compression run builds them (``RunConfig.effects``)."""
+    from ..protocols.compression import RunConfig
+
+    return RunConfig(K=K, epsilon=epsilon, cutoff=cutoff).effects()
 
 
 def load_packing(system: str = "paper27", cache_dir=DEFAULT_CACHE, log=print) -> GrainAssembly:
@@ -160,7 +163,7 @@ def make_timed(name: str, asm: GrainAssembly, settings: EngineSettings, effects=
 
     effects = model_effects() if effects is None else effects
     sim = make_simulation(asm, effects, settings, seed)
-    openmm.LocalEnergyMinimizer.minimize(sim.context, 1e-3, 200)
+    openmm.LocalEnergyMinimizer.minimize(sim.context, 1e-3, 2000)  # as run_compression does
     rescale = None
     if rescale_interval:
         # a gentle compression (box shrinks 0.5 %/tau) so that the rescale does real work
@@ -185,18 +188,32 @@ def _run_steps(t: Timed, n: int, with_rescale: bool) -> float:
 
 def time_steps(items, n_steps: int, repeats: int, with_rescale: bool = False, warmup: int = 20) -> dict:
     """Best-of-``repeats`` steps/s of each Timed, interleaved round by round."""
+    failed = {}
+
+    def run(t, n):
+        try:
+            return _run_steps(t, n, with_rescale)
+        except openmm.OpenMMException as exc:  # a blow-up is reported, not fatal to the benchmark
+            failed[t.name] = str(exc).split(".")[0]
+            return None
+
     for t in items:
-        _run_steps(t, warmup, with_rescale)
+        run(t, warmup)
     best = {t.name: math.inf for t in items}
     all_rounds = {t.name: [] for t in items}
     for _ in range(repeats):
         for t in items:
-            s = _run_steps(t, n_steps, with_rescale)
-            all_rounds[t.name].append(n_steps / s)
-            best[t.name] = min(best[t.name], s)
-    return {t.name: {"steps_per_s": n_steps / best[t.name], "dt_tau": t.dt,
-                     "tau_per_wall_hour": n_steps / best[t.name] * t.dt * 3600.0,
-                     "rounds_steps_per_s": [round(x, 1) for x in all_rounds[t.name]]} for t in items}
+            if t.name in failed:
+                continue
+            s = run(t, n_steps)
+            if s is not None:
+                all_rounds[t.name].append(n_steps / s)
+                best[t.name] = min(best[t.name], s)
+    return {t.name: ({"steps_per_s": float("nan"), "dt_tau": t.dt, "tau_per_wall_hour": float("nan"),
+                      "blew_up": failed[t.name]} if t.name in failed else
+                     {"steps_per_s": n_steps / best[t.name], "dt_tau": t.dt,
+                      "tau_per_wall_hour": n_steps / best[t.name] * t.dt * 3600.0,
+                      "rounds_steps_per_s": [round(x, 1) for x in all_rounds[t.name]]}) for t in items}
 
 
 # --------------------------------------------------------------------------- profile
@@ -214,18 +231,23 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
     if component == "constraints":
         for i, j in asm.bonds():
             s.addConstraint(int(i), int(j), b)
-    elif component == "harmonic_bonds":
-        hb = openmm.HarmonicBondForce()
-        for i, j in asm.bonds():
-            hb.addBond(int(i), int(j), b, bond_k)
-        s.addForce(hb)
+        return s
+    if component == "integrator":
+        return s
+    # every other part sits on the stiff bonds (angles alone are singular at 180 degrees)
+    hb = openmm.HarmonicBondForce()
+    for i, j in asm.bonds():
+        hb.addBond(int(i), int(j), b, bond_k)
+    s.addForce(hb)
+    if component == "harmonic_bonds":
+        pass
     elif component == "angles":
         GrainHardness(K=K).add_to(s, asm)
     elif component == "lj_custom":
         LJAdhesion().add_to(s, asm)
     elif component == "lj_nonbonded":
         FastLJAdhesion().add_to(s, asm)
-    elif component != "integrator":
+    else:
         raise ValueError(component)
     return s
 
@@ -237,8 +259,10 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
                        dt=0.001) -> dict:
     """Per-step cost [ms] of each part of the model, from separate Contexts (one part each).
 
-    ``integrator`` is a Langevin step with no force at all; every other part is reported as its
-    Context's step time minus that baseline, i.e. the time the part adds to a step.
+    ``integrator`` is a Langevin step with no force at all; ``constraints`` and ``harmonic_bonds``
+    are reported as their Context's step time minus that baseline; angles and the two LJ kernels
+    are timed on top of the harmonic bonds (angle terms alone are singular at 180 degrees) and
+    reported minus the harmonic-bond Context: the time each part adds to a step.
     """
     from ..effects.fast_lj import INTEGRATION_GROUPS
 
@@ -248,7 +272,8 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
         integ = openmm.LangevinMiddleIntegrator(units.temperature(units.PAPER_REDUCED_TEMPERATURE),
                                                 units.friction(0.5), units.time(dt))
         integ.setConstraintTolerance(1e-6)
-        integ.setIntegrationForceGroups(set(INTEGRATION_GROUPS))
+        if comp == "lj_nonbonded":
+            integ.setIntegrationForceGroups(set(INTEGRATION_GROUPS))
         integ.setRandomNumberSeed(1)
         plat, props = get_platform(platform, threads)
         ctx = openmm.Context(s, integ, plat, props)
@@ -264,8 +289,10 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     res = time_steps(items, n_steps, repeats)
     base_ms = 1000.0 / res["integrator"]["steps_per_s"]
     out = {"integrator_ms": base_ms}
+    hb_ms = 1000.0 / res["harmonic_bonds"]["steps_per_s"]
     for comp in PROFILE_COMPONENTS[1:]:
-        out[f"{comp}_ms"] = 1000.0 / res[comp]["steps_per_s"] - base_ms
+        ref = base_ms if comp in ("constraints", "harmonic_bonds") else hb_ms
+        out[f"{comp}_ms"] = 1000.0 / res[comp]["steps_per_s"] - ref
     return out
 
 

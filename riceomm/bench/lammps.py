@@ -14,6 +14,8 @@ The model written for LAMMPS (``write_lammps``) is riceomm's harmonic-bond repre
   reference grain). The bonded ones are 1-2 neighbours; the others are written as bonds of a
   second type with ``bond_style zero`` (no force, no cost), and ``special_bonds lj 0 1 1``
   excludes every 1-2 neighbour and nothing else;
+* not written: riceomm's ``GrainCore`` (WCA between 1-3 beads, range 0.954 sigma, exactly zero
+  in the undeformed grain); its cost in riceomm is one small CustomBondForce;
 * Langevin NVT: ``fix nve`` + ``fix langevin`` (damp = 1/friction), kT = 0.02568;
 * compression: ``fix deform`` every ``rescale_interval`` steps at the true strain rate
   (``trate``), lateral edges with the Poisson ratio. ``remap x`` maps every bead affinely, where
