@@ -35,6 +35,9 @@ def _add_protocol(sub):
     p.add_argument("--temperature", type=float, default=None,
                    help="kT/epsilon (default 0.02568: 298 K with epsilon = 1 eV)")
     p.add_argument("--friction", type=float, default=0.5, help="Langevin friction [1/tau] (default 0.5)")
+    p.add_argument("--bonds", default="harmonic", choices=["harmonic", "constraints"],
+                   help="grain bonds: stiff harmonic (default, k = 5000 epsilon/sigma^2) or rigid OpenMM "
+                        "constraints (the design card's reference; unstable for soft grains, see README)")
     p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
                    help="run only the sweep points with this value (e.g. --only K=100 --only K=1000)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -50,7 +53,8 @@ def _run_protocol(args) -> int:
         print("protocols:", ", ".join(available("protocols")))
         print("systems:  ", ", ".join(available("systems")))
         return 0 if args.list else 2
-    kw = {"dt": args.dt, "friction": args.friction, "platform": args.platform, "threads": args.threads}
+    kw = {"dt": args.dt, "friction": args.friction, "platform": args.platform, "threads": args.threads,
+          "bonds": args.bonds}
     if args.temperature is not None:
         kw["temperature"] = args.temperature
     engine = EngineSettings(**kw)
@@ -80,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     register_measurements(sub)
     from .compare.cli import register as register_compare
     register_compare(sub)
+    from .bench.cli import register as register_bench
+    register_bench(sub)
     return parser
 
 

@@ -36,9 +36,15 @@ class EngineSettings:
     threads : int or None
         CPU threads (None: all cores).
     bonds : str
-        "constraints" (rigid bonds, reference) or "harmonic".
+        "harmonic" (default): stiff harmonic bonds of stiffness ``bond_k``, bond-length
+        fluctuation sqrt(kT/k) = 0.002 sigma; or "constraints": rigid bonds held by OpenMM's
+        constraint solver (the design card's representation, kept as the reference). The
+        constrained model blows up (NaN) when soft grains (K = 10) are compressed - at every
+        rate, time step, friction and platform tried - and is 5x slower; see README.
     bond_k : float
         Harmonic bond stiffness [epsilon/sigma^2] when bonds = "harmonic".
+    constraint_tolerance : float
+        Relative tolerance of the constraint solver when bonds = "constraints".
     lj : str
         "custom" (CustomNonbondedForce, reference) or "nonbonded" (the same LJ on OpenMM's
         NonbondedForce: identical forces and energies, faster; ``riceomm.effects.fast_lj``).
@@ -49,15 +55,20 @@ class EngineSettings:
     dt: float = 0.001
     platform: str = "CPU"
     threads: int | None = None
-    bonds: str = "constraints"
+    bonds: str = "harmonic"
     bond_k: float = 5000.0
     lj: str = "custom"
+    constraint_tolerance: float = 1e-6
 
     def __post_init__(self):
         check_number("temperature", self.temperature, low=0.0)
         check_number("friction", self.friction, low=0.0)
         check_number("dt", self.dt, low=0.0, low_open=True)
         get_platform(self.platform, self.threads)  # validates the name early
+        if self.bonds not in ("harmonic", "constraints"):
+            raise ValueError(f"bonds={self.bonds!r} must be 'harmonic' or 'constraints'")
+        check_number("bond_k", self.bond_k, low=0.0, low_open=True)
+        check_number("constraint_tolerance", self.constraint_tolerance, low=0.0, low_open=True)
         if self.lj not in ("custom", "nonbonded"):
             raise ValueError(f"lj={self.lj!r} must be 'custom' or 'nonbonded'")
 
@@ -76,7 +87,7 @@ def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, 
     integrator = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
                                                  units.friction(gamma), units.time(settings.dt))
     integrator.setRandomNumberSeed(int(seed) % 2**31)
-    integrator.setConstraintTolerance(float(__import__("os").environ.get("RICEOMM_CTOL", "1e-6")))
+    integrator.setConstraintTolerance(settings.constraint_tolerance)
     if any(f.getForceGroup() == ENERGY_ONLY_GROUP for f in system.getForces()):
         integrator.setIntegrationForceGroups(set(INTEGRATION_GROUPS))  # energy-only terms (fast_lj) are not integrated
     platform, props = get_platform(settings.platform, settings.threads)

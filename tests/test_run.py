@@ -19,13 +19,13 @@ from riceomm.protocols import compression as C
 from conftest import PLATFORMS
 
 
-def small_config(name="small", platform="Reference", **comp):
+def small_config(name="small", platform="Reference", bonds="harmonic", **comp):
     kw = dict(compression_rate=0.5, total_steps=400, output_interval=100, max_strain=0.5, relax_time=0.1)
     kw.update(comp)
     return C.RunConfig(name=name, K=100.0, epsilon=1.0, seed=3, grain=GrainSpec(n_beads=30),
                        packing=PackingSpec(grid=(2, 2, 2), free_volume=0.30, seed=3, compress_time=1.0,
                                            relax_time=0.5),
-                       compression=C.CompressionSpec(**kw), engine=EngineSettings(platform=platform))
+                       compression=C.CompressionSpec(**kw), engine=EngineSettings(platform=platform, bonds=bonds))
 
 
 @pytest.fixture(scope="session")
@@ -61,7 +61,8 @@ def test_outputs(finished_run):
     # the System round-trips through XML
     system = openmm.XmlSerializer.deserialize((out / "system.xml").read_text())
     assert system.getNumParticles() == info["n_grains"] * 30
-    assert system.getNumConstraints() > 0
+    bonds = [f for f in system.getForces() if f.getName() == "StiffBonds"][0]
+    assert bonds.getNumBonds() == info["n_grains"] * 44  # the 30-bead grain has 44 bonds
     traj = md.load(str(out / "trajectory.h5"))
     assert traj.n_frames == len(df) and traj.n_residues == info["n_grains"]
     assert all(r.n_atoms == 30 for r in traj.topology.residues)
@@ -115,3 +116,15 @@ def test_replication_reaches_the_strain(finished_run):
                                                        info["final_strain"])
     assert info["strain_limit_2cutoff"] >= info["final_strain"]
     assert C.replication_needed(15.0, 2.5, 0.8) == 2 and C.replication_needed(15.0, 2.5, 0.6) == 1
+
+
+def test_constrained_reference_holds_bond_lengths(tmp_path, cache):
+    """The design card's representation: bonds as OpenMM constraints, lengths held to the tolerance."""
+    cfg = small_config(bonds="constraints", total_steps=200)
+    C.run_compression(cfg, tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
+    system = openmm.XmlSerializer.deserialize((tmp_path / "system.xml").read_text())
+    assert system.getNumConstraints() == system.getNumParticles() // 30 * 44
+    traj = md.load(str(tmp_path / "trajectory.h5"))
+    b = np.array([[a.index, c.index] for a, c in traj.topology.bonds])
+    d = md.compute_distances(traj, b, periodic=False)
+    assert np.abs(d - 1.0).max() < 1e-5  # float32 storage ~1e-6; tolerance 1e-6 relative in the solver

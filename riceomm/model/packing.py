@@ -54,7 +54,7 @@ class PackingSpec:
     compress_time: float = 4.0
     relax_time: float = 1.0
     probe_radius: float = PROBE_RADIUS
-    max_iterations: int = 8
+    max_iterations: int = 12
 
     def __post_init__(self):
         check_number("free_volume", self.free_volume, low=0.0, high=1.0, low_open=True, high_open=True)
@@ -148,7 +148,19 @@ def pack(grain: Grain, spec: PackingSpec, effects, settings, log=print):
             info = {"free_volume_measured": phi, "free_volume_target": spec.free_volume,
                     "iterations": history, "potential_energy_epsilon": st["potential"]}
             return cur, info
-        new_box = st["box"] * ((1 - phi) / (1 - spec.free_volume)) ** (1 / 3)
+        new_box = st["box"] * _volume_factor(history, spec.free_volume) ** (1 / 3)
         rescale_grains(ctx, st["positions"], st["box"], new_box, grain.n_beads)
     raise RuntimeError(f"packing did not reach free_volume={spec.free_volume} within {spec.max_iterations} "
                        f"corrections; history: {history}")
+
+
+def _volume_factor(history, target: float) -> float:
+    """Box-volume factor towards the target free volume: a secant step in (ln V, phi) once two
+    iterations exist (free volume rises with volume), else the constant-occupied-volume guess."""
+    phi = history[-1]["free_volume"]
+    factor = (1 - phi) / (1 - target)
+    if len(history) >= 2:
+        (v1, p1), (v2, p2) = [(np.log(np.prod(h["box_sigma"])), h["free_volume"]) for h in history[-2:]]
+        if v2 != v1 and (p2 - p1) / (v2 - v1) > 0:
+            factor = float(np.exp((target - p2) / ((p2 - p1) / (v2 - v1))))
+    return float(np.clip(factor, 0.9, 1.1))

@@ -148,6 +148,7 @@ class RunConfig:
     def packing_key(self) -> str:
         d = {"grain": self.grain.to_dict(), "packing": self.packing.to_dict(), "K": self.packing_K,
              "epsilon": self.packing_epsilon, "cutoff": self.cutoff, "seed": self.seed,
+             "effects": [e.to_dict() for e in self.packing_effects()],
              "engine": {k: v for k, v in self.engine.to_dict().items() if k not in ("platform", "threads")}}
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
