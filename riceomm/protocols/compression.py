@@ -186,7 +186,7 @@ class FrameReporter:
         self.pair_effects = [e for e in config.effects() if e.pairwise]
         self.excluded = assembly.excluded_pairs()
         self.stop_reason = None
-        self.frames = traj_frames = 0
+        self.frames = 0
         self.last = None
 
     def describeNextReport(self, simulation):
@@ -317,13 +317,15 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
     reason = "end_of_protocol"
     try:
         while sim.currentStep < n_end:
-            n = min(comp.output_interval - sim.currentStep % comp.output_interval, n_end - sim.currentStep)
+            start = sim.currentStep
+            n = min(comp.output_interval - start % comp.output_interval, n_end - start)
             try:
                 sim.step(n)
             except openmm.OpenMMException as exc:
                 raise SimulationBlewUpError(
-                    f"run {config.name!r} blew up between steps {sim.currentStep - n} and {sim.currentStep}: {exc}. "
-                    "Frames up to the last output are kept.") from None
+                    f"run {config.name!r} blew up after step {start} (strain "
+                    f"{(frames.last or {}).get('strain', 0):.3f}): {exc}. Frames and the checkpoint up to step "
+                    f"{start} are kept; try a smaller dt (dt={dt} tau) or a slower compression_rate.") from None
             if sim.currentStep % comp.output_interval == 0:
                 _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0)
             if bar:
