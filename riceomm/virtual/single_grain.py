@@ -11,6 +11,12 @@ centres at a bead radius from its surface:
 At each strain the energy is minimised (constraints held), and the plate force is the sum of
 the wall forces. Stress = force / projected area of the grain on the plate, the paper's
 apparent modulus convention (area of the plunger ~ area of the grain).
+
+Quasi-static: the paper compresses at 1 mm/s; here each strain is an energy minimum, i.e. the
+limit of a slow compression (no rate, no temperature). ``effects`` adds the grain's other
+terms of the full model (``GrainCore``, the intra-grain ``LJAdhesion`` between far pairs) so a
+grain squeezed to large strain cannot fold through itself; without them (the default) only
+the bond-angle stiffness K acts, which is all the small-strain modulus needs.
 """
 
 from __future__ import annotations
@@ -20,16 +26,40 @@ import openmm
 import pandas as pd
 
 from ..effects import GrainHardness
-from ..model.assembly import GrainAssembly
+from ..model.assembly import GrainAssembly, set_box
 from ..model.grain import Grain
 from ..platforms import make_context
 
 BEAD_RADIUS = 0.5  # sigma
+#: Edge of the (large) periodic box of a single grain when pair effects are added [sigma].
+ISOLATED_BOX = 100.0
 
 
 def single_grain_compression(grain: Grain, K: float, strains=np.linspace(0, 0.2, 11), wall_k: float = 2000.0,
-                             platform: str = "Reference") -> pd.DataFrame:
+                             platform: str = "Reference", *, effects=(), tolerance: float = 1e-6,
+                             max_iterations: int = 5000, threads: int | None = None,
+                             on_failure: str = "raise") -> pd.DataFrame:
     """Plate force and stress vs engineering strain of one grain.
+
+    Parameters
+    ----------
+    grain : Grain
+    K : float
+        Bond-angle stiffness [epsilon/rad^2].
+    strains : array
+        Engineering strains in [0, 1), in the order they are applied (increasing: a loading path).
+    wall_k : float
+        Plate stiffness [epsilon/sigma^2].
+    effects : iterable of Effect
+        Further terms of the grain (e.g. ``GrainCore()``, ``LJAdhesion()``); pair effects see a
+        periodic box of edge ``ISOLATED_BOX`` sigma (an isolated grain).
+    tolerance : float
+        Minimiser tolerance [epsilon/sigma] (OpenMM's force criterion).
+    max_iterations : int
+        Minimiser iterations per strain.
+    on_failure : {"raise", "stop"}
+        When the minimiser fails (OpenMM error or non-finite positions): raise, or return the
+        curve up to the last strain that worked.
 
     Returns a DataFrame with ``strain``, ``gap [sigma]``, ``force [epsilon/sigma]``, ``stress [epsilon/sigma^3]``.
     """
@@ -42,15 +72,19 @@ def single_grain_compression(grain: Grain, K: float, strains=np.linspace(0, 0.2,
     x0 = x0[:, perm]                           # smallest extent along z
     h0 = float(np.ptp(x0[:, 2])) + 2 * BEAD_RADIUS
     zc = 0.5 * (x0[:, 2].max() + x0[:, 2].min())
-    area = np.pi / 4 * (np.ptp(x0[:, 0]) + 2 * BEAD_RADIUS) * (np.ptp(x0[:, 1]) + 2 * BEAD_RADIUS)
+    area = projected_area(x0)
 
-    asm = GrainAssembly(grain, x0, np.full(3, 100.0))
+    effects = list(effects)
+    asm = GrainAssembly(grain, x0, np.full(3, ISOLATED_BOX))
     system = openmm.System()
     for _ in range(grain.n_beads):
         system.addParticle(1.0)
     for i, j in grain.bonds:
         system.addConstraint(int(i), int(j), grain.spec.bond_length)
+    set_box(system, asm.box)
     GrainHardness(K=K).add_to(system, asm)
+    for e in effects:
+        e.add_to(system, asm)
     wall = openmm.CustomExternalForce(
         "wall_k*(max(0, z - z_top + rb)^2 + max(0, z_bot + rb - z)^2)")
     for name, v in (("wall_k", wall_k), ("z_top", zc + h0 / 2), ("z_bot", zc - h0 / 2), ("rb", BEAD_RADIUS)):
@@ -59,16 +93,23 @@ def single_grain_compression(grain: Grain, K: float, strains=np.linspace(0, 0.2,
         wall.addParticle(i, [])
     wall.setForceGroup(5)
     system.addForce(wall)
-    ctx = make_context(system, openmm.VerletIntegrator(0.001), platform)
+    ctx = make_context(system, openmm.VerletIntegrator(0.001), platform, threads)
     ctx.setPositions(x0)
     rows = []
     for s in strains:
         gap = h0 * (1 - s)
         ctx.setParameter("z_top", zc + gap / 2)
         ctx.setParameter("z_bot", zc - gap / 2)
-        openmm.LocalEnergyMinimizer.minimize(ctx, 1e-6, 5000)
-        st = ctx.getState(getPositions=True)
-        z = st.getPositions(asNumpy=True)._value[:, 2]
+        try:
+            openmm.LocalEnergyMinimizer.minimize(ctx, tolerance, max_iterations)
+            z = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value[:, 2]
+            if not np.all(np.isfinite(z)) or np.any(np.abs(z - zc) > gap / 2 + 2 * BEAD_RADIUS):
+                # NaN, or beads pushed through a plate: the minimiser blew up
+                raise openmm.OpenMMException(f"minimisation blew up at strain {s}")
+        except openmm.OpenMMException:
+            if on_failure == "stop" and rows:
+                break
+            raise
         f_top = 2 * wall_k * np.clip(z - (zc + gap / 2) + BEAD_RADIUS, 0, None).sum()
         f_bot = 2 * wall_k * np.clip((zc - gap / 2) + BEAD_RADIUS - z, 0, None).sum()
         force = 0.5 * (f_top + f_bot)
@@ -77,9 +118,104 @@ def single_grain_compression(grain: Grain, K: float, strains=np.linspace(0, 0.2,
     return pd.DataFrame(rows)
 
 
+def projected_area(x) -> float:
+    """Apparent contact area [sigma^2] of a grain lying with its smallest extent along z: the ellipse
+    inscribed in its x-y bounding box (bead surfaces included)."""
+    x = np.asarray(x, dtype=float)
+    return float(np.pi / 4 * (np.ptp(x[:, 0]) + 2 * BEAD_RADIUS) * (np.ptp(x[:, 1]) + 2 * BEAD_RADIUS))
+
+
 def apparent_modulus(curve: pd.DataFrame, max_strain: float = 0.1) -> float:
     """Slope [epsilon/sigma^3] of stress vs strain through the origin region, up to ``max_strain``."""
     d = curve[curve["strain"] <= max_strain + 1e-12]
     if len(d) < 3:
         raise ValueError(f"need >= 3 points up to strain {max_strain}, have {len(d)}")
     return float(np.polyfit(d["strain"], d["stress [epsilon/sigma^3]"], 1)[0])
+
+
+#: Parameters of the ``single_grain`` virtual test: name -> (default, unit, meaning).
+PARAMS = {
+    "K": (100.0, "epsilon/rad^2", "bond-angle stiffness (grain hardness)"),
+    "water_ratio": (1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
+    "n_beads": (125, "", "beads per grain (paper: 125)"),
+    "epsilon": (1.0, "epsilon", "LJ well depth between the grain's far bead pairs (as in the packings)"),
+    "cutoff": (2.5, "sigma", "LJ cutoff"),
+    "core": (False, "", "add GrainCore (1-3 repulsion); see single_grain_test"),
+    "max_strain": (0.8, "", "final engineering strain (paper: 0.8)"),
+    "strain_step": (0.02, "", "engineering strain between two minimised states"),
+    "modulus_max_strain": (0.1, "", "apparent modulus: linear fit through the curve up to this strain"),
+    "inflection_window": (0.2, "", "smoothing window of the inflection search (strain)"),
+    "wall_k": (2000.0, "epsilon/sigma^2", "plate stiffness"),
+    "tolerance": (1.0, "epsilon/sigma", "minimiser tolerance"),
+    "max_iterations": (1000, "", "minimiser iterations per strain"),
+    "seed": (1, "", "unused (deterministic); kept so replicate seeds are uniform across tests"),
+}
+
+
+def single_grain_test(params: dict, out_dir, engine, log=print, **_) -> list[dict]:
+    r"""The ``single_grain`` virtual test (Fig. 2): plate compression of one grain to ``max_strain``.
+
+    Quasi-static (an energy minimum at every strain, no rate or temperature: the limit of the
+    paper's slow 1 mm/s test). The grain is the model's grain with its hardness K and the LJ
+    between its far bead pairs (``epsilon``, ``cutoff``). ``core = true`` adds ``GrainCore``; the
+    squeezed grain with the 1-3 repulsion makes both OpenMM's minimiser and Langevin dynamics
+    fail near strain 0.4-0.5 (positions become NaN), so it is off by default; a failure stops the
+    curve and ``max_strain_reached`` says where.
+
+    Beyond the strain ``1 - 2 r_b / h0`` (``monolayer_strain``: the gap is one bead diameter) the
+    plates press into the beads themselves and the stress rises with ``wall_k``: the model's
+    analogue of the grain being squashed flat.
+
+    Observables: ``grain_apparent_modulus`` [epsilon/sigma^3] (slope up to ``modulus_max_strain``,
+    stress = plate force / projected grain area), ``grain_inflection_strain`` [1] and
+    ``grain_inflection_stress`` [epsilon/sigma^3] (:func:`riceomm.virtual.inflection.inflection_point`;
+    NaN and ``grain_inflection_found`` = 0 when the curve never turns from concave to convex),
+    ``grain_peak_stress`` [epsilon/sigma^3] and ``grain_peak_strain`` [1] (the largest stress below the
+    monolayer strain: the grain's yield peak), ``grain_monolayer_strain`` [1],
+    ``max_strain_reached`` [1]. Writes ``curve.csv``.
+    """
+    from pathlib import Path
+
+    from ..effects import GrainCore, LJAdhesion
+    from ..model.grain import GrainSpec, build_grain
+    from .inflection import inflection_point
+    from .registry import resolve
+
+    p = resolve(PARAMS, params, "single_grain", positive=("max_strain", "strain_step", "modulus_max_strain",
+                                                           "wall_k", "tolerance", "max_iterations"))
+    if not p["max_strain"] < 1:
+        raise ValueError(f"single_grain: max_strain={p['max_strain']} must be < 1")
+    grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
+    effects = [LJAdhesion(epsilon=p["epsilon"], cutoff=p["cutoff"])] + ([GrainCore()] if p["core"] else [])
+    n = int(round(p["max_strain"] / p["strain_step"]))
+    strains = np.linspace(0.0, p["max_strain"], n + 1)
+    curve = single_grain_compression(grain, p["K"], strains, p["wall_k"], engine.platform, effects=effects,
+                                     tolerance=p["tolerance"], max_iterations=p["max_iterations"],
+                                     threads=engine.threads, on_failure="stop")
+    done = curve["strain"].values
+    if len(curve) < len(strains):
+        log(f"single_grain: K {p['K']}: minimisation failed beyond strain {done[-1]:.3f}; the curve stops there")
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    curve.to_csv(Path(out_dir) / "curve.csv", index=False)
+    x = curve["strain"].values
+    y = curve["stress [epsilon/sigma^3]"].values
+    ax = int(np.argmin(grain.extent))
+    h0 = float(grain.extent[ax]) + 2 * BEAD_RADIUS
+    infl = inflection_point(x, y, window=p["inflection_window"])
+    mono = 1 - 2 * BEAD_RADIUS / h0
+    below = np.nonzero(x < mono)[0]
+    ipk = int(below[np.argmax(y[below])]) if len(below) else int(np.argmax(y))  # the grain's own yield peak
+    modulus = apparent_modulus(curve, p["modulus_max_strain"])
+    rows = [
+        {"observable": "grain_apparent_modulus", "value": modulus, "unit": "epsilon/sigma^3"},
+        {"observable": "grain_inflection_strain", "value": infl.strain, "unit": "1"},
+        {"observable": "grain_inflection_stress", "value": infl.stress, "unit": "epsilon/sigma^3"},
+        {"observable": "grain_inflection_found", "value": float(infl.found), "unit": "1"},
+        {"observable": "grain_peak_stress", "value": float(y[ipk]), "unit": "epsilon/sigma^3"},
+        {"observable": "grain_peak_strain", "value": float(x[ipk]), "unit": "1"},
+        {"observable": "grain_monolayer_strain", "value": mono, "unit": "1"},
+        {"observable": "max_strain_reached", "value": float(done[-1]), "unit": "1"},
+    ]
+    log(f"single_grain: K {p['K']}, water ratio {p['water_ratio']}: modulus {modulus:.4g} epsilon/sigma^3, "
+        f"inflection strain {infl.strain:.3f}")
+    return rows

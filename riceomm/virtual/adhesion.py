@@ -1,0 +1,309 @@
+r"""Grain adhesion test (the paper's Table 2): pull one grain off four, after a preload.
+
+The experiment: four cooked grains in two rows by two columns on a paper wiper, a fifth grain
+on top of them; a flat plunger presses the top grain with a precompression load (40, 80,
+120 mN), then moves up at 1 mm/s; the maximum tensile force is the adhesion force.
+
+The model (reduced units, Langevin NVT at the engine's temperature, the run's K, epsilon, cutoff):
+
+* **Layout.** Five copies of the grain, each lying flat (major axis along x, smallest extent
+  along z). Four form a 2 x 2 layer, side by side at the LJ contact distance ``gap`` between
+  bead centres; the fifth lies on top, centred over the layer and parallel to it, so it rests
+  on all four. The cell is periodic but large: every edge >= 2 cutoff plus the span of the grains
+  (and the pull distance along z), so no grain meets an image.
+* **Substrate.** The lowest bead layer of each bottom grain is tethered to its initial position
+  (harmonic, ``tether_k``): the grains are glued to the wiper, their upper parts free to deform.
+* **Plunger (preload).** A flat one-sided harmonic wall above the top grain, as the plates of
+  :mod:`riceomm.virtual.single_grain`, acting on the top grain's beads at a bead radius from its
+  face. It comes down at ``approach_speed`` until the (averaged) force on it reaches ``preload``,
+  then is force-controlled at the preload for ``hold_time`` (a proportional servo on its height).
+* **Pull-off.** The plunger's face is glued to the top grain's upper bead layer (each of those
+  beads tethered to where it is at the end of the hold, the tethers together of stiffness
+  ``pull_k``: the load cell) and rises at ``pull_speed``. The glue starts compressed by the
+  plunger's last force, so the force runs continuously from the preload through zero into
+  tension (an abrupt release would launch the compressed grain and fake a tensile spike). The pull ends when no bead of the top
+  grain is within the cutoff of another grain for ``detached_time``, or after
+  ``max_pull_distance`` of travel (``detached`` = 0: the grains draw out into strands - the
+  network is soft in tension - rather than come apart).
+
+Observables (model units):
+
+* ``pull_off_force`` [epsilon/sigma]: the maximum tensile force - the net z-force that the other
+  grains exert on the top grain through the pair potential (LJ), sign such that pulling the grain
+  down is positive, averaged over ``smooth_time`` and maximised over the pull; 0 if it is never
+  tensile. This is the load-cell force less the top grain's inertia and its Langevin drag
+  (N m gamma v, an artefact of the implicit solvent), so a purely repulsive cutoff (2^(1/6))
+  gives 0 up to the rare downward push of a repulsive contact.
+* ``pull_off_force_spring`` [epsilon/sigma]: the same from the spring (the load cell), less its
+  mean in free flight after detachment (the drag tare).
+* ``pull_off_displacement`` [sigma]: plunger travel at the maximum, from where the glue is unloaded.
+* ``preload_force`` [epsilon/sigma]: the plunger force over the second half of the hold.
+* ``contact_pairs_preload`` [1]: bead pairs of the top grain and the layer closer than the contact
+  distance (1.1 x 2^(1/6) sigma) at the end of the hold: the real contact area.
+* ``detached`` [1]: 1 if the grain came off within ``max_pull_distance``.
+
+The mapping of the paper's mN to epsilon/sigma is done elsewhere (``riceomm.physical``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import openmm
+import pandas as pd
+from scipy.spatial import cKDTree
+
+from ..analysis.contacts import CONTACT_DISTANCE
+from ..effects import GrainCore, GrainHardness, LJAdhesion
+from ..engine import SimulationBlewUpError, make_simulation, read_state
+from ..io import atomic_write_json
+from ..model.assembly import GrainAssembly
+from ..model.grain import GrainSpec, build_grain
+from .single_grain import BEAD_RADIUS
+
+#: name -> (default, unit, meaning); validated by :func:`riceomm.virtual.registry.resolve`.
+PARAMS = {
+    "K": (100.0, "epsilon/rad^2", "bond-angle stiffness (grain hardness)"),
+    "epsilon": (1.0, "epsilon", "LJ well depth (adhesion)"),
+    "cutoff": (2.5, "sigma", "LJ cutoff: 2.5 attractive, 2^(1/6) = 1.1225 purely repulsive"),
+    "water_ratio": (1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
+    "n_beads": (125, "", "beads per grain (paper: 125)"),
+    "preload": (20.0, "epsilon/sigma", "plunger force before the pull (paper: 40, 80, 120 mN)"),
+    "approach_speed": (0.2, "sigma/tau", "plunger speed down to the preload"),
+    "hold_time": (2.0, "tau", "time at the preload (force-controlled)"),
+    "pull_speed": (0.1, "sigma/tau", "speed of the pulling anchor (paper: 1 mm/s)"),
+    "pull_k": (2000.0, "epsilon/sigma^2", "stiffness of the glue between plunger and top grain (the load cell)"),
+    "max_pull_distance": (8.0, "sigma", "plunger travel past its unloaded position after which the pull stops"),
+    "detached_time": (1.0, "tau", "time without any contact within the cutoff that ends the pull"),
+    "gap": (2 ** (1 / 6), "sigma", "bead-centre distance between neighbouring grains at set-up"),
+    "wall_k": (2000.0, "epsilon/sigma^2", "plunger wall stiffness"),
+    "tether_k": (1000.0, "epsilon/sigma^2", "substrate tether of the bottom grains' lowest beads"),
+    "servo_k": (200.0, "epsilon/sigma^2", "force-controlled plunger: height step per sample = "
+                "0.2 x (5-sample mean force - preload) / servo_k"),
+    "relax_time": (1.0, "tau", "Langevin relaxation of the set-up before the preload"),
+    "sample_interval": (20, "steps", "steps between force samples"),
+    "smooth_time": (0.5, "tau", "moving-average window of the force signals"),
+    "seed": (1, "", "seed of the Langevin noise"),
+}
+POSITIVE = ("preload", "approach_speed", "pull_speed", "pull_k", "max_pull_distance", "wall_k", "tether_k",
+            "servo_k", "sample_interval")
+
+
+def five_grain_layout(grain, gap: float, cutoff: float, pull_room: float):
+    """Positions [sigma] of the 2 x 2 layer and the top grain (grain by grain, top grain last) and the box."""
+    x0 = grain.positions - grain.positions.mean(axis=0)
+    ext = np.ptp(x0, axis=0)
+    dx, dy = (ext[0] + gap) / 2, (ext[1] + gap) / 2
+    blocks = [x0 + np.array([sx * dx, sy * dy, 0.0]) for sx in (-1, 1) for sy in (-1, 1)]
+    blocks.append(x0 + np.array([0.0, 0.0, ext[2] + gap]))
+    pos = np.concatenate(blocks)
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    margin = 2 * cutoff + 2.0
+    box = hi - lo + margin + np.array([0.0, 0.0, pull_room])
+    pos = pos - lo + margin / 2  # inside the box, room for the pull above
+    return pos, box
+
+
+class _Forces:
+    """Duck-typed effect that adds ready-made OpenMM forces to a System (not pairwise, no stress)."""
+
+    pairwise = False
+
+    def __init__(self, *forces):
+        self.forces = forces
+
+    def add_to(self, system, model):
+        for f in self.forces:
+            system.addForce(f)
+
+
+def _moving_average(x, n):
+    x = np.asarray(x, dtype=float)
+    if n <= 1 or len(x) < 2:
+        return x
+    n = min(n, len(x))
+    c = np.cumsum(np.insert(x, 0, 0.0))
+    out = (c[n:] - c[:-n]) / n
+    return np.concatenate([np.cumsum(x[:n - 1]) / np.arange(1, n), out])  # causal: the start averages less
+
+
+def adhesion_test(params: dict, out_dir, engine, log=print, **_) -> list[dict]:
+    """Run one pull-off test; writes ``trace.csv`` and ``result.json`` in ``out_dir``; returns observable rows."""
+    from .registry import resolve
+
+    p = resolve(PARAMS, params, "adhesion", positive=POSITIVE)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
+    nb = grain.n_beads
+    pos, box = five_grain_layout(grain, p["gap"], p["cutoff"], p["max_pull_distance"] + 4.0)
+    asm = GrainAssembly(grain, pos, box)
+    top = np.arange(4 * nb, 5 * nb)
+    bottom = np.arange(4 * nb)
+    rb = BEAD_RADIUS
+
+    plunger = openmm.CustomExternalForce("plunger_k*max(0, z - z_plunger + rb)^2")
+    plunger.addGlobalParameter("plunger_k", p["wall_k"])
+    z_top0 = pos[top, 2].max()
+    z_p = z_top0 + rb + 0.3
+    plunger.addGlobalParameter("z_plunger", z_p)
+    plunger.addGlobalParameter("rb", rb)
+    for i in top:
+        plunger.addParticle(int(i), [])
+    plunger.setForceGroup(7)
+
+    tether = openmm.CustomExternalForce("tether_k*((x-x0)^2 + (y-y0)^2 + (z-z0)^2)")
+    tether.addGlobalParameter("tether_k", p["tether_k"])
+    for name in ("x0", "y0", "z0"):
+        tether.addPerParticleParameter(name)
+    for g in range(4):
+        idx = np.arange(g * nb, (g + 1) * nb)
+        z = pos[idx, 2]
+        for i in idx[z < z.min() + 0.25]:
+            tether.addParticle(int(i), [float(v) for v in pos[i]])
+    tether.setForceGroup(8)
+
+    # The plunger's face glued to the top grain's upper bead layer for the pull: each of those
+    # beads is held at its position at the end of the hold, lifted by pull_dz; the stiffness of
+    # all of them together is pull_k (the load cell).
+    z_rel = pos[top, 2]
+    glued = top[z_rel > z_rel.max() - 0.25]
+    spring = openmm.CustomExternalForce("0.5*glue_k*((x-gx)^2 + (y-gy)^2 + (z-gz-pull_dz)^2)")
+    spring.addGlobalParameter("glue_k", 0.0)
+    spring.addGlobalParameter("pull_dz", 0.0)
+    for name in ("gx", "gy", "gz"):
+        spring.addPerParticleParameter(name)
+    for i in glued:
+        spring.addParticle(int(i), [0.0, 0.0, 0.0])
+    spring.setForceGroup(9)
+
+    lj = LJAdhesion(epsilon=p["epsilon"], cutoff=p["cutoff"])
+    effects = [GrainHardness(K=p["K"]), GrainCore(), lj, _Forces(plunger, tether, spring)]
+    sim = make_simulation(asm, effects, engine, p["seed"])
+    ctx = sim.context
+    dt = engine.dt
+    every = p["sample_interval"]
+    n_smooth = max(1, int(round(p["smooth_time"] / (every * dt))))
+    openmm.LocalEnergyMinimizer.minimize(ctx, 1e-2, 2000)
+    sim.step(max(0, int(round(p["relax_time"] / dt))))
+
+    trace = []
+    t = [0.0]
+    glue_z0 = np.zeros(len(glued))
+
+    def sample(phase, anchor=np.nan):
+        try:
+            sim.step(every)
+        except openmm.OpenMMException as exc:
+            raise SimulationBlewUpError(f"adhesion test blew up in phase {phase!r} at t={t[0]:.3f} tau: {exc}") from None
+        t[0] += every * dt
+        st = ctx.getState(getPositions=True, getForces=True, groups={lj.group})
+        x = st.getPositions(asNumpy=True)._value
+        f = st.getForces(asNumpy=True)._value
+        if not np.all(np.isfinite(x)):
+            raise SimulationBlewUpError(f"adhesion test blew up in phase {phase!r} at t={t[0]:.3f} tau")
+        zc = x[top, 2].mean()
+        zp = ctx.getParameter("z_plunger")
+        f_plunger = 2 * ctx.getParameter("plunger_k") * np.clip(x[top, 2] - zp + rb, 0, None).sum()
+        f_contact = -float(f[top, 2].sum())  # tensile positive: the layer pulls the top grain down
+        f_spring = (ctx.getParameter("glue_k") * (glue_z0 + ctx.getParameter("pull_dz") - x[glued, 2]).sum()
+                    if np.isfinite(anchor) else 0.0)
+        row = {"time [tau]": t[0], "phase": phase, "plunger_z [sigma]": zp,
+               "plunger_force [epsilon/sigma]": f_plunger, "anchor_z [sigma]": anchor,
+               "top_centre_z [sigma]": zc, "spring_force [epsilon/sigma]": f_spring,
+               "contact_force [epsilon/sigma]": f_contact}
+        trace.append(row)
+        return x, row
+
+    # 1. approach: the plunger comes down from just above the relaxed top grain until the
+    #    averaged force on it reaches the preload
+    z_p = float(read_state(ctx)["positions"][top, 2].max()) + rb + 0.1
+    ctx.setParameter("z_plunger", z_p)
+    recent = []
+    max_approach = (z_p - pos[top, 2].min()) / p["approach_speed"] * 2 + 10.0
+    while True:
+        z_p -= p["approach_speed"] * every * dt
+        ctx.setParameter("z_plunger", z_p)
+        x, row = sample("approach")
+        recent = (recent + [row["plunger_force [epsilon/sigma]"]])[-5:]
+        # a full 5-sample window (no impact spike), the grain pressed on the layer (not pushed
+        # through the solvent)
+        if len(recent) == 5 and np.mean(recent) >= p["preload"] and \
+                cKDTree(x[bottom]).query(x[top], k=1, distance_upper_bound=CONTACT_DISTANCE)[0].min() < CONTACT_DISTANCE:
+            break
+        if t[0] > max_approach:
+            raise SimulationBlewUpError(f"adhesion test: the plunger did not reach the preload {p['preload']} "
+                                        f"epsilon/sigma within {max_approach:.1f} tau (force {np.mean(recent):.3g})")
+    # 2. hold at the preload (proportional servo on the plunger height)
+    n_hold = int(round(p["hold_time"] / (every * dt)))
+    hold_forces = []
+    for _ in range(n_hold):
+        _, row = sample("hold")
+        recent = (recent + [row["plunger_force [epsilon/sigma]"]])[-5:]
+        err = float(np.mean(recent)) - p["preload"]
+        z_p += float(np.clip(0.2 * err / p["servo_k"], -0.01, 0.01))  # short average, gentle steps
+        ctx.setParameter("z_plunger", z_p)
+        hold_forces.append(row["plunger_force [epsilon/sigma]"])
+    preload_force = float(np.mean(hold_forces[len(hold_forces) // 2:])) if hold_forces else float(recent[-1])
+    x = read_state(ctx)["positions"]
+    tree_bottom = cKDTree(x[bottom])
+    contact_pairs = int(tree_bottom.count_neighbors(cKDTree(x[top]), CONTACT_DISTANCE))
+
+    # 3. pull-off: the plunger face, glued to the top layer, rises at pull_speed
+    centre = x[top].mean(axis=0)
+    for n, i in enumerate(glued):
+        spring.setParticleParameters(n, int(i), [float(v) for v in x[i]])
+    spring.updateParametersInContext(ctx)
+    glue_z0 = x[glued, 2].copy()
+    # the glue takes over the plunger's load: it starts compressed by the last plunger force, so
+    # the force goes on continuously from the preload through zero into tension, as on the rheometer
+    f_last = float(np.mean(recent)) if recent else 0.0
+    dz = -f_last / p["pull_k"]
+    ctx.setParameter("glue_k", p["pull_k"] / len(glued))
+    ctx.setParameter("pull_dz", dz)
+    ctx.setParameter("plunger_k", 0.0)
+    ctx.setParameter("z_plunger", 1e6)
+    n_detached_needed = max(1, int(round(p["detached_time"] / (every * dt))))
+    n_detached = 0
+    pull_start = len(trace)
+    detached = False
+    while dz < p["max_pull_distance"]:
+        dz += p["pull_speed"] * every * dt
+        ctx.setParameter("pull_dz", dz)
+        anchor = centre[2] + dz
+        x, _ = sample("pull", anchor)
+        d, _ = cKDTree(x[bottom]).query(x[top], k=1, distance_upper_bound=p["cutoff"])
+        n_detached = n_detached + 1 if np.all(~np.isfinite(d)) else 0
+        if n_detached >= n_detached_needed:
+            detached = True
+            break
+
+    df = pd.DataFrame(trace)
+    df.to_csv(out / "trace.csv", index=False)
+    np.savez(out / "final.npz", positions=x, box=box, top=top)
+    pull = df.iloc[pull_start:]
+    contact = _moving_average(pull["contact_force [epsilon/sigma]"], n_smooth)
+    springf = _moving_average(pull["spring_force [epsilon/sigma]"], n_smooth)
+    pull_off = max(0.0, float(np.max(contact))) if len(contact) else np.nan
+    tail = pull["spring_force [epsilon/sigma]"].values[-n_detached:] if detached else np.array([])
+    tare = float(np.mean(tail)) if len(tail) else 0.0
+    pull_off_spring = max(0.0, float(np.max(springf)) - tare) if len(springf) else np.nan
+    i_max = int(np.argmax(contact)) if len(contact) else 0
+    rows = [
+        {"observable": "pull_off_force", "value": pull_off, "unit": "epsilon/sigma"},
+        {"observable": "pull_off_force_spring", "value": pull_off_spring, "unit": "epsilon/sigma"},
+        {"observable": "pull_off_displacement", "value": float(pull["anchor_z [sigma]"].values[i_max] - centre[2])
+         if len(pull) else np.nan, "unit": "sigma"},
+        {"observable": "preload_force", "value": preload_force, "unit": "epsilon/sigma"},
+        {"observable": "contact_pairs_preload", "value": float(contact_pairs), "unit": "1"},
+        {"observable": "detached", "value": float(detached), "unit": "1"},
+    ]
+    atomic_write_json(out / "result.json", {"test": "adhesion", "params": p, "rows": rows,
+                                            "drag_tare [epsilon/sigma]": tare,
+                                            "n_beads_total": int(asm.n_particles), "box [sigma]": box.tolist()})
+    log(f"adhesion: epsilon {p['epsilon']}, cutoff {p['cutoff']:.4g}, preload {p['preload']} -> pull-off "
+        f"{pull_off:.3g} epsilon/sigma (spring {pull_off_spring:.3g}), {contact_pairs} contact pairs, "
+        f"{'detached' if detached else 'NOT detached'} after {t[0]:.1f} tau")
+    return rows

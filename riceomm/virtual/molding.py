@@ -1,0 +1,287 @@
+r"""Rice-ball moulding (the paper's Tables 3-6): loose fill -> compression -> hold -> release.
+
+The experiment: ``fill_mass_g`` (20-28 g) of cooked rice in a ring of 40 mm diameter, pressed
+by a lid at ``speed_mm_s`` (0.1-10 mm/s) into a cylinder 40 mm x 20 mm (moulding stress 2-5 kPa),
+left 5 minutes, released; then void fraction (Eq. 1, Tables 3-4) and coordination number
+(X-ray CT, Tables 5-6) are measured.
+
+The model (reduced units; Langevin NVT at the engine's temperature):
+
+1. **Loose fill.** The system file's grains (``quick8``: 8, ``paper27``: 27) packed with
+   :func:`riceomm.model.packing.pack` to the initial free-volume fraction that the fill mass
+   gives (mapping below); packings are cached and shared by all speeds of one mass.
+2. **Moulding.** The periodic cell is compressed along z at a constant lid speed, i.e. a constant
+   engineering strain rate ``Lz(t) = Lz0 (1 - rate t)``, with the lateral edges fixed (a confined
+   mould: Poisson ratio 0; the lateral periodic images stand in for the ring wall), grain centres
+   following affinely every ``rescale_interval`` steps, until the grain-level stress
+   ``stress_zz`` (:func:`riceomm.analysis.stress.grain_stress`, kinetic part included, averaged
+   over ``stress_window`` or ``stress_window_strain`` of strain, whichever is shorter, a full
+   window) reaches ``molding_stress``, or the strain reaches ``max_strain``. At high speed the
+   stress includes the packing's dynamic (rate-dependent) resistance, so the lid stops earlier:
+   the model's counterpart of the paper's finding that fast moulding leaves more void.
+3. **Hold.** The cell is kept for ``hold_time`` (stress relaxation; the paper: 5 minutes).
+4. **Release.** The lid is lifted: while the packing still pushes (averaged stress_zz > 0) the
+   cell height grows at up to ``release_rate`` (default: the moulding rate), in proportion to
+   stress / moulding stress; it never shrinks (the lid does not pull). The release ends when the
+   stress has fallen below ``release_tolerance`` x the moulding stress, or after
+   ``release_time``; then ``final_relax_time`` at the final cell.
+
+Observables (dimensionless unless stated): ``void_fraction`` (Eq. 1 analogue:
+1 - grain body volume / cell volume, :func:`riceomm.analysis.freevolume.void_fraction`),
+``free_volume_fraction`` (probe-bead measure of the packings), ``coordination_number``
+(:mod:`riceomm.analysis.contacts`), all after the release; ``void_fraction_molded`` at the end
+of the hold; ``initial_free_volume``, ``initial_void_fraction`` of the fill;
+``molding_strain`` (largest engineering strain), ``final_strain`` (after release),
+``spring_back`` (their difference); ``molding_stress_reached`` and ``hold_end_stress``
+[epsilon/sigma^3]; ``stress_reached`` (1 if the moulding stress was reached before
+``max_strain``); ``compression_rate`` [1/tau]; ``molding_time`` [tau].
+
+Mapping from the paper's moulding conditions (all in this block; ``riceomm.physical`` uses the
+same mould and grain density):
+
+* **Fill mass -> initial free volume.** The fill of ``fill_mass_g`` grams occupies the ring up to
+  the loose fill height ``fill_height_mm`` (default 30 mm, 1.5 x the moulded height: the heap
+  before the lid closes) with grain matter of density :data:`GRAIN_DENSITY_G_CM3`
+  (0.845 g/cm^3 mean bulk density / (1 - 0.30 void) = 1.21 g/cm^3), so
+
+  .. math:: \phi_0 = 1 - \frac{m}{\rho_g\,\pi (D/2)^2 h_{fill}}
+
+  20, 24, 28 g -> 0.56, 0.47, 0.39: more mass in the same mould is a denser start. The model's
+  free-volume fraction stands for the fill's void fraction, as in the paper's Simulation 3.
+  With ``fill_height_mm = 20`` (the closed mould itself) the same formula gives 0.34, 0.20,
+  0.08 - the moulded density, too dense for a loose fill of the model.
+* **Speed -> compression rate.** The lid speed over the mould height 20 mm is the engineering
+  strain rate in 1/s; one tau lasts ``tau_s`` seconds (default 0.1 s, as ``riceomm.physical``:
+  the paper's model rate 0.005/tau is then 1 mm/s), so ``rate [1/tau] = speed_mm_s x tau_s / 20``:
+  0.1 ... 10 mm/s -> 0.0005 ... 0.05 /tau, the range of the paper's Simulation 4. The quick scale
+  uses a larger ``tau_s`` to fit a minute.
+* **Moulding stress** is a model stress [epsilon/sigma^3]; its value in kPa (2-5 kPa) follows
+  from the stress unit of ``riceomm.physical``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import openmm
+import pandas as pd
+
+from ..analysis.contacts import coordination_number, grain_contacts
+from ..analysis.freevolume import free_volume_fraction, void_fraction
+from ..analysis.stress import grain_stress
+from ..engine import SimulationBlewUpError, make_simulation, read_state
+from ..io import atomic_write_json
+from ..model.assembly import check_box
+from ..protocols.updaters import rescale_grains
+
+# ---- mapping of the paper's moulding conditions (one place) --------------------------------
+#: Mould of the paper: 40 mm diameter, moulded height 20 mm.
+MOULD_DIAMETER_MM = 40.0
+MOULD_HEIGHT_MM = 20.0
+#: Density of the grain matter [g/cm^3]: mean bulk density 0.845 g/cm^3 over (1 - void fraction 0.30).
+GRAIN_DENSITY_G_CM3 = 0.845 / (1 - 0.30)
+#: Mapping parameter 1: height of the loose fill in the ring before moulding [mm].
+DEFAULT_FILL_HEIGHT_MM = 30.0
+#: Mapping parameter 2: duration of one tau [s].
+DEFAULT_TAU_S = 0.1
+
+
+def fill_volume_cm3(fill_height_mm: float = DEFAULT_FILL_HEIGHT_MM) -> float:
+    """Volume [cm^3] of the ring filled to ``fill_height_mm``."""
+    return np.pi * (MOULD_DIAMETER_MM / 20.0) ** 2 * (fill_height_mm / 10.0)
+
+
+def initial_free_volume(fill_mass_g: float, fill_height_mm: float = DEFAULT_FILL_HEIGHT_MM,
+                        grain_density_g_cm3: float = GRAIN_DENSITY_G_CM3) -> float:
+    """Initial free-volume fraction of the model fill for ``fill_mass_g`` grams (see module docstring)."""
+    phi = 1.0 - fill_mass_g / (grain_density_g_cm3 * fill_volume_cm3(fill_height_mm))
+    if not 0.05 <= phi < 0.95:
+        raise ValueError(f"molding: fill_mass_g={fill_mass_g} g in a {MOULD_DIAMETER_MM:g} mm ring filled to "
+                         f"{fill_height_mm} mm gives initial free volume {phi:.3f}, outside [0.05, 0.95)")
+    return float(phi)
+
+
+def compression_rate(speed_mm_s: float, tau_s: float = DEFAULT_TAU_S) -> float:
+    """Engineering strain rate [1/tau] of a lid moving at ``speed_mm_s`` over the 20 mm mould height."""
+    return speed_mm_s * tau_s / MOULD_HEIGHT_MM
+
+
+#: name -> (default, unit, meaning); validated by :func:`riceomm.virtual.registry.resolve`.
+PARAMS = {
+    "fill_mass_g": (24.0, "g", "cooked rice filled into the 40 mm ring (paper: 20-28 g)"),
+    "speed_mm_s": (1.0, "mm/s", "moulding (lid) speed (paper: 0.1-10 mm/s)"),
+    "fill_height_mm": (DEFAULT_FILL_HEIGHT_MM, "mm", "mapping: loose fill height in the ring"),
+    "tau_s": (DEFAULT_TAU_S, "s", "mapping: duration of one tau"),
+    "molding_stress": (2.0, "epsilon/sigma^3", "stress_zz at which the lid stops (paper: 2-5 kPa)"),
+    "hold_time": (2.0, "tau", "time at the moulded height (paper: 5 min)"),
+    "release_rate": (None, "1/tau", "largest cell growth rate during the release (default: the moulding rate)"),
+    "release_time": (10.0, "tau", "longest release"),
+    "release_tolerance": (0.05, "", "release ends when stress_zz < this x molding_stress"),
+    "final_relax_time": (1.0, "tau", "relaxation at the released cell before measuring"),
+    "max_strain": (0.7, "", "largest engineering strain of the moulding"),
+    "K": (100.0, "epsilon/rad^2", "bond-angle stiffness"),
+    "epsilon": (1.0, "epsilon", "LJ well depth"),
+    "cutoff": (2.5, "sigma", "LJ cutoff"),
+    "n_beads": (None, "", "beads per grain (default: the system file's, 125)"),
+    "water_ratio": (None, "", "Table 1 grain shape (default: the system file's)"),
+    "packing_K": (100.0, "epsilon/rad^2", "K of the packing stage (as the compression runs)"),
+    "packing_epsilon": (1.0, "epsilon", "epsilon of the packing stage"),
+    "relax_time": (1.0, "tau", "relaxation with the run's parameters before moulding"),
+    "stress_window": (0.5, "tau", "moving average of stress_zz for the stop and release criteria"),
+    "stress_window_strain": (0.02, "", "... but at most this much moulding strain (fast moulding)"),
+    "sample_interval": (50, "steps", "steps between stress samples"),
+    "rescale_interval": (10, "steps", "steps between box rescales"),
+    "seed": (1, "", "seed of the packing orientations and Langevin noise"),
+}
+POSITIVE = ("fill_mass_g", "speed_mm_s", "fill_height_mm", "tau_s", "molding_stress", "release_time",
+            "max_strain", "stress_window", "stress_window_strain", "sample_interval", "rescale_interval")
+
+
+def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, system="quick8", **_) -> list[dict]:
+    """Run one moulding; writes ``trace.csv``, ``final.npz`` and ``result.json``; returns observable rows."""
+    from ..protocols.compression import RunConfig, get_packing, replication_needed
+    from ..protocols.sweep import load_system
+    from .registry import resolve
+
+    p = resolve(PARAMS, params, "molding", positive=POSITIVE)
+    if not p["max_strain"] < 1:
+        raise ValueError(f"molding: max_strain={p['max_strain']} must be < 1")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    grain_spec, packing = load_system(system)
+    if p["n_beads"] is not None:
+        grain_spec = replace(grain_spec, n_beads=int(p["n_beads"]))
+    if p["water_ratio"] is not None:
+        grain_spec = replace(grain_spec, water_ratio=float(p["water_ratio"]))
+    phi0 = initial_free_volume(p["fill_mass_g"], p["fill_height_mm"])
+    rate = compression_rate(p["speed_mm_s"], p["tau_s"])
+    release_rate = rate if p["release_rate"] is None else float(p["release_rate"])
+    cfg = RunConfig(name=out.name, K=p["K"], epsilon=p["epsilon"], cutoff=p["cutoff"], seed=p["seed"],
+                    grain=grain_spec, packing=replace(packing, free_volume=round(phi0, 6), seed=p["seed"]),
+                    engine=engine, packing_K=p["packing_K"], packing_epsilon=p["packing_epsilon"])
+    asm, pack_info = get_packing(cfg, packing_cache or out / "packings", log=log)
+    nz = replication_needed(asm.box[2], p["cutoff"], p["max_strain"])
+    asm = asm.replicated(1, 1, nz)
+    nb, ng = asm.n_beads, asm.n_grains
+    v0 = void_fraction(asm.positions, asm.box, grain_spec.bond_length)
+    effects = cfg.effects()
+    pair_effects = [e for e in effects if e.pairwise]
+    excluded = asm.excluded_pairs()
+    cutoff = max(e.cutoff for e in pair_effects)
+    sim = make_simulation(asm, effects, engine, p["seed"])
+    ctx = sim.context
+    dt = engine.dt
+    openmm.LocalEnergyMinimizer.minimize(ctx, 1e-3, 2000)
+    sim.step(int(round(p["relax_time"] / dt)))
+    box0 = read_state(ctx)["box"]
+    # averaging window: stress_window, but at most stress_window_strain of moulding strain, with
+    # at least 5 samples in it (fast moulding is sampled more often)
+    window = min(p["stress_window"], p["stress_window_strain"] / rate)
+    every = max(1, min(p["sample_interval"], int(window / (5 * dt))))
+    every = max(1, every // p["rescale_interval"]) * p["rescale_interval"] if every >= p["rescale_interval"] else every
+    n_avg = max(1, int(round(window / (every * dt))))
+    trace, recent = [], []
+    t = [0.0]
+
+    def measure(phase, box):
+        st = read_state(ctx, velocities=True)
+        x, v = st["positions"], st["velocities"]
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+            raise SimulationBlewUpError(f"molding blew up in phase {phase!r} at t={t[0]:.3f} tau; try a smaller dt "
+                                        f"(dt={dt} tau) or a lower speed")
+        s = grain_stress(x, box, nb, pair_effects, excluded, v).total[2, 2]
+        recent.append(s)
+        del recent[:-n_avg]
+        avg = float(np.mean(recent))
+        trace.append({"time [tau]": t[0], "phase": phase, "strain": 1 - box[2] / box0[2], "box_z [sigma]": box[2],
+                      "stress_zz [epsilon/sigma^3]": s, "stress_zz_avg [epsilon/sigma^3]": avg})
+        return x, avg
+
+    def advance(n):
+        try:
+            sim.step(n)
+        except openmm.OpenMMException as exc:
+            raise SimulationBlewUpError(f"molding blew up at t={t[0]:.3f} tau: {exc}") from None
+        t[0] += n * dt
+
+    def set_box(new_box):
+        check_box(new_box, cutoff, what="molding cell")
+        x = read_state(ctx)["positions"]
+        rescale_grains(ctx, x, box_now[0], new_box, nb)
+        box_now[0] = np.asarray(new_box, dtype=float)
+
+    box_now = [box0.copy()]
+    # 2. moulding at constant lid speed until the moulding stress (or max_strain)
+    reached, avg, k = False, 0.0, 0
+    t_start = t[0]
+    chunk = min(p["rescale_interval"], every)
+    while True:
+        advance(chunk)
+        k += chunk
+        strain = min(rate * (t[0] - t_start), p["max_strain"])
+        set_box(box0 * np.array([1.0, 1.0, 1.0 - strain]))
+        if k % every == 0 or strain >= p["max_strain"]:
+            _, avg = measure("molding", box_now[0])
+            if avg >= p["molding_stress"] and len(recent) == n_avg:  # a full window: no single spike
+                reached = True
+                break
+            if strain >= p["max_strain"]:
+                break
+    molding_strain = 1 - box_now[0][2] / box0[2]
+    stress_stop = avg
+    molding_time = t[0] - t_start
+    # 3. hold
+    for _ in range(int(round(p["hold_time"] / (every * dt)))):
+        advance(every)
+        x, avg = measure("hold", box_now[0])
+    hold_end_stress = avg
+    x = read_state(ctx)["positions"]
+    void_molded = void_fraction(x, box_now[0], grain_spec.bond_length)
+    # 4. release: the cell grows while the packing pushes, never shrinks
+    t_rel = t[0]
+    while t[0] - t_rel < p["release_time"]:
+        growth = release_rate * every * dt * float(np.clip(avg / p["molding_stress"], 0.0, 1.0))
+        if growth > 0:
+            set_box(box_now[0] * np.array([1.0, 1.0, 1.0 + growth]))
+        advance(every)
+        x, avg = measure("release", box_now[0])
+        if avg < p["release_tolerance"] * p["molding_stress"] and len(recent) == n_avg:
+            break
+    for _ in range(int(round(p["final_relax_time"] / (every * dt)))):
+        advance(every)
+        x, avg = measure("relax", box_now[0])
+    box = box_now[0]
+    final_strain = 1 - box[2] / box0[2]
+    vf = void_fraction(x, box, grain_spec.bond_length)
+    fv = free_volume_fraction(x, box)
+    cn = coordination_number(grain_contacts(x, box, nb), ng)
+    pd.DataFrame(trace).to_csv(out / "trace.csv", index=False)
+    np.savez(out / "final.npz", positions=x, box=box, n_beads=nb)
+    rows = [
+        {"observable": "void_fraction", "value": vf, "unit": "1"},
+        {"observable": "free_volume_fraction", "value": fv, "unit": "1"},
+        {"observable": "coordination_number", "value": cn, "unit": "1"},
+        {"observable": "void_fraction_molded", "value": void_molded, "unit": "1"},
+        {"observable": "initial_free_volume", "value": float(pack_info.get("free_volume_measured", np.nan)),
+         "unit": "1"},
+        {"observable": "initial_void_fraction", "value": v0, "unit": "1"},
+        {"observable": "molding_strain", "value": molding_strain, "unit": "1"},
+        {"observable": "final_strain", "value": final_strain, "unit": "1"},
+        {"observable": "spring_back", "value": molding_strain - final_strain, "unit": "1"},
+        {"observable": "molding_stress_reached", "value": stress_stop, "unit": "epsilon/sigma^3"},
+        {"observable": "hold_end_stress", "value": hold_end_stress, "unit": "epsilon/sigma^3"},
+        {"observable": "stress_reached", "value": float(reached), "unit": "1"},
+        {"observable": "compression_rate", "value": rate, "unit": "1/tau"},
+        {"observable": "molding_time", "value": molding_time, "unit": "tau"},
+    ]
+    atomic_write_json(out / "result.json", {
+        "test": "molding", "params": p, "system": system, "grain": grain_spec.to_dict(),
+        "initial_free_volume_target": phi0, "compression_rate [1/tau]": rate, "release_rate [1/tau]": release_rate,
+        "replicate_z": nz, "n_grains": ng, "box0 [sigma]": box0.tolist(), "final_box [sigma]": box.tolist(),
+        "packing": pack_info, "rows": rows})
+    log(f"molding: {p['fill_mass_g']} g, {p['speed_mm_s']} mm/s (rate {rate:.4g}/tau), stress {p['molding_stress']}: "
+        f"strain {molding_strain:.3f} -> {final_strain:.3f} after release; void fraction {vf:.3f}, "
+        f"free volume {fv:.3f}, coordination {cn:.2f}")
+    return rows

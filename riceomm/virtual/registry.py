@@ -1,0 +1,178 @@
+"""Virtual lab tests as protocols: the registry, parameter checking and the sweep runner.
+
+A virtual-test protocol is a ``protocols/*.toml`` file with ``kind = "<test>"`` (a key of
+:data:`VIRTUAL_TESTS`), a ``[run]`` table of the test's parameters, an optional ``[sweep]`` and
+``[scale.NAME]`` overrides, as for the compression protocols. ``seeds = [1, 2, ...]`` in ``[run]``
+runs every sweep point once per seed (replicates); ``--seed`` on the command line runs one seed.
+
+:func:`run_virtual_protocol` writes ``OUT/NAME[-SCALE]/``:
+
+``observables.csv``
+    one row per observable, sweep point and seed: ``observable, value, unit, seed, point`` and
+    one column per swept parameter, its unit in the name (``epsilon [epsilon]``,
+    ``preload [epsilon/sigma]``; ``fill_mass_g`` and ``speed_mm_s`` carry theirs already).
+``run.json``
+    the protocol, scale, engine settings, versions and every point's full parameters.
+``POINT/seedN/``
+    each test's own files (curves, traces, ``result.json``); a finished point with the same
+    parameters is reused when the command is run again.
+
+Each test is ``function(params, out_dir, engine, log, **kw) -> list of {"observable", "value",
+"unit"}`` with a ``PARAMS`` table ``name -> (default, unit, meaning)``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import openmm
+import pandas as pd
+
+from .. import __version__
+from ..effects.base import check_number
+from ..io import atomic_write_json
+
+#: Columns of observables.csv, before the swept parameters.
+BASE_COLUMNS = ["observable", "value", "unit", "seed", "point"]
+
+
+def resolve(table: dict, params: dict, kind: str, positive=()) -> dict:
+    """The test's parameters: defaults of ``table`` updated by ``params``, checked.
+
+    Unknown names raise ValueError listing the known ones; numbers must be finite, integers
+    integral (from an int default), names in ``positive`` > 0.
+    """
+    unknown = sorted(set(params) - set(table))
+    if unknown:
+        raise ValueError(f"virtual test {kind!r}: unknown parameter(s) {unknown}; known: {sorted(table)}")
+    out = {}
+    for name, (default, unit, _doc) in table.items():
+        v = params.get(name, default)
+        u = f" {unit}" if unit else ""
+        if isinstance(default, bool):
+            if not isinstance(v, bool):
+                raise ValueError(f"{kind}: {name}={v!r} must be true or false")
+        elif isinstance(default, int):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or int(v) != v:
+                raise ValueError(f"{kind}: {name}={v!r}{u} must be an integer")
+            v = int(v)
+        elif isinstance(default, float) or (default is None and v is not None):
+            v = check_number(f"{kind}: {name}", v)
+        if name in positive and v is not None and not v > 0:
+            raise ValueError(f"{kind}: {name}={v!r}{u} must be > 0")
+        out[name] = v
+    return out
+
+
+from .adhesion import PARAMS as _ADHESION_PARAMS, adhesion_test  # noqa: E402  (they import resolve lazily)
+from .molding import PARAMS as _MOLDING_PARAMS, molding_test  # noqa: E402
+from .single_grain import PARAMS as _SINGLE_GRAIN_PARAMS, single_grain_test  # noqa: E402
+
+#: kind -> function(params, out_dir, engine, log, **kw) -> list of observable rows.
+VIRTUAL_TESTS = {"single_grain": single_grain_test, "adhesion": adhesion_test, "molding": molding_test}
+#: kind -> parameter table name -> (default, unit, meaning).
+PARAM_TABLES = {"single_grain": _SINGLE_GRAIN_PARAMS, "adhesion": _ADHESION_PARAMS, "molding": _MOLDING_PARAMS}
+
+
+def param_table(kind: str) -> dict:
+    """``PARAMS`` of a test: name -> (default, unit, meaning)."""
+    if kind not in PARAM_TABLES:
+        raise ValueError(f"kind={kind!r} is not a virtual test; known: compression, {', '.join(sorted(PARAM_TABLES))}")
+    return PARAM_TABLES[kind]
+
+
+def column_name(name: str, unit: str) -> str:
+    """``name [unit]`` unless the unit is dimensionless or already in the name (``fill_mass_g``)."""
+    return f"{name} [{unit}]" if unit and not name.endswith("_" + unit.replace("/", "_")) else name
+
+
+def _json_clean(x):
+    if isinstance(x, dict):
+        return {k: _json_clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_clean(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def run_virtual_point(kind: str, params: dict, out_dir, engine, log=print, **kw) -> list[dict]:
+    """Run (or reuse) one test point into ``out_dir``; returns its observable rows."""
+    fn = VIRTUAL_TESTS[kind]
+    out = Path(out_dir)
+    done = out / "point.json"
+    clean = _json_clean(params)
+    if done.exists():
+        old = json.loads(done.read_text())
+        if old.get("params") == clean and old.get("engine") == engine.to_dict() and old.get("status") == "done":
+            log(f"{out}: already done, reusing")
+            return [{**r, "value": np.nan if r["value"] is None else r["value"]} for r in old["rows"]]
+    out.mkdir(parents=True, exist_ok=True)
+    rows = fn(dict(params), out, engine, log, **kw)
+    atomic_write_json(done, {"kind": kind, "params": clean, "engine": engine.to_dict(), "status": "done",
+                             "rows": _json_clean(rows)})
+    return rows
+
+
+def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, only=None, log=print) -> pd.DataFrame:
+    """Run every sweep point (and replicate seed) of a virtual-test protocol; returns observables (DataFrame)."""
+    kind = proto.kind
+    table = param_table(kind)
+    points = proto.point_params(None, overrides)
+    if only:
+        for k in only:
+            if k not in proto.sweep:
+                raise ValueError(f"--only {k}: {k!r} is not swept by {proto.name} (swept: {', '.join(proto.sweep)})")
+        points = [(lab, p) for lab, p in points
+                  if all(any(abs(float(p[k]) - v) < 1e-12 for v in vs) for k, vs in only.items())]
+        if not points:
+            raise ValueError(f"--only {only}: no sweep point of {proto.name} matches")
+    out = Path(out_root) / (proto.name if proto.scale == "full" else f"{proto.name}-{proto.scale}")
+    out.mkdir(parents=True, exist_ok=True)
+    swept = [k for k in proto.sweep]
+    for k in swept:
+        if k not in table and k != "seeds":
+            raise ValueError(f"{proto.path}: swept parameter {k!r} is not a parameter of the {kind!r} test; "
+                             f"known: {sorted(table)}")
+    runs = []
+    for label, params in points:
+        params = dict(params)
+        seeds = params.pop("seeds", None)
+        if seed is not None:
+            seeds = [seed]
+        elif seeds is None:
+            seeds = [params.get("seed", table.get("seed", (1,))[0])]
+        if isinstance(seeds, (int, float)):
+            seeds = [seeds]
+        for s in seeds:
+            p = {**params, "seed": int(s)}
+            resolve(table, {k: v for k, v in p.items()}, kind)  # fail early, before any run
+            runs.append((label, int(s), p))
+    atomic_write_json(out / "run.json", _json_clean({
+        "protocol": proto.name, "kind": kind, "title": proto.title, "scale": proto.scale, "path": str(proto.path),
+        "sweep": {**proto.sweep, "mode": proto.mode}, "engine": engine.to_dict(), "riceomm_version": __version__,
+        "openmm_version": openmm.__version__,
+        "parameters": {f"{lab}/seed{s}": resolve(table, p, kind) for lab, s, p in runs},
+        "units": {name: unit for name, (_d, unit, _m) in table.items()},
+        "reduced_units": "sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, 1 epsilon = 1 kJ/mol, "
+                         "1 mass = 1 Da, 1 tau = 1 ps"}))
+    log(f"{proto.title}, scale {proto.scale}: {len(runs)} run(s) of virtual test {kind!r} -> {out}")
+    rows = []
+    for label, s, p in runs:
+        got = run_virtual_point(kind, p, out / label / f"seed{s}", engine, log,
+                                packing_cache=Path(out_root) / "packings", system=proto.system)
+        for r in got:
+            row = {"observable": r["observable"], "value": r["value"], "unit": r["unit"], "seed": s, "point": label}
+            for k in swept:
+                row[column_name(k, table[k][1])] = p[k]
+            rows.append(row)
+    cols = BASE_COLUMNS + [column_name(k, table[k][1]) for k in swept]
+    df = pd.DataFrame(rows, columns=cols)
+    df.to_csv(out / "observables.csv", index=False)
+    log(f"wrote {out / 'observables.csv'} ({len(df)} rows)")
+    return df

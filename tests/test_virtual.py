@@ -1,0 +1,189 @@
+"""Virtual lab tests (riceomm.virtual): inflection point, single grain, adhesion, moulding, protocol files.
+
+Physics the model guarantees, not tuned numbers: the single-grain modulus rises with K; the
+pull-off force rises with epsilon and vanishes for the purely repulsive cutoff; a higher moulding
+stress leaves less void. Small grains (40 beads) on the CPU platform keep the file near a minute.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from riceomm.cli import main
+from riceomm.engine import EngineSettings
+from riceomm.protocols.sweep import Protocol
+from riceomm.virtual.adhesion import adhesion_test
+from riceomm.virtual.inflection import inflection_point
+from riceomm.virtual.molding import compression_rate, initial_free_volume
+from riceomm.virtual.registry import BASE_COLUMNS, VIRTUAL_TESTS, run_virtual_protocol
+from riceomm.virtual.single_grain import single_grain_test
+
+CPU = EngineSettings(platform="CPU")
+QUIET = dict(log=lambda *a: None)
+WCA = 2 ** (1 / 6) * (1 + 1e-12)
+
+
+# ---- inflection point (Fig. 2 definition) -------------------------------------------------
+
+def test_inflection_of_a_cubic_is_its_analytic_point():
+    x = np.linspace(0, 0.8, 41)
+    y = 3 * x - 10 * x**2 + 15 * x**3          # d2 = -20 + 90 x: concave -> convex at 2/9
+    r = inflection_point(x, y)
+    assert r.found and r.strain == pytest.approx(2 / 9, abs=2e-3)
+    assert r.stress == pytest.approx(np.interp(r.strain, x, y), rel=1e-2)
+
+
+def test_inflection_is_robust_to_noise_and_ignores_a_convex_start():
+    rng = np.random.default_rng(7)
+    x = np.linspace(0, 0.8, 41)
+    y = 3 * x - 10 * x**2 + 15 * x**3
+    found = [inflection_point(x, y + rng.normal(0, 0.01, x.size)).strain for _ in range(10)]
+    assert np.all(np.abs(np.array(found) - 2 / 9) < 0.05)
+    # convex (Hertz-like) start, then concave, then convex from 0.6: the inflection is the second turn
+    xs = np.linspace(0, 1, 101)
+    f = np.where(xs < 0.1, 0.5 * xs**2 / 0.1, 0.05 + (xs - 0.1)) - 0.8 * np.clip(xs - 0.1, 0, None) ** 2 \
+        + 3 * np.clip(xs - 0.6, 0, None) ** 3
+    assert inflection_point(xs, f).strain == pytest.approx(0.6 + 1.6 / 18, abs=0.02)
+
+
+@pytest.mark.parametrize("curve", [np.sqrt, lambda x: 1 - np.exp(-5 * x), lambda x: np.exp(3 * x),
+                                   lambda x: 2 * x + np.random.default_rng(1).normal(0, 0.01, x.size)])
+def test_no_inflection_gives_nan(curve):
+    x = np.linspace(0, 0.8, 41)
+    r = inflection_point(x, curve(x))
+    assert not r.found and np.isnan(r.strain) and np.isnan(r.stress)
+
+
+# ---- single grain -------------------------------------------------------------------------
+
+def test_single_grain_modulus_rises_with_K_and_rows_have_units(tmp_path):
+    base = dict(n_beads=40, max_strain=0.3, strain_step=0.05)
+    rows = {K: {r["observable"]: r for r in single_grain_test({**base, "K": K}, tmp_path / f"K{K}", CPU, **QUIET)}
+            for K in (50.0, 200.0)}
+    e50, e200 = (rows[K]["grain_apparent_modulus"]["value"] for K in (50.0, 200.0))
+    assert 0 < e50 < e200
+    assert rows[50.0]["grain_apparent_modulus"]["unit"] == "epsilon/sigma^3"
+    assert rows[50.0]["grain_inflection_strain"]["unit"] == "1"
+    assert rows[50.0]["grain_inflection_found"]["value"] in (0.0, 1.0)
+    curve = pd.read_csv(tmp_path / "K50.0" / "curve.csv")
+    assert curve["strain"].max() == pytest.approx(0.3)
+
+
+# ---- adhesion -----------------------------------------------------------------------------
+
+ADHESION_SMALL = dict(n_beads=40, preload=100.0, approach_speed=0.5, hold_time=1.0, pull_speed=0.4,
+                      max_pull_distance=4.0)
+
+
+def test_pull_off_force_vanishes_for_the_purely_repulsive_cutoff(tmp_path):
+    rows = {r["observable"]: r for r in adhesion_test({**ADHESION_SMALL, "cutoff": WCA}, tmp_path, CPU, **QUIET)}
+    assert rows["pull_off_force"]["unit"] == "epsilon/sigma"
+    assert rows["pull_off_force"]["value"] < 1.0           # vs ~50-200 epsilon/sigma with attraction
+    assert rows["detached"]["value"] == 1.0
+    assert rows["preload_force"]["value"] > 0.5 * ADHESION_SMALL["preload"]
+    trace = pd.read_csv(tmp_path / "trace.csv")
+    assert set(trace["phase"]) == {"approach", "hold", "pull"}
+
+
+def test_cli_virtual_adhesion_quick_and_pull_off_rises_with_epsilon(tmp_path):
+    assert main(["protocol", "virtual_adhesion", "--scale", "quick", "--out", str(tmp_path), "--no-progress"]) == 0
+    out = tmp_path / "virtual_adhesion-quick"
+    df = pd.read_csv(out / "observables.csv")
+    assert list(df.columns) == BASE_COLUMNS + ["epsilon [epsilon]", "preload [epsilon/sigma]"]
+    po = df[df["observable"] == "pull_off_force"].set_index("epsilon [epsilon]")["value"]
+    assert set(po.index) == {0.5, 2.0}
+    assert po[2.0] > po[0.5] > 1.0
+    assert set(df.loc[df["observable"] == "pull_off_force", "unit"]) == {"epsilon/sigma"}
+    run = json.loads((out / "run.json").read_text())
+    assert run["kind"] == "adhesion" and run["scale"] == "quick" and len(run["parameters"]) == 2
+    assert all(p["n_beads"] == 40 for p in run["parameters"].values())
+
+
+# ---- moulding -----------------------------------------------------------------------------
+
+def test_molding_mapping_is_monotonic():
+    assert initial_free_volume(20) > initial_free_volume(24) > initial_free_volume(28) > 0
+    assert initial_free_volume(24, fill_height_mm=20) == pytest.approx(1 - 24 / (0.845 / 0.7 * np.pi * 4 * 2))
+    assert compression_rate(1.0, tau_s=0.1) == pytest.approx(0.005)    # the paper's model rate
+    assert compression_rate(10.0, tau_s=0.1) == pytest.approx(10 * compression_rate(1.0, tau_s=0.1))
+    with pytest.raises(ValueError, match="fill_mass_g"):
+        initial_free_volume(60)
+
+
+def test_void_fraction_after_molding_falls_as_the_molding_stress_rises(tmp_path):
+    toml = tmp_path / "mould_stress.toml"
+    toml.write_text("""
+name = "mould_stress"
+kind = "molding"
+system = "quick8"
+[run]
+n_beads = 40
+fill_mass_g = 24.0
+speed_mm_s = 1.0
+tau_s = 2.0            # s: 1 mm/s -> 0.1 /tau
+hold_time = 0.5
+release_time = 2.0
+final_relax_time = 0.3
+[sweep]
+molding_stress = [1.0, 8.0]   # epsilon/sigma^3
+""")
+    proto = Protocol(str(toml))
+    df = run_virtual_protocol(proto, tmp_path / "runs", CPU, **QUIET)
+    assert list(df.columns) == BASE_COLUMNS + ["molding_stress [epsilon/sigma^3]"]
+    v = df[df["observable"] == "void_fraction"].set_index("molding_stress [epsilon/sigma^3]")["value"]
+    strain = df[df["observable"] == "molding_strain"].set_index("molding_stress [epsilon/sigma^3]")["value"]
+    assert strain[8.0] > strain[1.0]
+    assert v[8.0] < v[1.0]
+    v0 = df[df["observable"] == "initial_void_fraction"]["value"]
+    assert np.all(v < v0.values)                                    # moulding compacts
+    units = df.drop_duplicates("observable").set_index("observable")["unit"]
+    assert units["void_fraction"] == units["free_volume_fraction"] == units["coordination_number"] == "1"
+    assert units["hold_end_stress"] == "epsilon/sigma^3" and units["compression_rate"] == "1/tau"
+    cn = df[df["observable"] == "coordination_number"]["value"]
+    assert np.all(cn > 0)
+    # rerunning reuses the finished points
+    again = run_virtual_protocol(Protocol(str(toml)), tmp_path / "runs", CPU, **QUIET)
+    pd.testing.assert_frame_equal(again, df)
+
+
+# ---- protocol files and registry ------------------------------------------------------------
+
+@pytest.mark.parametrize("name,kind", [("virtual_single_grain", "single_grain"), ("virtual_adhesion", "adhesion"),
+                                       ("virtual_molding", "molding")])
+def test_protocol_files_are_valid(name, kind):
+    from riceomm.virtual.registry import param_table, resolve
+    for scale in ("full", "quick"):
+        proto = Protocol(name, scale)
+        assert proto.kind == kind and kind in VIRTUAL_TESTS
+        points = proto.point_params()
+        assert len(points) >= 2
+        for _label, params in points:
+            params.pop("seeds", None)
+            resolve(param_table(kind), params, kind)
+    quick = Protocol(name, "quick")
+    if kind == "molding":
+        assert quick.system == "quick8" and len(quick.points()) == 4
+        assert set(Protocol(name).sweep) == {"fill_mass_g", "speed_mm_s"}
+    assert Protocol(name).run_params.get("n_beads", 125) == 125    # the paper's grain at full scale
+
+
+def test_unknown_parameter_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="unknown parameter.*'preloadd'"):
+        adhesion_test({"preloadd": 1.0}, tmp_path, CPU, **QUIET)
+    assert main(["protocol", "virtual_single_grain", "--scale", "quick", "--steps", "10",
+                 "--out", str(tmp_path)]) == 2
+
+
+def test_replicate_seeds_give_one_row_per_seed(tmp_path):
+    toml = tmp_path / "sg.toml"
+    toml.write_text('kind = "single_grain"\n[run]\nn_beads = 40\nmax_strain = 0.2\nstrain_step = 0.05\n'
+                    'seeds = [1, 2]\n[sweep]\nK = [100.0]\n')
+    df = run_virtual_protocol(Protocol(str(toml)), tmp_path, CPU, **QUIET)
+    mod = df[df["observable"] == "grain_apparent_modulus"]
+    assert sorted(mod["seed"]) == [1, 2]
+    # quasi-static: the same curve for every seed, up to the CPU platform's summation order
+    assert mod["value"].iloc[0] == pytest.approx(mod["value"].iloc[1], rel=1e-2)
