@@ -182,8 +182,8 @@ def test_replicate_seeds_give_one_row_per_seed(tmp_path):
     toml = tmp_path / "sg.toml"
     toml.write_text('kind = "single_grain"\n[run]\nn_beads = 40\nmax_strain = 0.2\nstrain_step = 0.05\n'
                     'seeds = [1, 2]\n[sweep]\nK = [100.0]\n')
-    df = run_virtual_protocol(Protocol(str(toml)), tmp_path, CPU, **QUIET)
+    df = run_virtual_protocol(Protocol(str(toml)), tmp_path, EngineSettings(platform="Reference"), **QUIET)
     mod = df[df["observable"] == "grain_apparent_modulus"]
     assert sorted(mod["seed"]) == [1, 2]
-    # quasi-static: the same curve for every seed, up to the CPU platform's summation order
-    assert mod["value"].iloc[0] == pytest.approx(mod["value"].iloc[1], rel=1e-2)
+    # quasi-static on the (deterministic) Reference platform: the same curve for every seed
+    assert mod["value"].iloc[0] == pytest.approx(mod["value"].iloc[1], rel=1e-9)

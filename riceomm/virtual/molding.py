@@ -130,7 +130,7 @@ PARAMS = {
     "packing_epsilon": (1.0, "epsilon", "epsilon of the packing stage"),
     "relax_time": (1.0, "tau", "relaxation with the run's parameters before moulding"),
     "stress_window": (0.5, "tau", "moving average of stress_zz for the stop and release criteria"),
-    "stress_window_strain": (0.02, "", "... but at most this much moulding strain (fast moulding)"),
+    "stress_window_strain": (0.05, "", "... but at most this much moulding strain (fast moulding)"),
     "sample_interval": (50, "steps", "steps between stress samples"),
     "rescale_interval": (10, "steps", "steps between box rescales"),
     "seed": (1, "", "seed of the packing orientations and Langevin noise"),
