@@ -25,6 +25,9 @@ def register(sub):
     p.add_argument("--no-paper", action="store_true", help="use only --file measurements")
     p.add_argument("--out", default="runs/compare", help="output folder")
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES, help="OpenMM platform")
+    p.add_argument("--targets", default="modulus,ball,adhesion,molding",
+                   help="comma-separated virtual tests to run: modulus (grain modulus, Fig. 2), ball (rice-ball "
+                        "inflection strain), adhesion (Table 2), molding (Tables 3-6)")
     p.set_defaults(func=run)
     return p
 
@@ -40,7 +43,7 @@ def run(args) -> int:
     from . import compare, summarize
     from .plots import plot_curve_with_range, plot_residual_map, plot_sim_vs_measured
     from .report import write_report
-    from .simulate import ModelSpec, simulate_ball_inflection, simulate_modulus
+    from .simulate import ModelSpec, simulate_adhesion, simulate_ball_inflection, simulate_modulus, simulate_molding
 
     extra = json.loads(Path(args.effects).read_text()) if args.effects else []
     for d in extra:
@@ -58,12 +61,30 @@ def run(args) -> int:
     scale = calibrate(K=model.K, spec=GrainSpec(), tau_s=args.tau_s, platform=args.platform)
     log(f"physical scale: {scale}")
     seeds = list(range(1, args.seeds + 1))
-    rows = []
-    rows += simulate_modulus(model, scale, meas[meas["observable"] == "grain_apparent_modulus"], seeds, out,
-                             engine, log)
-    ball_rows, ball = simulate_ball_inflection(model, scale, None, seeds, out, engine, log,
-                                               quick=args.scale == "quick")
-    rows += ball_rows
+    targets = set(args.targets.split(","))
+    unknown = targets - {"modulus", "ball", "adhesion", "molding"}
+    if unknown:
+        raise ValueError(f"--targets: unknown {sorted(unknown)}")
+    quick = args.scale == "quick"
+    rows, ball = [], pd.DataFrame()
+    if "modulus" in targets:
+        rows += simulate_modulus(model, scale, meas[meas["observable"] == "grain_apparent_modulus"], seeds, out,
+                                 engine, log)
+    if "ball" in targets:
+        ball_rows, ball = simulate_ball_inflection(model, scale, None, seeds, out, engine, log, quick=quick)
+        rows += ball_rows
+    if "adhesion" in targets:
+        cond = meas[meas["observable"] == "grain_adhesion_force"]
+        if quick:  # the reference grain shape only
+            cond = cond[cond["water_ratio"] == 1.4]
+        rows += simulate_adhesion(model, scale, cond, seeds, out, engine, log)
+    if "molding" in targets:
+        cond = meas[meas["observable"] == "rice_ball_void_fraction"]
+        if quick:  # the fast moulding speed only: 0.1 mm/s is 10^6 steps even for 8 grains
+            cond = cond[(cond["speed_mm_s"] == 10.0) & (cond["water_ratio"] == 1.4)]
+        rows += simulate_molding(model, scale, cond, seeds, out, engine, log, quick=quick)
+    if not rows:
+        raise ValueError("no simulated observable: check --targets")
     sim = pd.DataFrame(rows)
     sim.to_csv(out / "simulated.csv", index=False)
     res = compare(meas, sim)

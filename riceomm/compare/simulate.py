@@ -68,3 +68,53 @@ def simulate_ball_inflection(model: ModelSpec, scale, conditions, seeds, out_dir
             continue
         rows.append({"observable": "rice_ball_inflection_strain", "value": ip[0], "unit": "1", "seed": seed})
     return rows, pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def simulate_adhesion(model: ModelSpec, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log):
+    """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed."""
+    from ..virtual.registry import run_virtual_point
+
+    rows = []
+    keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
+    for _, c in keys.iterrows():
+        preload = float(scale.force_reduced(c["preload_mN"] * 1e-3))
+        for seed in seeds:
+            params = {"K": model.K, "epsilon": model.epsilon, "cutoff": model.cutoff,
+                      "water_ratio": float(c["water_ratio"]), "preload": preload, "seed": seed}
+            res = run_virtual_point("adhesion", params, Path(out_dir) / "adhesion" /
+                                    f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}" / f"seed{seed}", engine, log=log)
+            f = {r["observable"]: r["value"] for r in res}["pull_off_force"]
+            rows.append({"observable": "grain_adhesion_force", "water_ratio": float(c["water_ratio"]),
+                         "preload_mN": float(c["preload_mN"]), "value": float(scale.force_N(f)), "unit": "N",
+                         "seed": seed})
+    return rows
+
+
+def simulate_molding(model: ModelSpec, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
+                     molding_stress_kpa: float = 3.5, quick=True):
+    """Void fraction and coordination number after moulding per fill mass [g] and speed [mm/s] (Tables 3-6).
+
+    The moulding stops at ``molding_stress_kpa`` (the middle of the paper's 2-5 kPa) through the
+    calibrated stress unit; the lid speed maps to a rate through the same tau as the rest.
+    """
+    from ..virtual.registry import run_virtual_point
+
+    rows = []
+    keys = conditions[["water_ratio", "fill_mass_g", "speed_mm_s"]].dropna().drop_duplicates()
+    for _, c in keys.iterrows():
+        for seed in seeds:
+            params = {"K": model.K, "epsilon": model.epsilon, "cutoff": model.cutoff,
+                      "fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
+                      "tau_s": scale.tau_s, "molding_stress": float(scale.stress_reduced(molding_stress_kpa)),
+                      "water_ratio": float(c["water_ratio"]), "seed": seed}
+            res = run_virtual_point("molding", params, Path(out_dir) / "molding" /
+                                    f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}" /
+                                    f"seed{seed}", engine, log=log, system="quick8" if quick else "paper27",
+                                    packing_cache=Path(out_dir) / "packings")
+            got = {r["observable"]: r["value"] for r in res}
+            for obs, name in (("void_fraction", "rice_ball_void_fraction"),
+                              ("coordination_number", "rice_ball_coordination_number")):
+                rows.append({"observable": name, "water_ratio": float(c["water_ratio"]),
+                             "fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
+                             "value": float(got[obs]), "unit": "1", "seed": seed})
+    return rows
