@@ -102,7 +102,7 @@ def run(args) -> int:
     previous = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
     report = write_report(out, res, summary, figs, {"model": model.to_dict(), "scale": scale.to_dict(),
                                                     "seeds": seeds, "sim_scale": args.scale}, previous)
-    print(res[["observable", "condition", "measured", "sd", "simulated", "sim_sd", "unit", "z", "flag"]]
+    print(res[["observable", "table", "condition", "measured", "sd", "simulated", "sim_sd", "unit", "z", "flag"]]
           .to_string(index=False))
     print(json.dumps({k: v for k, v in summary.items()}, indent=1))
     print(f"wrote {report}")

@@ -77,7 +77,7 @@ def compare(measurements: pd.DataFrame, simulated: pd.DataFrame) -> pd.DataFrame
 
     simulated : long DataFrame with ``observable``, condition columns, ``value`` (one row per
         replicate seed) in the same unit as the measurement.
-    Returns columns ``observable, condition, <conditions>, measured, sd, n, simulated, sim_sd,
+    Returns columns ``observable, table, condition, <conditions>, measured, sd, n, simulated, sim_sd,
     n_sim, unit, z, flag`` (flag = |z| > 2), one row per matched observable and condition.
     """
     meas = measured_table(measurements)
@@ -91,7 +91,8 @@ def compare(measurements: pd.DataFrame, simulated: pd.DataFrame) -> pd.DataFrame
     j = meas.merge(agg, on=["observable", "_k"], how="inner")
     z = standardized_residual(j["mean_x"], j["sd_used"], j["n_used"], j["mean_y"], j["std"].fillna(0), j["count"])
     out = pd.DataFrame({
-        "observable": j["observable"], "condition": j.apply(_condition_label, axis=1),
+        "observable": j["observable"], "table": j["table"] if "table" in j else "",
+        "condition": j.apply(_condition_label, axis=1),
         **{c: j[c] for c in CONDITION_COLUMNS},
         "measured": j["mean_x"], "sd": j["sd_used"], "n": j["n_used"],
         "simulated": j["mean_y"], "sim_sd": j["std"].fillna(0.0), "n_sim": j["count"],

@@ -33,10 +33,10 @@ def write_report(out_dir, residuals: pd.DataFrame, summary: dict, figures: dict,
     if bad.empty:
         lines.append("Nothing flagged.")
     else:
-        lines += ["| observable | condition | measured | sd | simulated | sim sd | unit | z |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += ["| observable | table | condition | measured | sd | simulated | sim sd | unit | z |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for _, r in bad.iterrows():
-            lines.append(f"| {r['observable']} | {r['condition']} | {r['measured']:.4g} | {r['sd']:.2g} | "
+            lines.append(f"| {r['observable']} | {r.get('table', '')} | {r['condition']} | {r['measured']:.4g} | {r['sd']:.2g} | "
                          f"{r['simulated']:.4g} | {r['sim_sd']:.2g} | {r['unit']} | {r['z']:+.2f} |")
     lines += ["", "## Figures", ""]
     for title, path in figures.items():
