@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from riceomm.analysis.curves import inflection_point
+from riceomm.analysis.curves import cubic_fit_inflection
 
 
 def test_cubic_inflection_exact():
     e = np.linspace(0, 0.8, 81)
     s = 10 * (e - 0.25) ** 3 + 2 * e
-    x, y = inflection_point(e, s)
+    x, y = cubic_fit_inflection(e, s)
     assert x == pytest.approx(0.25, abs=1e-9)
     assert y == pytest.approx(0.5, abs=1e-9)
 
@@ -18,6 +18,13 @@ def test_noisy_curve_and_no_inflection():
     rng = np.random.default_rng(3)
     e = np.linspace(0, 0.8, 200)
     s = 10 * (e - 0.3) ** 3 + e + rng.normal(0, 0.01, e.size)
-    x, _ = inflection_point(e, s)
+    x, _ = cubic_fit_inflection(e, s)
     assert x == pytest.approx(0.3, abs=0.02)
-    assert inflection_point(e, -(e**3)) is None       # convex-downward to upward: not the paper's kind
+    assert cubic_fit_inflection(e, -(e**3)) is None       # convex-downward to upward: not the paper's kind
+
+
+def test_both_inflection_methods_agree_on_a_clean_cubic():
+    from riceomm.virtual.inflection import inflection_point
+    e = np.linspace(0, 0.8, 81)
+    s = 10 * (e - 0.25) ** 3 + 2 * e
+    assert inflection_point(e, s).strain == pytest.approx(cubic_fit_inflection(e, s)[0], abs=1e-6)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def inflection_point(strain, stress, max_strain: float | None = None):
+def cubic_fit_inflection(strain, stress, max_strain: float | None = None):
     """Strain and stress where the curve turns from convex upward (concave) to convex downward.
 
     The curve is fitted by a cubic least-squares polynomial over [0, max_strain]; a cubic has one
@@ -13,6 +13,10 @@ def inflection_point(strain, stress, max_strain: float | None = None):
     smooths the thermal and rearrangement noise of simulated curves, which makes a pointwise
     second derivative useless. Returns ``(strain, stress)`` (stress in the input's unit), or
     ``None`` when the curve has no such inflection inside the fitted range.
+
+    Used for the rice-ball curves of the compression runs (few, noisy frames). The single-grain
+    test uses :func:`riceomm.virtual.inflection.inflection_point` (smoothed second derivative
+    with a noise threshold), which needs densely sampled curves; the two agree on clean cubics.
 
     strain, stress : array-like, shape (n,)
     """

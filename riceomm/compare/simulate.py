@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..analysis.curves import inflection_point
+from ..analysis.curves import cubic_fit_inflection
 from ..engine import EngineSettings
 from ..model.grain import GrainSpec, build_grain
 from ..physical import PhysicalScale
@@ -62,7 +62,7 @@ def simulate_ball_inflection(model: ModelSpec, scale, conditions, seeds, out_dir
                              log=log, progress=False)
         df["stress [kPa]"] = scale.stress_kPa(df["stress_zz [epsilon/sigma^3]"])
         frames.append(df)
-        ip = inflection_point(df["strain"], df["stress [kPa]"])
+        ip = cubic_fit_inflection(df["strain"], df["stress [kPa]"])
         if ip is None:
             log(f"rice-ball compression seed {seed}: no inflection point in the curve")
             continue
