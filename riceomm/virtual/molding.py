@@ -77,14 +77,13 @@ from ..model.assembly import check_box
 from ..protocols.updaters import rescale_grains
 
 # ---- mapping of the paper's moulding conditions (one place) --------------------------------
-#: Mould of the paper: 40 mm diameter, moulded height 20 mm.
-MOULD_DIAMETER_MM = 40.0
-MOULD_HEIGHT_MM = 20.0
-#: Density of the grain matter [g/cm^3]: mean bulk density 0.845 g/cm^3 over (1 - void fraction 0.30).
-GRAIN_DENSITY_G_CM3 = 0.845 / (1 - 0.30)
+# Mould (40 mm x 20 mm) and grain density (0.845 g/cm^3 bulk / (1 - 0.30) void) are the
+# physical-unit module's, so both use the same numbers.
+from ..physical import GRAIN_DENSITY_G_CM3, MOULD_DIAMETER_MM, MOULD_HEIGHT_MM  # noqa: E402,F401
+
 #: Mapping parameter 1: height of the loose fill in the ring before moulding [mm].
 DEFAULT_FILL_HEIGHT_MM = 30.0
-#: Mapping parameter 2: duration of one tau [s].
+#: Mapping parameter 2: duration of one tau [s] (the default of riceomm.physical.PhysicalScale).
 DEFAULT_TAU_S = 0.1
 
 
