@@ -67,6 +67,7 @@ def simulate_ball_inflection(model: ModelSpec, scale, conditions, seeds, out_dir
             log(f"rice-ball compression seed {seed}: no inflection point in the curve")
             continue
         rows.append({"observable": "rice_ball_inflection_strain", "value": ip[0], "unit": "1", "seed": seed})
+        rows.append({"observable": "rice_ball_inflection_stress", "value": ip[1], "unit": "kPa", "seed": seed})
     return rows, pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
