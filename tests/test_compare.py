@@ -71,3 +71,24 @@ def test_measured_table_folds_ranges_and_missing_sd():
     cn = m[(m["observable"] == "rice_ball_coordination_number") & (m["fill_mass_g"] == 20) &
            (m["speed_mm_s"] == 0.1) & (m["table"].astype(str).str.contains("5"))]
     assert cn["sd_used"].iloc[0] == pytest.approx(0.5)  # printed "6" with no sd: half the last digit
+
+
+def test_compare_cli_writes_the_report(tmp_path, capsys):
+    """End to end on the cheapest target: grain moduli per water ratio vs the paper's values."""
+    import json
+
+    from riceomm.cli import main
+
+    code = main(["compare", "--targets", "modulus", "--out", str(tmp_path), "--platform", "CPU"])
+    assert code == 0
+    res = pd.read_csv(tmp_path / "residuals.csv")
+    for col in ("observable", "condition", "measured", "sd", "simulated", "sim_sd", "z", "flag"):
+        assert col in res.columns
+    assert set(res["water_ratio"]) == {1.2, 1.4, 1.6}
+    anchor = res[res["water_ratio"] == 1.4]
+    assert anchor["role"].iloc[0] == "calibration"
+    assert anchor["simulated"].iloc[0] == pytest.approx(70.0, rel=1e-9)  # the stress unit is fitted there
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["dof"] == 2 and "grain_apparent_modulus" in summary["per_observable"]
+    assert (tmp_path / "report.md").read_text().startswith("# riceomm: model vs measurements")
+    assert (tmp_path / "sim_vs_measured.png").exists()
