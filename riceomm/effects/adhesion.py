@@ -11,6 +11,24 @@ WCA_CUTOFF = 2.0 ** (1.0 / 6.0)  # sigma: purely repulsive setting
 ATTRACTIVE_CUTOFF = 2.5  # sigma: the paper's "gravitational" (attractive) setting
 
 
+def periodic_pair_force(expression: str, name: str, group: int, cutoff: float, model, global_params: dict):
+    """A CustomNonbondedForce over all beads of ``model``, periodic cut-off [sigma], its exclusions, no
+    long-range correction, with the given global parameters."""
+    force = openmm.CustomNonbondedForce(expression)
+    force.setName(name)
+    force.setForceGroup(group)
+    for key, value in global_params.items():
+        force.addGlobalParameter(key, value)
+    force.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffPeriodic)
+    force.setCutoffDistance(cutoff)
+    force.setUseLongRangeCorrection(False)
+    for _ in range(model.n_particles):
+        force.addParticle([])
+    for i, j in model.excluded_pairs():
+        force.addExclusion(int(i), int(j))
+    return force
+
+
 class _PairEffect(Effect):
     """A CustomNonbondedForce between all non-excluded bead pairs (inter-grain and far intra-grain)."""
 
@@ -28,19 +46,8 @@ class _PairEffect(Effect):
         return self["cutoff"]
 
     def add_to(self, system, model) -> None:
-        force = openmm.CustomNonbondedForce(self.expression())
-        force.setName(type(self).__name__)
-        force.setForceGroup(self.group)
-        force.addGlobalParameter(f"{self.global_name}_strength", self.strength)
-        for name, value in self.globals().items():
-            force.addGlobalParameter(name, value)
-        force.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffPeriodic)
-        force.setCutoffDistance(self.cutoff)
-        force.setUseLongRangeCorrection(False)
-        for _ in range(model.n_particles):
-            force.addParticle([])
-        for i, j in model.excluded_pairs():
-            force.addExclusion(int(i), int(j))
+        force = periodic_pair_force(self.expression(), type(self).__name__, self.group, self.cutoff, model,
+                                    {f"{self.global_name}_strength": self.strength, **self.globals()})
         system.addForce(force)
         self._forces = [force]
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import openmm
 
-from .adhesion import LJAdhesion
+from .adhesion import LJAdhesion, periodic_pair_force
 from .base import check_number
 
 #: Force group of the energy-only shift term (left out of integration by ``make_simulation``).
@@ -63,19 +63,9 @@ class FastLJAdhesion(LJAdhesion):
             nb.addException(int(i), int(j), 0.0, sig, 0.0)
         system.addForce(nb)
 
-        shift = openmm.CustomNonbondedForce(
-            f"-adhesion_strength*4*fastlj_epsilon*({self._shift():.17g})")
-        shift.setName("FastLJAdhesionShift")
-        shift.setForceGroup(self.energy_only_group)
-        shift.addGlobalParameter("adhesion_strength", self.strength)
-        shift.addGlobalParameter("fastlj_epsilon", eps)
-        shift.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffPeriodic)
-        shift.setCutoffDistance(rc)
-        shift.setUseLongRangeCorrection(False)
-        for _ in range(model.n_particles):
-            shift.addParticle([])
-        for i, j in model.excluded_pairs():
-            shift.addExclusion(int(i), int(j))
+        shift = periodic_pair_force(f"-adhesion_strength*4*fastlj_epsilon*({self._shift():.17g})",
+                                    "FastLJAdhesionShift", self.energy_only_group, rc, model,
+                                    {"adhesion_strength": self.strength, "fastlj_epsilon": eps})
         system.addForce(shift)
         self._forces = [nb, shift]
 
