@@ -44,6 +44,7 @@ VARIANTS = {
     "harmonic-nb-dt0.001": dict(bonds="harmonic", lj="nonbonded", dt=0.001),
     "harmonic-nb-dt0.002": dict(bonds="harmonic", lj="nonbonded", dt=0.002),
     "harmonic-nb-dt0.0025": dict(bonds="harmonic", lj="nonbonded", dt=0.0025),
+    "harmonic-nb-dt0.003": dict(bonds="harmonic", lj="nonbonded", dt=0.003),
 }
 RESCALE_TAU = 0.01
 FRAME_TAU = 0.5
@@ -75,11 +76,20 @@ def run_one(cfg: RunConfig, out: Path, packing_file: Path, log):
     cache = out / "packings"
     cache.mkdir(parents=True, exist_ok=True)
     target = cache / f"packing-{cfg.packing_key()}.npz"
-    if not target.exists():
-        shutil.copyfile(packing_file, target)
+    # Always overwrite: a packing left under this key by an earlier invocation (built with the
+    # variant's own engine) would silently give the variant a different starting structure.
+    shutil.copyfile(packing_file, target)
     t0 = time.perf_counter()
     df = run_compression(cfg, out / cfg.name, packing_cache=cache, log=log, progress=False)
     return df, time.perf_counter() - t0
+
+
+def _packing_sha1(run_dir: Path) -> str:
+    """Hash of the packing file a run loaded (``runs/packings``), to show that all runs share one."""
+    import hashlib
+    cfg = json.loads((run_dir / "run.json").read_text())["config"]
+    key = RunConfig.from_dict(cfg).packing_key()
+    return hashlib.sha1((run_dir.parent / "packings" / f"packing-{key}.npz").read_bytes()).hexdigest()[:12]
 
 
 def free_volume_at(run_dir: Path, strains) -> list:
@@ -149,6 +159,7 @@ def main(argv=None) -> int:
             data[v]["cn"].append(on_grid(df, "coordination_number"))
             data[v]["fv"].append(free_volume_at(out / "runs" / cfg.name, FV_STRAINS))
             data[v]["wall_s"].append(wall)
+            data[v].setdefault("packing_sha1", []).append(_packing_sha1(out / "runs" / cfg.name))
             log(f"{cfg.name}: {wall:.0f} s, stress at 0.5: {data[v]['stress'][-1][-1]:.3f}, "
                 f"CN at 0.5: {data[v]['cn'][-1][-1]:.2f}, free volume {np.round(data[v]['fv'][-1], 3).tolist()}")
     summary = {"system": a.system, "seeds": a.seeds, "K": a.K, "compression_rate": a.rate,
@@ -161,6 +172,7 @@ def main(argv=None) -> int:
     ref = {k: np.array(data["reference"][k]) for k in ("stress", "cn", "fv")}
     for v in variants:
         entry = {"engine": VARIANTS[v], "wall_s_mean": float(np.mean(data[v]["wall_s"])),
+                 "packing_sha1": sorted(set(data[v].get("packing_sha1", []))),
                  "runs": len(data[v]["wall_s"]), "blew_up": data[v].get("blew_up", [])}
         if v != "reference":
             entry.update({q: compare(ref[q], np.array(data[v][q])) for q in ("stress", "cn", "fv")})

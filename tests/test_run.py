@@ -128,3 +128,62 @@ def test_constrained_reference_holds_bond_lengths(tmp_path, cache):
     b = np.array([[a.index, c.index] for a, c in traj.topology.bonds])
     d = md.compute_distances(traj, b, periodic=False)
     assert np.abs(d - 1.0).max() < 1e-5  # float32 storage ~1e-6; tolerance 1e-6 relative in the solver
+
+
+def test_stacked_copies_are_an_exact_periodic_image(cache):
+    """Two copies of a periodic packing stacked along z: twice the energy, the same grain stress."""
+    from riceomm.analysis.stress import grain_stress
+    from riceomm.engine import make_simulation, read_state
+
+    cfg = small_config()
+    single, _ = C.get_packing(cfg, cache, log=lambda *a: None)
+    states = []
+    for copies in (1, 2):
+        asm = single.replicated(1, 1, copies)
+        sim = make_simulation(asm, cfg.effects(), cfg.engine, seed=1)
+        states.append(read_state(sim.context, energy=True))
+    one, two = states
+    np.testing.assert_allclose(two["potential"], 2 * one["potential"], rtol=1e-9)
+    pair = [e for e in cfg.effects() if e.pairwise]
+    s1 = grain_stress(one["positions"], one["box"], 30, pair, single.excluded_pairs()).configurational
+    stacked = C.stack_z(one["positions"], one["box"][2], 2)
+    s2 = grain_stress(stacked, one["box"] * [1, 1, 2], 30, pair,
+                      single.replicated(1, 1, 2).excluded_pairs()).configurational
+    np.testing.assert_allclose(s2, s1, rtol=1e-9, atol=1e-12)
+
+
+def test_copies_are_stacked_when_needed_and_resume_across_it(tmp_path, cache, monkeypatch):
+    """replicate_when='needed': one packing while its box allows, then two exact images; resumable."""
+    kw = dict(compression_rate=1.0, total_steps=600, max_strain=0.45)
+    cfg = small_config(**kw)
+    ref = C.run_compression(cfg, tmp_path / "a", packing_cache=cache, log=lambda *a: None, progress=False)
+    info = json.loads((tmp_path / "a" / "run.json").read_text())
+    lz1 = info["box0 [sigma]"][2] / 2
+    assert info["replicate_z"] == 2 and info["n_grains"] == 16
+    # stacked at the last frame where the single box is still >= 2 cutoff
+    k = info["replicated_at_step"]
+    assert lz1 * np.exp(-1.0 * k * 0.001) >= 5.0 > lz1 * np.exp(-1.0 * (k + 100) * 0.001)
+    traj = md.load(str(tmp_path / "a" / "trajectory.h5"))
+    n = traj.n_atoms // 2
+    gap = np.abs(traj.xyz[:, n:] - traj.xyz[:, :n] - np.c_[0 * traj.unitcell_lengths[:, :2],
+                                                             traj.unitcell_lengths[:, 2:] / 2][:, None]).max(axis=(1, 2))
+    steps = ref["step"].to_numpy()
+    assert gap[steps <= k].max() < 1e-5  # frames before stacking are exact images
+    assert gap[steps > k].min() > 1e-4    # after it the copies evolve on their own
+    assert (np.diff(ref["box_z [sigma]"]) < 0).all()
+
+    original = C.FrameReporter.write_frame
+    for crash_at in (k, k + 200):  # resume from before the stacking, then from after it
+        def crash(self, step, state, crash_at=crash_at):
+            if step == crash_at:
+                raise KeyboardInterrupt
+            return original(self, step, state)
+
+        monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
+        with pytest.raises(KeyboardInterrupt):
+            C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
+    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
+    done = C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
+    assert done["step"].tolist() == ref["step"].tolist()
+    np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], ref["stress_zz [epsilon/sigma^3]"],
+                               rtol=1e-6, atol=1e-8)

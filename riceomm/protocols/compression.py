@@ -24,7 +24,7 @@ from ..effects import GrainCore, GrainHardness, LJAdhesion, effect_from_dict
 from ..effects.base import check_number
 from ..engine import EngineSettings, SimulationBlewUpError, make_simulation, read_state
 from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json
-from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system
+from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system, build_topology, set_box
 from ..model.grain import GrainSpec, build_grain
 from ..model.packing import PackingSpec, pack
 from .progress import Progress
@@ -66,6 +66,12 @@ class CompressionSpec:
     replicate_z : int or "auto"
         Copies of the packing stacked along z. "auto": the fewest for which the box stays
         at least twice the cutoff up to the final strain.
+    replicate_when : {"needed", "start"}
+        With ``replicate_z="auto"``: "needed" (default) runs the single packing while its box
+        is at least twice the cutoff and stacks the copies, positions and velocities, at the
+        last output frame before it is not - an exact periodic image, so the model is the
+        same and the early part of the run costs 1/replicate_z; "start" stacks them before
+        the minimisation. An integer ``replicate_z`` always stacks at the start.
     relax_time : float
         Relaxation with the run's own parameters before compression [tau].
     """
@@ -78,6 +84,7 @@ class CompressionSpec:
     max_force: float = 1e9
     max_strain: float = 0.8
     replicate_z: object = "auto"
+    replicate_when: str = "needed"
     relax_time: float = 1.0
 
     def __post_init__(self):
@@ -92,6 +99,8 @@ class CompressionSpec:
         check_number("relax_time", self.relax_time, low=0.0)
         if self.replicate_z != "auto" and (int(self.replicate_z) != self.replicate_z or self.replicate_z < 1):
             raise ValueError(f"replicate_z={self.replicate_z!r} must be 'auto' or a positive integer")
+        if self.replicate_when not in ("needed", "start"):
+            raise ValueError(f"replicate_when={self.replicate_when!r} must be 'needed' or 'start'")
 
 
 @dataclass
@@ -177,6 +186,36 @@ def replication_needed(box_z: float, cutoff: float, final_strain: float) -> int:
     return max(1, math.ceil(2 * cutoff / (box_z * (1 - final_strain)) - 1e-12))
 
 
+def replication_step(box_z: float, cutoff: float, rate: float, dt: float, output_interval: int) -> int:
+    """Last output step at which a box of height ``box_z`` [sigma] (at step 0), shrinking at true
+    rate ``rate`` [1/tau], is still at least twice ``cutoff`` [sigma]: where the copies are stacked."""
+    t = math.log(box_z / (2 * cutoff)) / rate
+    return max(0, int(math.floor(t / dt / output_interval + 1e-9)) * output_interval)
+
+
+def stack_z(values: np.ndarray, box_z: float, copies: int, shift: bool = True) -> np.ndarray:
+    """``copies`` periodic images of an (n, 3) array stacked along z (the order of GrainAssembly.replicated).
+
+    Positions [sigma] are shifted by k * box_z [sigma]; velocities (``shift=False``) are copied."""
+    if copies == 1:
+        return values
+    step = np.array([0.0, 0.0, box_z if shift else 0.0])
+    return np.concatenate([values + k * step for k in range(copies)])
+
+
+class _StackedState:
+    """A State-like view of the single packing's state as its stacked periodic images (exact)."""
+
+    def __init__(self, state, copies: int):
+        self._s, self.copies = state, copies
+        pos = state.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
+        box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()
+        vel = state.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
+        self.pos = stack_z(pos, box[2], copies)
+        self.vel = stack_z(vel, box[2], copies, shift=False)
+        self.box = box * np.array([1.0, 1.0, copies])
+
+
 class FrameReporter:
     """Every ``interval`` steps: grain stress, contacts, one CSV row and one trajectory frame."""
 
@@ -188,6 +227,7 @@ class FrameReporter:
         self.stop_reason = None
         self.frames = 0
         self.last = None
+        self.copies = 1  # z copies the written frame stacks from the Context's (single) packing
 
     def describeNextReport(self, simulation):
         r = (simulation.currentStep - self.start_step) % self.interval
@@ -198,11 +238,15 @@ class FrameReporter:
         self.write_frame(simulation.currentStep, state)
 
     def write_frame(self, step, state):
-        pos = state.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
-        vel = state.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
-        box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()
-        pe = state.getPotentialEnergy().value_in_unit(units.ENERGY)
-        ke = state.getKineticEnergy().value_in_unit(units.ENERGY)
+        if self.copies > 1:  # extensive energies scale with the copies: each is the same periodic image
+            st = _StackedState(state, self.copies)
+            pos, vel, box = st.pos, st.vel, st.box
+        else:
+            pos = state.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
+            vel = state.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
+            box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()
+        pe = state.getPotentialEnergy().value_in_unit(units.ENERGY) * self.copies
+        ke = state.getKineticEnergy().value_in_unit(units.ENERGY) * self.copies
         if not (np.isfinite(pe) and np.isfinite(ke) and np.all(np.isfinite(pos))):
             raise SimulationBlewUpError(
                 f"run {self.config.name!r} blew up at step {step}: potential energy {pe} epsilon, "
@@ -263,26 +307,28 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
             return pd.read_csv(csv_path)
 
     comp = config.compression
-    asm, pack_info = get_packing(config, packing_cache or out / "packings", log=log)
+    single, pack_info = get_packing(config, packing_cache or out / "packings", log=log)
     dt = config.engine.dt
     n_end = min(comp.total_steps, math.ceil(-math.log(1 - comp.max_strain) / comp.compression_rate / dt))
     n_end = min(comp.total_steps, math.ceil(n_end / comp.output_interval) * comp.output_interval)
     final_strain = 1 - math.exp(-comp.compression_rate * n_end * dt)
-    nz = replication_needed(asm.box[2], config.cutoff, final_strain) if comp.replicate_z == "auto" \
-        else int(comp.replicate_z)
-    asm = asm.replicated(1, 1, nz)
+    auto = comp.replicate_z == "auto"
+    nz = replication_needed(single.box[2], config.cutoff, final_strain) if auto else int(comp.replicate_z)
+    asm = single.replicated(1, 1, nz)
     strain_limit = 1 - 2 * config.cutoff / asm.box[2]
     if final_strain > strain_limit:
         raise BoxTooSmallError(
             f"replicate_z={nz}: the box (Lz0={asm.box[2]:.3f} sigma) falls below twice the cutoff "
             f"({2 * config.cutoff} sigma) at strain {strain_limit:.3f}, before the protocol's final strain "
             f"{final_strain:.3f}; use replicate_z='auto' or a lower max_strain")
+    stack_later = auto and nz > 1 and comp.replicate_when == "needed"
 
     effects = config.effects()
-    sim = make_simulation(asm, effects, config.engine, config.seed)
     resume = ckpt.exists() and ckpt_meta.exists() and run_json.exists()
+    meta = json.loads(ckpt_meta.read_text()) if resume else None
+    copies = (meta.get("copies", nz) if resume else 1) if stack_later else nz
+    sim = make_simulation(single.replicated(1, 1, copies), effects, config.engine, config.seed)
     if resume:
-        meta = json.loads(ckpt_meta.read_text())
         sim.context.loadCheckpoint(ckpt.read_bytes())
         sim.currentStep = meta["step"]
         box0 = np.asarray(meta["box0"])
@@ -292,12 +338,16 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
         sim.step(int(round(comp.relax_time / dt)))
         sim.currentStep = 0
         box0 = read_state(sim.context)["box"].astype(np.float32).astype(float)  # as the trajectory stores it
-        meta = {"step": 0, "frames": 0, "box0": box0.tolist()}
+        box0 = box0 * np.array([1.0, 1.0, nz // copies])  # the stacked box (what the frames report)
+        meta = {"step": 0, "frames": 0, "box0": box0.tolist(), "copies": copies}
     schedule = UniaxialTrueStrain(tuple(box0), comp.compression_rate, comp.poisson_ratio)
+    stack_step = replication_step(box0[2] / nz, config.cutoff, comp.compression_rate, dt,
+                                  comp.output_interval) if stack_later else 0
     info = {"config": config.to_dict(), "status": "running", "riceomm_version": __version__,
             "openmm_version": openmm.__version__, "replicate_z": nz, "n_grains": asm.n_grains,
             "n_beads_per_grain": asm.n_beads, "box0 [sigma]": box0.tolist(), "end_step": n_end,
             "final_strain": final_strain, "strain_limit_2cutoff": strain_limit, "packing": pack_info,
+            "replicated_at_step": stack_step if stack_later else 0,
             "units": "reduced LJ: sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, "
                      "1 epsilon = 1 kJ/mol, 1 mass = 1 Da, 1 tau = 1 ps"}
     atomic_write_json(run_json, info)
@@ -305,20 +355,37 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
     np.save(out / "excluded_pairs.npy", asm.excluded_pairs())
 
     table = CsvTable(csv_path, COLUMNS, keep_until_step=meta["step"] if resume else None)
-    traj = Hdf5Trajectory(out / "trajectory.h5", sim.topology, keep_frames=meta["frames"] if resume else None)
+    traj = Hdf5Trajectory(out / "trajectory.h5", build_topology(asm), keep_frames=meta["frames"] if resume else None)
     cutoff = max(e.cutoff for e in effects if e.pairwise)
     frames = FrameReporter(comp.output_interval, config, asm, schedule, table, traj)
     frames.frames = meta["frames"]
+    frames.copies = nz // copies
+
+    def attach(sim, copies):
+        sched = UniaxialTrueStrain(tuple(box0 * np.array([1.0, 1.0, copies / nz])), comp.compression_rate,
+                                   comp.poisson_ratio)
+        sim.reporters[:] = [BoxResize(Periodic(comp.rescale_interval), sched, dt, asm.n_beads, cutoff), frames]
+
     if not resume:
         frames.write_frame(0, sim.context.getState(getPositions=True, getVelocities=True, getEnergy=True))
-        _checkpoint(sim, ckpt, ckpt_meta, 0, frames.frames, box0)
-    sim.reporters += [BoxResize(Periodic(comp.rescale_interval), schedule, dt, asm.n_beads, cutoff), frames]
+        _checkpoint(sim, ckpt, ckpt_meta, 0, frames.frames, box0, copies)
+    attach(sim, copies)
     bar = Progress(n_end, config.name, start_step=sim.currentStep) if progress else None
     reason = "end_of_protocol"
     try:
         while sim.currentStep < n_end:
+            if copies < nz and sim.currentStep >= stack_step:
+                sim = stacked_simulation(sim, single.replicated(1, 1, nz), effects, config, nz // copies)
+                copies, frames.copies = nz, 1
+                attach(sim, copies)
+                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies)
+                atomic_write_bytes(out / "system.xml", openmm.XmlSerializer.serialize(sim.system).encode())
+                log(f"{config.name}: stacked {nz} copies along z at step {sim.currentStep} "
+                    f"(box z {box0[2] * math.exp(-comp.compression_rate * sim.currentStep * dt):.3f} sigma)")
             start = sim.currentStep
             n = min(comp.output_interval - start % comp.output_interval, n_end - start)
+            if copies < nz:
+                n = min(n, stack_step - start)
             try:
                 sim.step(n)
             except openmm.OpenMMException as exc:
@@ -327,7 +394,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
                     f"{(frames.last or {}).get('strain', 0):.3f}): {exc}. Frames and the checkpoint up to step "
                     f"{start} are kept; try a smaller dt (dt={dt} tau) or a slower compression_rate.") from None
             if sim.currentStep % comp.output_interval == 0:
-                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0)
+                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies)
             if bar:
                 last = frames.last or {}
                 bar.update(sim.currentStep, f"strain {last.get('strain', 0):.3f}")
@@ -347,6 +414,20 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
     return pd.read_csv(csv_path)
 
 
-def _checkpoint(sim, path, meta_path, step, frames, box0):
+def stacked_simulation(sim, stacked: GrainAssembly, effects, config: RunConfig, copies: int):
+    """A new Simulation of ``copies`` periodic images of ``sim``'s state stacked along z: positions,
+    velocities, box and step carry over exactly (the integrator's random stream is the run seed's)."""
+    st = _StackedState(sim.context.getState(getPositions=True, getVelocities=True), copies)
+    new = make_simulation(GrainAssembly(stacked.grain, st.pos, st.box), effects, config.engine,
+                          config.seed + 7919 * sim.currentStep)
+    set_box(new.context, st.box)
+    new.context.setPositions(st.pos)
+    new.context.setVelocities(st.vel)
+    new.currentStep = sim.currentStep
+    return new
+
+
+def _checkpoint(sim, path, meta_path, step, frames, box0, copies=1):
     atomic_write_bytes(path, sim.context.createCheckpoint())
-    atomic_write_json(meta_path, {"step": step, "frames": frames, "box0": list(map(float, box0))})
+    atomic_write_json(meta_path, {"step": step, "frames": frames, "box0": list(map(float, box0)),
+                                  "copies": int(copies)})
