@@ -38,6 +38,9 @@ def _add_protocol(sub):
     p.add_argument("--bonds", default="harmonic", choices=["harmonic", "constraints"],
                    help="grain bonds: stiff harmonic (default, k = 5000 epsilon/sigma^2) or rigid OpenMM "
                         "constraints (the design card's reference; unstable for soft grains, see README)")
+    p.add_argument("--lj", default="nonbonded", choices=["nonbonded", "custom"],
+                   help="LJ kernel: OpenMM NonbondedForce (default) or CustomNonbondedForce (the design "
+                        "card's); identical forces and energies")
     p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
                    help="run only the sweep points with this value (e.g. --only K=100 --only K=1000)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -54,7 +57,7 @@ def _run_protocol(args) -> int:
         print("systems:  ", ", ".join(available("systems")))
         return 0 if args.list else 2
     kw = {"dt": args.dt, "friction": args.friction, "platform": args.platform, "threads": args.threads,
-          "bonds": args.bonds}
+          "bonds": args.bonds, "lj": args.lj}
     if args.temperature is not None:
         kw["temperature"] = args.temperature
     engine = EngineSettings(**kw)

@@ -46,8 +46,9 @@ class EngineSettings:
     constraint_tolerance : float
         Relative tolerance of the constraint solver when bonds = "constraints".
     lj : str
-        "custom" (CustomNonbondedForce, reference) or "nonbonded" (the same LJ on OpenMM's
-        NonbondedForce: identical forces and energies, faster; ``riceomm.effects.fast_lj``).
+        "nonbonded" (default: the LJ on OpenMM's NonbondedForce kernel, ``riceomm.effects.fast_lj``)
+        or "custom" (the design card's CustomNonbondedForce). Identical forces and energies
+        (tested to 1e-10 relative); the native kernel is about 25 % cheaper per LJ evaluation.
     """
 
     temperature: float = units.PAPER_REDUCED_TEMPERATURE
@@ -57,7 +58,7 @@ class EngineSettings:
     threads: int | None = None
     bonds: str = "harmonic"
     bond_k: float = 5000.0
-    lj: str = "custom"
+    lj: str = "nonbonded"
     constraint_tolerance: float = 1e-6
 
     def __post_init__(self):
@@ -74,8 +75,8 @@ class EngineSettings:
 
     def to_dict(self):
         d = asdict(self)
-        if d["lj"] == "custom":  # keep the default's dict (and the packing-cache keys made from it) unchanged
-            del d["lj"]
+        if d["lj"] == "nonbonded":  # the default is left out: run.json and packing keys as before the
+            del d["lj"]               # switch (the two kernels give identical forces and energies)
         return d
 
 

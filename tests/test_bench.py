@@ -97,16 +97,17 @@ def test_engine_lj_setting(small_packing):
         EngineSettings(lj="fancy")
     with pytest.raises(ValueError, match="lj="):
         build_system(asm, [LJAdhesion()], lj="fancy")
-    # the default's dict is unchanged (packing-cache keys and run.json stay as before)
-    assert "lj" not in EngineSettings().to_dict()
-    assert EngineSettings(lj="nonbonded").to_dict()["lj"] == "nonbonded"
-    assert EngineSettings(**EngineSettings(lj="nonbonded").to_dict()).lj == "nonbonded"
+    # the default (native kernel) is left out of the dict (packing-cache keys and run.json as before)
+    assert "lj" not in EngineSettings().to_dict() and EngineSettings().lj == "nonbonded"
+    assert EngineSettings(lj="custom").to_dict()["lj"] == "custom"
+    assert EngineSettings(**EngineSettings(lj="custom").to_dict()).lj == "custom"
     sim = make_simulation(asm, [GrainHardness(K=100), LJAdhesion()],
                           EngineSettings(platform="Reference", lj="nonbonded", bonds="harmonic"), seed=1)
     mask = sim.integrator.getIntegrationForceGroups() & 0xFFFFFFFF
     assert not mask & (1 << ENERGY_ONLY_GROUP) and all(mask & (1 << g) for g in (0, 1, 2, 4))
     # without an energy-only term the integrator is left exactly as before (all groups)
-    plain = make_simulation(asm, [GrainHardness(K=100), LJAdhesion()], EngineSettings(platform="Reference"), seed=1)
+    plain = make_simulation(asm, [GrainHardness(K=100), LJAdhesion()],
+                            EngineSettings(platform="Reference", lj="custom"), seed=1)
     assert plain.integrator.getIntegrationForceGroups() & 0xFFFFFFFF == 0xFFFFFFFF
     sim.step(5)  # integrates without the energy-only term
     assert np.isfinite(sim.context.getState(getEnergy=True).getPotentialEnergy()._value)

@@ -31,6 +31,11 @@ def register(subparsers) -> None:
     p.add_argument("--no-lammps", dest="lammps", action="store_false", help="skip LAMMPS")
     p.add_argument("--representations", default=None,
                    help="comma-separated subset of: reference, reference-nb, harmonic, harmonic-nb, fast")
+    p.add_argument("--paper-run", default=None, metavar="REP[,REP]",
+                   help="also run Simulation 1 at K = 100 for real with these representations and time it "
+                        "(minutes each; e.g. fast)")
+    p.add_argument("--paper-run-out", default=None, metavar="DIR", help="where the real paper runs write "
+                                                                         "(default: a temporary folder)")
     p.add_argument("--cache", default=None, help="packing cache folder (default $TMPDIR/bench-packings)")
     p.add_argument("--out", default=None, metavar="FILE.json", help="also write the JSON to this file")
     p.set_defaults(func=_run)
@@ -53,6 +58,10 @@ def _run(args) -> int:
         bad = [r for r in reps if r not in REPRESENTATIONS]
         if bad:
             raise ValueError(f"--representations: unknown {bad}; known: {', '.join(REPRESENTATIONS)}")
+    paper = [r.strip() for r in (args.paper_run or "").split(",") if r.strip()]
+    bad = [r for r in paper if r not in REPRESENTATIONS]
+    if bad:
+        raise ValueError(f"--paper-run: unknown {bad}; known: {', '.join(REPRESENTATIONS)}")
     if args.threads is not None and args.threads < 1:
         raise ValueError(f"--threads {args.threads} must be >= 1")
 
@@ -61,7 +70,7 @@ def _run(args) -> int:
 
     result = run_bench(quick=args.quick, sizes=sizes, platform=args.platform, threads=args.threads,
                        lammps=args.lammps, cache_dir=Path(args.cache) if args.cache else DEFAULT_CACHE,
-                       reps=reps, log=log)
+                       reps=reps, log=log, paper_run_reps=paper, paper_run_out=args.paper_run_out)
     text = json.dumps(result, indent=2, default=_jsonable)
     print(text)
     if args.out:

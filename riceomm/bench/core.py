@@ -19,6 +19,7 @@ fast               harmonic      nonbonded   0.002     candidate fast default (s
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import platform as _platform
@@ -366,10 +367,46 @@ def paper_run_steps(dt: float) -> int:
     return int(round(math.ceil(t_end / frame - 1e-9) * frame / dt))
 
 
-def time_to_solution(steps_per_s: float, dt: float, setup_s: float, overhead_ms_per_step: float = 0.0) -> dict:
+def time_to_solution(steps_per_s_27: float, steps_per_s_54: float, dt: float, setup_s: float,
+                     overhead_ms_per_step: float = 0.0, box_z: float = None) -> dict:
+    """Wall time [s] of the paper run: steps on the 27-grain packing until run_compression stacks
+    it (box ``box_z`` [sigma] reaching twice the cut-off), the rest on 54 grains."""
+    from ..protocols.compression import replication_step
+
+    p = PAPER_RUN
     n = paper_run_steps(dt)
-    wall = setup_s + n * (1.0 / steps_per_s + overhead_ms_per_step / 1000.0)
-    return {"steps": n, "dt_tau": dt, "wall_s": wall, "wall_min": wall / 60.0}
+    frame = int(round(p["output_interval_tau"] / dt))
+    n27 = 0 if box_z is None else min(n, replication_step(box_z, p["cutoff"], p["compression_rate"], dt, frame))
+    wall = setup_s + n27 / steps_per_s_27 + (n - n27) / steps_per_s_54 + n * overhead_ms_per_step / 1000.0
+    return {"steps": n, "stacked_at_step": n27, "dt_tau": dt, "wall_s": wall, "wall_min": wall / 60.0}
+
+
+def measured_paper_run(rep: str, out_dir, platform: str = "CPU", threads: int | None = None,
+                       cache_dir=DEFAULT_CACHE, log=print) -> dict:
+    """Run Simulation 1 at K = 100 for real (``python -m riceomm protocol sim1 --only K=100`` with the
+    representation's settings) and time it; the packing is built or loaded first and not timed."""
+    from ..protocols.compression import get_packing, run_compression
+    from ..protocols.sweep import Protocol
+
+    cfg = [c for c in Protocol("sim1").configs(engine_settings(rep, platform, threads)) if c.K == PAPER_RUN["K"]][0]
+    n = paper_run_steps(cfg.engine.dt)
+    cfg.compression = replace(cfg.compression, total_steps=n, output_interval=int(round(1.0 / cfg.engine.dt)),
+                              rescale_interval=max(1, int(round(0.01 / cfg.engine.dt))))
+    get_packing(cfg, cache_dir, log=log)
+    out = Path(out_dir) / f"paper-run-{rep}"
+    t0 = time.perf_counter()
+    df = run_compression(cfg, out, packing_cache=cache_dir, log=log, progress=False)
+    wall = time.perf_counter() - t0
+    info = json.loads((out / "run.json").read_text())
+    last = df.iloc[-1]
+    return {"representation": rep, "engine": REPRESENTATIONS[rep], "steps": int(last["step"]),
+            "stacked_at_step": info.get("replicated_at_step"), "n_grains": info["n_grains"],
+            "wall_s": wall, "wall_min": wall / 60, "final_strain": float(last["strain"]),
+            "final_stress_zz [epsilon/sigma^3]": float(last["stress_zz [epsilon/sigma^3]"]),
+            "stress_zz_at_strain [epsilon/sigma^3]": {
+                f"{e:.1f}": float(np.interp(e, df["strain"], df["stress_zz [epsilon/sigma^3]"]))
+                for e in (0.2, 0.4, 0.6, 0.8) if e <= df["strain"].max() + 1e-9},
+            "out_dir": str(out), "stop_reason": info.get("stop_reason")}
 
 
 def environment(platform: str, threads: int | None) -> dict:
@@ -384,7 +421,8 @@ def environment(platform: str, threads: int | None) -> dict:
 # --------------------------------------------------------------------------- the benchmark
 
 def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: int | None = None,
-              lammps: bool = True, cache_dir=DEFAULT_CACHE, reps=None, log=print) -> dict:
+              lammps: bool = True, cache_dir=DEFAULT_CACHE, reps=None, log=print, paper_run_reps=(),
+              paper_run_out=None) -> dict:
     """The whole benchmark as one JSON-able dict (see ``benchmarks/README.md`` for the fields)."""
     t_start = time.perf_counter()
     reps = list(reps or REPRESENTATIONS)
@@ -426,10 +464,11 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     for k, v in result["profile_27"]["components_ms_per_step"].items():
         log(f"  {k:22s} {v:7.3f} ms/step")
 
-    # the paper's Simulation 1 at K = 100 (54 grains: the packing stacked twice along z)
-    log("time to solution, Simulation 1 at K = 100 (54 grains)")
+    # the paper's Simulation 1 at K = 100: 27 grains until the box reaches twice the cut-off
+    # (strain ~0.72), then the packing stacked twice along z (54 grains), as run_compression does
+    log("time to solution, Simulation 1 at K = 100 (27 grains, then 54 after stacking)")
     run_asm = main.replicated(1, 1, 2)
-    tts_reps = [r for r in ("reference", "reference-nb", "fast") if r in reps]
+    tts_reps = [r for r in ("reference", "reference-nb", "harmonic-nb", "fast") if r in reps]
     timed = [make_timed(r, run_asm, engine_settings(r, platform, threads), rescale_interval=10) for r in tts_reps]
     md54 = time_steps(timed, max(50, n_steps // 2), repeats, with_rescale=True)
     tts = {}
@@ -440,10 +479,14 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
         frame_ms = 2 * (ov.get("stress_analysis_ms_per_step", 0) + ov.get("io_ms_per_step", 0)
                         + ov.get("frame_state_ms_per_step", 0))  # 54 grains: twice the 27-grain analysis
         frame_ms *= 0.001 / st.dt  # frames every 1 tau
-        tts[r] = {"steps_per_s_54": md54[r]["steps_per_s"], "setup_s": setup,
-                  **time_to_solution(md54[r]["steps_per_s"], st.dt, 0.0 if math.isnan(setup) else setup, frame_ms)}
-        log(f"  {r:13s} {md54[r]['steps_per_s']:.1f} steps/s on 54 grains -> {tts[r]['wall_min']:.1f} min")
-    result["paper_run"] = {"run": "Simulation 1, K = 100, 322 tau to strain 0.8, 54 grains (27 x 2 along z)",
+        tts[r] = {"steps_per_s_27": result["steps_27"][r]["with_rescale_steps_per_s"],
+                  "steps_per_s_54": md54[r]["steps_per_s"], "setup_s": setup,
+                  **time_to_solution(result["steps_27"][r]["with_rescale_steps_per_s"], md54[r]["steps_per_s"],
+                                     st.dt, 0.0 if math.isnan(setup) else setup, frame_ms, main.box[2])}
+        log(f"  {r:13s} {tts[r]['steps_per_s_27']:.1f} / {md54[r]['steps_per_s']:.1f} steps/s on 27 / 54 grains, "
+            f"stacking at step {tts[r]['stacked_at_step']} -> {tts[r]['wall_min']:.1f} min")
+    result["paper_run"] = {"run": "Simulation 1, K = 100, 322 tau to strain 0.8: 27 grains, stacked to 54 "
+                                  "(27 x 2 along z) when the box reaches twice the cut-off",
                            **{r: v for r, v in tts.items()}}
     del timed
 
@@ -456,6 +499,13 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
             result["lammps_ratio"] = compare_lammps(result)
     else:
         result["lammps"] = {"available": False, "reason": "--no-lammps"}
+    if paper_run_reps:
+        result["paper_run_measured"] = {}
+        root = Path(paper_run_out or tempfile.mkdtemp(prefix="riceomm-paper-run-"))
+        for r in paper_run_reps:
+            log(f"paper run for real: Simulation 1, K = 100, representation {r} -> {root}")
+            result["paper_run_measured"][r] = m = measured_paper_run(r, root, platform, threads, cache_dir, log)
+            log(f"  {r}: {m['wall_min']:.1f} min, {m['steps']} steps, stacked at step {m['stacked_at_step']}")
     result["targets"] = targets(result)
     result["bench_wall_s"] = time.perf_counter() - t_start
     return result
@@ -491,7 +541,13 @@ def targets(result: dict) -> dict:
     pr = {r: v for r, v in result["paper_run"].items() if isinstance(v, dict) and "wall_s" in v}
     if pr:
         b = min(pr, key=lambda r: pr[r]["wall_s"])
-        t["paper_run_10_min"] = {"best_representation": b, "wall_min": pr[b]["wall_min"], "met": pr[b]["wall_min"] <= 10}
+        t["paper_run_10_min"] = {"best_representation": b, "wall_min": pr[b]["wall_min"], "met": pr[b]["wall_min"] <= 10,
+                                 "how": "estimated from steps/s"}
+    pm = result.get("paper_run_measured") or {}
+    if pm:
+        b = min(pm, key=lambda r: pm[r]["wall_s"])
+        t["paper_run_10_min"] = {"best_representation": b, "wall_min": pm[b]["wall_min"],
+                                 "met": pm[b]["wall_min"] <= 10, "how": "measured: a real run_compression"}
     for rep, rows in result["setup"].items():
         r27 = [r for r in rows if r.get("n_grains") == 27 and "total_s" in r]
         exps = [r["growth_exponent"] for r in rows if "growth_exponent" in r]

@@ -256,11 +256,17 @@ def lammps_bench(asm, n_steps=500, repeats=2, configs=("serial", "omp2", "mpi2")
             runs = [run_lammps(root / "n54", best["config"]) for _ in range(repeats)]
             b = max(runs, key=lambda r: r["steps_per_s"])
             n = paper_run_steps(dt)
+            # LAMMPS (ghost atoms of several images) can run the 27 grains to the end, below twice
+            # the cut-off; that is its fastest way and the one the ratio is taken against.
+            wall27 = best["setup_s"] + n / best["steps_per_s"]
             out["paper_run"] = {"config": best["config"], "steps_per_s_54": b["steps_per_s"],
                                 "setup_s": b["setup_s"], "steps": n,
-                                "wall_s": b["setup_s"] + n / b["steps_per_s"],
-                                "wall_min": (b["setup_s"] + n / b["steps_per_s"]) / 60}
-            log(f"  LAMMPS 54 grains {b['steps_per_s']:.1f} steps/s -> {out['paper_run']['wall_min']:.1f} min")
+                                "wall_s_54": b["setup_s"] + n / b["steps_per_s"],
+                                "wall_s_27_to_the_end": wall27,
+                                "wall_s": min(wall27, b["setup_s"] + n / b["steps_per_s"])}
+            out["paper_run"]["wall_min"] = out["paper_run"]["wall_s"] / 60
+            log(f"  LAMMPS 54 grains {b['steps_per_s']:.1f} steps/s; paper run {out['paper_run']['wall_min']:.1f} min "
+                f"(27 grains to the end {wall27 / 60:.1f} min)")
         return out
     finally:
         if tmp is not None:

@@ -219,6 +219,8 @@ class _StackedState:
 class FrameReporter:
     """Every ``interval`` steps: grain stress, contacts, one CSV row and one trajectory frame."""
 
+    copies = 1  #: z copies a frame stacks from the Context's packing (before run_compression stacks it)
+
     def __init__(self, interval, config, assembly, schedule, table, traj, start_step=0):
         self.interval, self.config, self.asm = interval, config, assembly
         self.schedule, self.table, self.traj, self.start_step = schedule, table, traj, start_step
@@ -227,7 +229,6 @@ class FrameReporter:
         self.stop_reason = None
         self.frames = 0
         self.last = None
-        self.copies = 1  # z copies the written frame stacks from the Context's (single) packing
 
     def describeNextReport(self, simulation):
         r = (simulation.currentStep - self.start_step) % self.interval
