@@ -138,6 +138,25 @@ def test_three_bead_angle(theta0_deg):
     assert e_half == pytest.approx(0.5 * e_ref, rel=1e-9)
 
 
+def test_three_bead_grain_core():
+    """GrainCore: WCA(sigma_c = 0.85) between the outer beads of a triplet only, zero beyond 2^(1/6) sigma_c."""
+    from riceomm.effects import GrainCore
+
+    core = GrainCore()
+    ctx = _context(3, [core], PointModel(3, angles=[(0, 1, 2, np.radians(60.0))]))
+    sc, rc = 0.85, 2 ** (1 / 6) * 0.85
+    for r in (0.75, 0.85, 0.9, 0.95, 1.0):  # 1-3 distance [sigma]; the middle bead is far from both
+        x = np.array([[5.0, 5, 5], [5.0 + r / 2, 8.0, 5], [5.0 + r, 5, 5]])
+        e, f = _energy_forces(ctx, x)
+        sr6 = (sc / r) ** 6
+        e_ref = 4 * (sr6 * sr6 - sr6 + 0.25) if r < rc else 0.0
+        fr = 24 * (2 * sr6 * sr6 - sr6) / r if r < rc else 0.0  # -dU/dr, repulsive
+        assert e == pytest.approx(e_ref, rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(f[0], [-fr, 0, 0], atol=1e-9 * max(1, fr))
+        np.testing.assert_allclose(f[2], [fr, 0, 0], atol=1e-9 * max(1, fr))
+        np.testing.assert_allclose(f[1], 0, atol=1e-12)  # the vertex bead feels nothing
+
+
 def test_effects_round_trip_and_validation():
     for e in (GrainHardness(K=42.0), LJAdhesion(epsilon=1.5, cutoff=WCA_CUTOFF), SoftRepulsion(A=3.0)):
         again = effect_from_dict(e.to_dict())

@@ -32,7 +32,7 @@ import numpy as np
 import openmm
 
 from .. import __version__, units
-from ..effects import GrainHardness, LJAdhesion
+from ..effects import GrainCore, GrainHardness, LJAdhesion
 from ..engine import EngineSettings, make_simulation
 from ..model.assembly import GrainAssembly, build_system
 from ..platforms import get_platform
@@ -244,6 +244,8 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
         pass
     elif component == "angles":
         GrainHardness(K=K).add_to(s, asm)
+    elif component == "grain_core":
+        GrainCore().add_to(s, asm)
     elif component == "lj_custom":
         LJAdhesion().add_to(s, asm)
     elif component == "lj_nonbonded":
@@ -253,7 +255,8 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
     return s
 
 
-PROFILE_COMPONENTS = ("integrator", "constraints", "harmonic_bonds", "angles", "lj_custom", "lj_nonbonded")
+PROFILE_COMPONENTS = ("integrator", "constraints", "harmonic_bonds", "angles", "grain_core", "lj_custom",
+                      "lj_nonbonded")
 
 
 def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps=200, repeats=3,
