@@ -31,7 +31,9 @@ def _add_protocol(sub):
                                                           "(default: the system file's)")
     p.add_argument("--steps", type=int, default=None, help="override total_steps of every run [steps of dt]")
     p.add_argument("--output-interval", type=int, default=None, help="override steps between frames")
-    p.add_argument("--dt", type=float, default=0.001, help="time step [tau] (paper: 0.001)")
+    p.add_argument("--dt", type=float, default=0.001,
+                   help="time step [tau] (paper: 0.001; 0.003 is benchmarked equivalent, see benchmarks/README.md); "
+                        "the protocol's step counts are converted so that the simulated times stay the same")
     p.add_argument("--temperature", type=float, default=None,
                    help="kT/epsilon (default 0.02568: 298 K with epsilon = 1 eV)")
     p.add_argument("--friction", type=float, default=0.5, help="Langevin friction [1/tau] (default 0.5)")

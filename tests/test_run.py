@@ -187,3 +187,16 @@ def test_copies_are_stacked_when_needed_and_resume_across_it(tmp_path, cache, mo
     assert done["step"].tolist() == ref["step"].tolist()
     np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], ref["stress_zz [epsilon/sigma^3]"],
                                rtol=1e-6, atol=1e-8)
+
+
+def test_protocol_step_counts_follow_the_time_step():
+    """Protocol files count steps at dt = 0.001 tau; at another dt the same simulated times come out."""
+    from riceomm.protocols.sweep import Protocol
+
+    base = Protocol("sim1").configs(EngineSettings(platform="Reference"))[0].compression
+    fast = Protocol("sim1").configs(EngineSettings(platform="Reference", dt=0.002))[0].compression
+    assert (base.total_steps, base.output_interval, base.rescale_interval) == (400_000, 1000, 10)
+    assert (fast.total_steps, fast.output_interval, fast.rescale_interval) == (200_000, 500, 5)
+    # explicit overrides are steps of the run's own dt
+    over = Protocol("sim1").configs(EngineSettings(platform="Reference", dt=0.002), overrides={"total_steps": 77})
+    assert over[0].compression.total_steps == 77 and over[0].compression.output_interval == 500

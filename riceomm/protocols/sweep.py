@@ -22,6 +22,10 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 RUN_KEYS = {"K", "epsilon", "cutoff", "seed", "packing_K", "packing_epsilon"}
 COMPRESSION_KEYS = set(CompressionSpec.__dataclass_fields__)
 PACKING_KEYS = {"free_volume"}
+#: Time step [tau] the step counts of protocol files are written for (the paper's). A run at another
+#: dt gets step counts scaled so that the same simulated times come out (frames, rescales, end).
+PROTOCOL_DT = 0.001
+STEP_KEYS = ("total_steps", "output_interval", "rescale_interval")
 UNITS = {"K": "epsilon/rad^2", "epsilon": "epsilon", "cutoff": "sigma", "free_volume": "",
          "compression_rate": "1/tau", "total_steps": "steps", "output_interval": "steps"}
 
@@ -107,11 +111,20 @@ class Protocol:
         return [dict(zip(keys, v)) for v in values]
 
     def configs(self, engine: EngineSettings, seed: int | None = None, overrides: dict | None = None):
-        """One RunConfig per sweep point; ``overrides`` (e.g. total_steps) win over the file."""
+        """One RunConfig per sweep point; ``overrides`` (e.g. total_steps, in steps of the engine's dt)
+        win over the file. The file's step counts are at :data:`PROTOCOL_DT` and are converted to
+        the engine's dt, so that a run at a larger dt covers the same simulated times."""
         grain, packing = load_system(self.system)
         out = []
+        ratio = PROTOCOL_DT / engine.dt
         for point in self.points():
-            params = {**self.run_params, **point, **(overrides or {})}
+            params = {**self.run_params, **point}
+            if abs(ratio - 1.0) > 1e-12:
+                params.setdefault("rescale_interval", CompressionSpec.rescale_interval)
+                for k in STEP_KEYS:
+                    if k in params:
+                        params[k] = max(1, int(round(params[k] * ratio)))
+            params.update(overrides or {})
             if seed is not None:
                 params["seed"] = seed
             label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in point.items()) \
