@@ -227,3 +227,18 @@ def test_bench_cli_and_helpers(small_packing):
     big = sized_assembly(64, {8: asm})
     assert big.n_grains == 64 and np.allclose(big.box, 2 * asm.box)
     assert sized_assembly(16, {8: asm}).n_grains == 16
+
+
+def test_paper_run_estimate_stacks_when_the_box_needs_it():
+    """27 grains until the box (17.86 sigma, rate 0.005/tau) reaches 2 x 2.5 sigma at 254.6 tau, then 54."""
+    from riceomm.bench.core import time_to_solution
+
+    t = time_to_solution(100.0, 50.0, 0.001, setup_s=2.0, box_z=17.86)
+    assert t["steps"] == 322_000 and t["stacked_at_step"] == 254_000
+    assert t["wall_s"] == pytest.approx(2.0 + 254_000 / 100.0 + 68_000 / 50.0)
+    assert time_to_solution(100.0, 50.0, 0.001, 0.0)["wall_s"] == pytest.approx(322_000 / 50.0)  # no stacking info
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers(dest="command"))
+    bad = parser.parse_args(["bench", "--paper-run", "nope"])
+    with pytest.raises(ValueError, match="--paper-run"):
+        bad.func(bad)

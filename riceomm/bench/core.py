@@ -45,8 +45,10 @@ REPRESENTATIONS = {
     "reference-nb": dict(bonds="constraints", lj="nonbonded", dt=0.001),
     "harmonic": dict(bonds="harmonic", lj="custom", dt=0.001),
     "harmonic-nb": dict(bonds="harmonic", lj="nonbonded", dt=0.001),
-    "fast": dict(bonds="harmonic", lj="nonbonded", dt=0.002),
+    "fast": dict(bonds="harmonic", lj="nonbonded", dt=0.003),
 }
+#: harmonic-nb is the engine's default (EngineSettings()); fast is the default at dt = 0.003, the
+#: largest time step benchmarks/equivalence.py shows within seed noise of the constrained reference.
 
 #: The paper's Simulation 1 at K = 100: true strain rate, steps cap, output interval, rescale interval.
 PAPER_RUN = dict(K=100.0, epsilon=1.0, cutoff=2.5, compression_rate=0.005, total_time=400.0,
@@ -509,6 +511,8 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
             log(f"paper run for real: Simulation 1, K = 100, representation {r} -> {root}")
             result["paper_run_measured"][r] = m = measured_paper_run(r, root, platform, threads, cache_dir, log)
             log(f"  {r}: {m['wall_min']:.1f} min, {m['steps']} steps, stacked at step {m['stacked_at_step']}")
+        if result.get("lammps", {}).get("available"):
+            result["lammps_ratio"] = compare_lammps(result)
     result["targets"] = targets(result)
     result["bench_wall_s"] = time.perf_counter() - t_start
     return result
@@ -525,9 +529,15 @@ def compare_lammps(result: dict) -> dict:
                   "tau_per_wall_ratio": (v["with_rescale_steps_per_s"] * v["dt_tau"])
                   / (lbest["steps_per_s"] * lmp["dt_tau"])}
     if "paper_run" in lmp:
+        lp = lmp["paper_run"]
         for r, v in result["paper_run"].items():
             if isinstance(v, dict) and "wall_s" in v:
-                out[r]["time_to_solution_ratio_lammps_over_riceomm"] = lmp["paper_run"]["wall_s"] / v["wall_s"]
+                out[r]["time_to_solution_ratio_lammps_over_riceomm"] = lp["wall_s"] / v["wall_s"]
+                # LAMMPS at this representation's dt (same steps/s, fewer steps): the like-for-like ratio
+                same_dt = lp["setup_s"] + paper_run_steps(v["dt_tau"]) / lbest["steps_per_s"]
+                out[r]["time_to_solution_ratio_lammps_same_dt_over_riceomm"] = same_dt / v["wall_s"]
+        for r, v in (result.get("paper_run_measured") or {}).items():
+            out.setdefault(r, {})["measured_time_to_solution_ratio_lammps_over_riceomm"] = lp["wall_s"] / v["wall_s"]
     return out
 
 
