@@ -45,6 +45,7 @@ VARIANTS = {
     "harmonic-nb-dt0.002": dict(bonds="harmonic", lj="nonbonded", dt=0.002),
     "harmonic-nb-dt0.0025": dict(bonds="harmonic", lj="nonbonded", dt=0.0025),
     "harmonic-nb-dt0.003": dict(bonds="harmonic", lj="nonbonded", dt=0.003),
+    "harmonic-nb-dt0.004": dict(bonds="harmonic", lj="nonbonded", dt=0.004),
 }
 RESCALE_TAU = 0.01
 FRAME_TAU = 0.5

@@ -32,7 +32,7 @@ def _add_protocol(sub):
     p.add_argument("--steps", type=int, default=None, help="override total_steps of every run [steps of dt]")
     p.add_argument("--output-interval", type=int, default=None, help="override steps between frames")
     p.add_argument("--dt", type=float, default=0.001,
-                   help="time step [tau] (paper: 0.001; 0.003 is benchmarked equivalent, see benchmarks/README.md); "
+                   help="time step [tau] (paper: 0.001; up to 0.004 benchmarked equivalent at K = 100, see benchmarks/README.md); "
                         "the protocol's step counts are converted so that the simulated times stay the same")
     p.add_argument("--temperature", type=float, default=None,
                    help="kT/epsilon (default 0.02568: 298 K with epsilon = 1 eV)")

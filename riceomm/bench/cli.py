@@ -33,7 +33,7 @@ def register(subparsers) -> None:
                    help="comma-separated subset of: reference, reference-nb, harmonic, harmonic-nb, fast")
     p.add_argument("--paper-run", default=None, metavar="REP[,REP]",
                    help="also run Simulation 1 at K = 100 for real with these representations and time it "
-                        "(minutes each; e.g. fast)")
+                        "(minutes each; e.g. fast,lammps - lammps: the same run in LAMMPS, needs --lammps)")
     p.add_argument("--paper-run-out", default=None, metavar="DIR", help="where the real paper runs write "
                                                                          "(default: a temporary folder)")
     p.add_argument("--cache", default=None, help="packing cache folder (default $TMPDIR/bench-packings)")
@@ -59,9 +59,9 @@ def _run(args) -> int:
         if bad:
             raise ValueError(f"--representations: unknown {bad}; known: {', '.join(REPRESENTATIONS)}")
     paper = [r.strip() for r in (args.paper_run or "").split(",") if r.strip()]
-    bad = [r for r in paper if r not in REPRESENTATIONS]
+    bad = [r for r in paper if r not in REPRESENTATIONS and r != "lammps"]
     if bad:
-        raise ValueError(f"--paper-run: unknown {bad}; known: {', '.join(REPRESENTATIONS)}")
+        raise ValueError(f"--paper-run: unknown {bad}; known: {', '.join(REPRESENTATIONS)}, lammps")
     if args.threads is not None and args.threads < 1:
         raise ValueError(f"--threads {args.threads} must be >= 1")
 

@@ -45,10 +45,11 @@ REPRESENTATIONS = {
     "reference-nb": dict(bonds="constraints", lj="nonbonded", dt=0.001),
     "harmonic": dict(bonds="harmonic", lj="custom", dt=0.001),
     "harmonic-nb": dict(bonds="harmonic", lj="nonbonded", dt=0.001),
-    "fast": dict(bonds="harmonic", lj="nonbonded", dt=0.003),
+    "fast": dict(bonds="harmonic", lj="nonbonded", dt=0.004),
 }
-#: harmonic-nb is the engine's default (EngineSettings()); fast is the default at dt = 0.003, the
-#: largest time step benchmarks/equivalence.py shows within seed noise of the constrained reference.
+#: harmonic-nb is the engine's default (EngineSettings()); fast is the default at dt = 0.004, the
+#: largest time step benchmarks/equivalence.py shows within seed noise of the constrained reference
+#: at K = 100 (at K = 1000 only dt = 0.001 passed).
 
 #: The paper's Simulation 1 at K = 100: true strain rate, steps cap, output interval, rescale interval.
 PAPER_RUN = dict(K=100.0, epsilon=1.0, cutoff=2.5, compression_rate=0.005, total_time=400.0,
@@ -508,6 +509,17 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
         result["paper_run_measured"] = {}
         root = Path(paper_run_out or tempfile.mkdtemp(prefix="riceomm-paper-run-"))
         for r in paper_run_reps:
+            if r == "lammps":
+                from .lammps import lammps_paper_run
+                lcfg = (result.get("lammps", {}).get("best") or {}).get("config")
+                if not lcfg:
+                    log("paper run in LAMMPS skipped: LAMMPS did not run (install with pip install -e '.[bench]')")
+                    continue
+                log(f"paper run for real in LAMMPS ({lcfg}), 27 grains to the end")
+                result["lammps"]["paper_run_measured"] = m = lammps_paper_run(
+                    main, lcfg, paper_run_steps(0.001), workdir=root, log=log)
+                log(f"  LAMMPS: {m['wall_min']:.1f} min")
+                continue
             log(f"paper run for real: Simulation 1, K = 100, representation {r} -> {root}")
             result["paper_run_measured"][r] = m = measured_paper_run(r, root, platform, threads, cache_dir, log)
             log(f"  {r}: {m['wall_min']:.1f} min, {m['steps']} steps, stacked at step {m['stacked_at_step']}")
@@ -536,8 +548,11 @@ def compare_lammps(result: dict) -> dict:
                 # LAMMPS at this representation's dt (same steps/s, fewer steps): the like-for-like ratio
                 same_dt = lp["setup_s"] + paper_run_steps(v["dt_tau"]) / lbest["steps_per_s"]
                 out[r]["time_to_solution_ratio_lammps_same_dt_over_riceomm"] = same_dt / v["wall_s"]
+        lm = lmp.get("paper_run_measured")
         for r, v in (result.get("paper_run_measured") or {}).items():
-            out.setdefault(r, {})["measured_time_to_solution_ratio_lammps_over_riceomm"] = lp["wall_s"] / v["wall_s"]
+            out.setdefault(r, {})["estimated_lammps_over_measured_riceomm"] = lp["wall_s"] / v["wall_s"]
+            if lm:  # both measured, in this run
+                out[r]["measured_time_to_solution_ratio_lammps_over_riceomm"] = lm["wall_s"] / v["wall_s"]
     return out
 
 

@@ -174,6 +174,26 @@ def write_lammps(asm, directory, **kw) -> dict:
     return counts
 
 
+def lammps_paper_run(asm, config: str, n_steps: int, dt: float = 0.001, K: float = 100.0,
+                     compression_rate: float = 0.005, rescale_interval: int = 10, workdir=None,
+                     log=print) -> dict:
+    """The paper run for real in LAMMPS: ``asm`` (27 grains) compressed for ``n_steps`` by ``fix
+    deform`` at the true rate, to the end (LAMMPS' ghost atoms allow a box below twice the
+    cut-off). No frames are written (riceomm's time includes its stress analysis and output)."""
+    tmp = tempfile.TemporaryDirectory() if workdir is None else None
+    root = Path(workdir or tmp.name) / "paper-run-lammps"
+    try:
+        write_lammps(asm, root, K=K, dt=dt, n_steps=n_steps, compression_rate=compression_rate,
+                     rescale_interval=rescale_interval)
+        log(f"  LAMMPS {config}: {n_steps} steps of the paper run")
+        r = run_lammps(root, config, timeout=4 * 3600)
+        return {**r, "n_grains": asm.n_grains, "dt_tau": dt, "wall_min": r["wall_s"] / 60,
+                "final_box_z [sigma]": float(asm.box[2] * math.exp(-compression_rate * n_steps * dt))}
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
 # --------------------------------------------------------------------------- running
 
 _LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps")
