@@ -1,0 +1,70 @@
+"""Steps/s along a compression: how the cost of a step grows as the packing densifies.
+
+Takes a finished (or running) run folder, rebuilds the System on trajectory frames at a few
+strains and times bare MD steps there (no rescale, no output), as the single packing and, past the
+stacking strain, as the stacked one::
+
+    python benchmarks/density_scaling.py RUN_DIR [--strains 0,0.4,0.7,0.8] [--rep fast] [--steps 300]
+
+RUN_DIR is e.g. the folder written by ``python -m riceomm bench --paper-run fast``. Prints JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+    import mdtraj as md
+    import pandas as pd
+
+    from riceomm.bench.core import engine_settings, model_effects
+    from riceomm.engine import make_simulation
+    from riceomm.model.assembly import GrainAssembly
+    from riceomm.model.grain import build_grain
+    from riceomm.protocols.compression import RunConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run_dir")
+    ap.add_argument("--strains", default="0,0.4,0.7,0.8")
+    ap.add_argument("--rep", default="fast")
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--threads", type=int, default=None)
+    a = ap.parse_args(argv)
+    d = Path(a.run_dir)
+    info = json.loads((d / "run.json").read_text())
+    cfg = RunConfig.from_dict(info["config"])
+    grain = build_grain(cfg.grain)
+    traj = md.load(str(d / "trajectory.h5"))
+    df = pd.read_csv(d / "frames.csv")
+    nz, stacked_at = info["replicate_z"], info.get("replicated_at_step", 0)
+    st = engine_settings(a.rep, threads=a.threads)
+    out = []
+    for target in (float(x) for x in a.strains.split(",")):
+        k = int(np.argmin(np.abs(df["strain"].to_numpy() - target)))
+        single = df["step"][k] <= stacked_at and nz > 1
+        copies = 1 if single else nz
+        n = traj.n_atoms // nz * copies
+        box = traj.unitcell_lengths[k].astype(float) * np.array([1.0, 1.0, copies / nz])
+        sim = make_simulation(GrainAssembly(grain, traj.xyz[k, :n].astype(float), box), model_effects(cfg.K),
+                              st, 1)
+        sim.integrator.step(20)
+        t0 = time.perf_counter()
+        sim.integrator.step(a.steps)
+        rate = a.steps / (time.perf_counter() - t0)
+        out.append({"strain": float(df["strain"][k]), "n_grains": copies * info["n_grains"] // nz,
+                    "box [sigma]": box.tolist(), "steps_per_s": rate})
+        print(f"strain {out[-1]['strain']:.2f}, {out[-1]['n_grains']} grains: {rate:.0f} steps/s",
+              file=sys.stderr, flush=True)
+    print(json.dumps({"run_dir": str(d), "representation": a.rep, "points": out}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
