@@ -22,6 +22,11 @@ def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: 
         return run_virtual_protocol(proto, out_root=Path(out_root), engine=engine, seed=seed, overrides=overrides,
                                     only=only, log=log)
     configs = proto.configs(engine, seed, overrides)
+    if engine.dt > 0.001 + 1e-12:
+        hard = sorted({c.K for c in configs if c.K > 100})
+        log(f"note: dt = {engine.dt} tau; benchmarks/equivalence.py shows stiff bonds within seed noise of the "
+            f"constrained reference up to dt 0.004 at K = 100, but only at dt 0.001 at K = 1000"
+            + (f" (this sweep has K = {', '.join(f'{k:g}' for k in hard)})" if hard else ""))
     if only:
         points = proto.points()
         for k in only:
