@@ -24,7 +24,7 @@ from ..effects import GrainCore, GrainHardness, LJAdhesion, effect_from_dict
 from ..effects.base import check_number
 from ..engine import EngineSettings, SimulationBlewUpError, make_simulation, read_state
 from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json
-from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system, build_topology, set_box
+from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system, build_topology
 from ..model.grain import GrainSpec, build_grain
 from ..model.packing import PackingSpec, pack
 from .progress import Progress
@@ -203,17 +203,13 @@ def stack_z(values: np.ndarray, box_z: float, copies: int, shift: bool = True) -
     return np.concatenate([values + k * step for k in range(copies)])
 
 
-class _StackedState:
-    """A State-like view of the single packing's state as its stacked periodic images (exact)."""
-
-    def __init__(self, state, copies: int):
-        self._s, self.copies = state, copies
-        pos = state.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
-        box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()
-        vel = state.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
-        self.pos = stack_z(pos, box[2], copies)
-        self.vel = stack_z(vel, box[2], copies, shift=False)
-        self.box = box * np.array([1.0, 1.0, copies])
+def stacked_arrays(state, copies: int = 1):
+    """Positions [sigma], velocities [sigma/tau] and box [sigma] of an OpenMM State, as ``copies``
+    periodic images of it stacked along z (exact: each image is the same state)."""
+    pos = state.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
+    vel = state.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
+    box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()
+    return stack_z(pos, box[2], copies), stack_z(vel, box[2], copies, shift=False), box * np.array([1.0, 1.0, copies])
 
 
 class FrameReporter:
@@ -239,13 +235,8 @@ class FrameReporter:
         self.write_frame(simulation.currentStep, state)
 
     def write_frame(self, step, state):
-        if self.copies > 1:  # extensive energies scale with the copies: each is the same periodic image
-            st = _StackedState(state, self.copies)
-            pos, vel, box = st.pos, st.vel, st.box
-        else:
-            pos = state.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
-            vel = state.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME)
-            box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()
+        pos, vel, box = stacked_arrays(state, self.copies)
+        # extensive energies scale with the copies: each is the same periodic image
         pe = state.getPotentialEnergy().value_in_unit(units.ENERGY) * self.copies
         ke = state.getKineticEnergy().value_in_unit(units.ENERGY) * self.copies
         if not (np.isfinite(pe) and np.isfinite(ke) and np.all(np.isfinite(pos))):
@@ -348,7 +339,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
             "openmm_version": openmm.__version__, "replicate_z": nz, "n_grains": asm.n_grains,
             "n_beads_per_grain": asm.n_beads, "box0 [sigma]": box0.tolist(), "end_step": n_end,
             "final_strain": final_strain, "strain_limit_2cutoff": strain_limit, "packing": pack_info,
-            "replicated_at_step": stack_step if stack_later else 0,
+            "replicated_at_step": stack_step,
             "units": "reduced LJ: sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, "
                      "1 epsilon = 1 kJ/mol, 1 mass = 1 Da, 1 tau = 1 ps"}
     atomic_write_json(run_json, info)
@@ -376,7 +367,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
     try:
         while sim.currentStep < n_end:
             if copies < nz and sim.currentStep >= stack_step:
-                sim = stacked_simulation(sim, single.replicated(1, 1, nz), effects, config, nz // copies)
+                sim = stacked_simulation(sim, single.grain, effects, config, nz // copies)
                 copies, frames.copies = nz, 1
                 attach(sim, copies)
                 _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies)
@@ -415,15 +406,14 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
     return pd.read_csv(csv_path)
 
 
-def stacked_simulation(sim, stacked: GrainAssembly, effects, config: RunConfig, copies: int):
+def stacked_simulation(sim, grain, effects, config: RunConfig, copies: int):
     """A new Simulation of ``copies`` periodic images of ``sim``'s state stacked along z: positions,
-    velocities, box and step carry over exactly (the integrator's random stream is the run seed's)."""
-    st = _StackedState(sim.context.getState(getPositions=True, getVelocities=True), copies)
-    new = make_simulation(GrainAssembly(stacked.grain, st.pos, st.box), effects, config.engine,
-                          config.seed + 7919 * sim.currentStep)
-    set_box(new.context, st.box)
-    new.context.setPositions(st.pos)
-    new.context.setVelocities(st.vel)
+    velocities, box and step carry over exactly; the Langevin noise is seeded from the run seed
+    and the step, so a resumed run stacks the same way."""
+    pos, vel, box = stacked_arrays(sim.context.getState(getPositions=True, getVelocities=True), copies)
+    new = make_simulation(GrainAssembly(grain, pos, box), effects, config.engine,
+                          config.seed + 7919 * sim.currentStep)  # sets the box and the positions
+    new.context.setVelocities(vel)
     new.currentStep = sim.currentStep
     return new
 
