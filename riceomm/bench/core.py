@@ -25,7 +25,7 @@ import os
 import platform as _platform
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -394,10 +394,9 @@ def measured_paper_run(rep: str, out_dir, platform: str = "CPU", threads: int | 
     from ..protocols.compression import get_packing, run_compression
     from ..protocols.sweep import Protocol
 
+    # Protocol.configs converts the file's step counts to the representation's dt (frames every
+    # 1 tau, rescales every 0.01 tau); the run ends at strain 0.8, step paper_run_steps(dt)
     cfg = [c for c in Protocol("sim1").configs(engine_settings(rep, platform, threads)) if c.K == PAPER_RUN["K"]][0]
-    n = paper_run_steps(cfg.engine.dt)
-    cfg.compression = replace(cfg.compression, total_steps=n, output_interval=int(round(1.0 / cfg.engine.dt)),
-                              rescale_interval=max(1, int(round(0.01 / cfg.engine.dt))))
     get_packing(cfg, cache_dir, log=log)
     out = Path(out_dir) / f"paper-run-{rep}"
     t0 = time.perf_counter()
