@@ -40,7 +40,7 @@ from riceomm.protocols.sweep import load_system
 
 #: name -> (EngineSettings overrides); the first is the reference.
 VARIANTS = {
-    "reference": dict(bonds="constraints", lj="custom", dt=0.001),
+    "reference": dict(bonds="constraints", lj="custom", bonded="native", dt=0.001),
     "harmonic-nb-dt0.001": dict(bonds="harmonic", lj="nonbonded", dt=0.001),
     "harmonic-nb-dt0.002": dict(bonds="harmonic", lj="nonbonded", dt=0.002),
     "harmonic-nb-dt0.0025": dict(bonds="harmonic", lj="nonbonded", dt=0.0025),

@@ -43,6 +43,11 @@ def _add_protocol(sub):
     p.add_argument("--lj", default="nonbonded", choices=["nonbonded", "custom"],
                    help="LJ kernel: OpenMM NonbondedForce (default) or CustomNonbondedForce (the design "
                         "card's); identical forces and energies")
+    p.add_argument("--bonded", default="auto", choices=["auto", "plugin", "native"],
+                   help="kernel of bonds, angles (K) and GrainCore: riceomm's C++ GrainBondedForce "
+                        "('plugin', built once with the system C++ compiler; Reference/CPU platforms) or "
+                        "OpenMM's own forces ('native'); 'auto' (default) takes the plugin where it builds. "
+                        "Identical forces and energies")
     p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
                    help="run only the sweep points with this value (e.g. --only K=100 --only K=1000)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -59,7 +64,7 @@ def _run_protocol(args) -> int:
         print("systems:  ", ", ".join(available("systems")))
         return 0 if args.list else 2
     kw = {"dt": args.dt, "friction": args.friction, "platform": args.platform, "threads": args.threads,
-          "bonds": args.bonds, "lj": args.lj}
+          "bonds": args.bonds, "lj": args.lj, "bonded": args.bonded}
     if args.temperature is not None:
         kw["temperature"] = args.temperature
     engine = EngineSettings(**kw)

@@ -49,6 +49,12 @@ class EngineSettings:
         "nonbonded" (default: the LJ on OpenMM's NonbondedForce kernel, ``riceomm.effects.fast_lj``)
         or "custom" (the design card's CustomNonbondedForce). Identical forces and energies
         (tested to 1e-10 relative); the native kernel is about 25 % cheaper per LJ evaluation.
+    bonded : str
+        "auto" (default): "plugin" where it is available (Reference and CPU platforms, a C++
+        compiler to build it once), else "native". "plugin": the stiff bonds, angles (K) and
+        GrainCore in riceomm's C++ ``GrainBondedForce`` (``riceomm.kernels``; identical energies
+        and forces, tested); "native": OpenMM's HarmonicBondForce, HarmonicAngleForce and
+        CustomBondForce (the design card's forces, reference).
     """
 
     temperature: float = units.PAPER_REDUCED_TEMPERATURE
@@ -59,6 +65,7 @@ class EngineSettings:
     bonds: str = "harmonic"
     bond_k: float = 5000.0
     lj: str = "nonbonded"
+    bonded: str = "auto"
     constraint_tolerance: float = 1e-6
 
     def __post_init__(self):
@@ -72,18 +79,36 @@ class EngineSettings:
         check_number("constraint_tolerance", self.constraint_tolerance, low=0.0, low_open=True)
         if self.lj not in ("custom", "nonbonded"):
             raise ValueError(f"lj={self.lj!r} must be 'custom' or 'nonbonded'")
+        if self.bonded not in ("auto", "plugin", "native"):
+            raise ValueError(f"bonded={self.bonded!r} must be 'auto', 'plugin' or 'native'")
+        if self.bonded == "plugin":
+            from .kernels import plugin
+            if not plugin.supports(self.platform):
+                raise ValueError(f"bonded='plugin' runs on {' and '.join(plugin.PLATFORMS)} only, not "
+                                 f"platform={self.platform!r}; use bonded='native' or 'auto'")
+            plugin.load()  # raises PluginUnavailable with the compiler's message
+
+    def bonded_kernel(self) -> str:
+        """The bonded kernel this run uses: "plugin" or "native" ("auto" resolved)."""
+        if self.bonded != "auto":
+            return self.bonded
+        from .kernels import plugin
+        return "plugin" if plugin.supports(self.platform) and plugin.available() else "native"
 
     def to_dict(self):
         d = asdict(self)
         if d["lj"] == "nonbonded":  # the default is left out: run.json and packing keys as before the
             del d["lj"]               # switch (the two kernels give identical forces and energies)
+        if d["bonded"] == "auto":  # likewise: plugin and native bonded kernels give identical forces
+            del d["bonded"]
         return d
 
 
 def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, seed: int,
                     friction: float | None = None) -> app.Simulation:
     """A Simulation of the assembly with Langevin NVT dynamics, positions and a seeded RNG set."""
-    system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj)
+    system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj,
+                          bonded=settings.bonded_kernel())
     gamma = settings.friction if friction is None else friction
     integrator = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
                                                  units.friction(gamma), units.time(settings.dt))

@@ -61,8 +61,15 @@ def test_outputs(finished_run):
     # the System round-trips through XML
     system = openmm.XmlSerializer.deserialize((out / "system.xml").read_text())
     assert system.getNumParticles() == info["n_grains"] * 30
-    bonds = [f for f in system.getForces() if f.getName() == "StiffBonds"][0]
-    assert bonds.getNumBonds() == info["n_grains"] * 44  # the 30-bead grain has 44 bonds
+    names = [f.getName() for f in system.getForces()]
+    if "StiffBonds" in names:  # native bonded kernel
+        bonds = system.getForce(names.index("StiffBonds"))
+        assert bonds.getNumBonds() == info["n_grains"] * 44  # the 30-bead grain has 44 bonds
+    else:  # the C++ GrainBondedForce holds the bonds: molecules are the grains
+        assert "GrainBonded" in names
+        ctx = openmm.Context(system, openmm.VerletIntegrator(0.001), openmm.Platform.getPlatformByName("Reference"))
+        assert len(ctx.getMolecules()) == info["n_grains"]
+        assert all(len(m) == 30 for m in ctx.getMolecules())
     traj = md.load(str(out / "trajectory.h5"))
     assert traj.n_frames == len(df) and traj.n_residues == info["n_grains"]
     assert all(r.n_atoms == 30 for r in traj.topology.residues)

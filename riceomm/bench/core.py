@@ -6,15 +6,19 @@ shared machine disturbs every representation alike and the best round is the lea
 
 Representations (``REPRESENTATIONS``) are named engine settings of one model:
 
-=================  ============  ==========  ========  =========================================
-name               bonds         LJ kernel   dt [tau]  status
-=================  ============  ==========  ========  =========================================
-reference          constraints   custom      0.001     the physical reference (paper's model)
-reference-nb       constraints   nonbonded   0.001     identical forces and energies, faster kernel
-harmonic           harmonic      custom      0.001     stiff bonds (k = 5000 epsilon/sigma^2)
-harmonic-nb        harmonic      nonbonded   0.001     stiff bonds + native LJ kernel
-fast               harmonic      nonbonded   0.002     candidate fast default (see benchmarks/)
-=================  ============  ==========  ========  =========================================
+=================  ============  ==========  =======  ========  ======================================
+name               bonds         LJ kernel   bonded   dt [tau]  status
+=================  ============  ==========  =======  ========  ======================================
+reference          constraints   custom      native   0.001     the physical reference (paper's model)
+reference-nb       constraints   nonbonded   native   0.001     identical forces, faster LJ kernel
+harmonic           harmonic      custom      native   0.001     stiff bonds (k = 5000 epsilon/sigma^2)
+harmonic-nb        harmonic      nonbonded   native   0.001     stiff bonds + native LJ kernel
+default            harmonic      nonbonded   plugin   0.001     + C++ GrainBondedForce (EngineSettings())
+fast               harmonic      nonbonded   plugin   0.004     the default at dt 0.004 (see benchmarks/)
+=================  ============  ==========  =======  ========  ======================================
+
+"bonded" is the kernel of the grain's bonds, angles and GrainCore: OpenMM's own forces
+("native") or riceomm's C++ ``GrainBondedForce`` ("plugin", identical energies and forces).
 """
 
 from __future__ import annotations
@@ -41,13 +45,14 @@ DEFAULT_CACHE = Path(os.environ.get("RICEOMM_BENCH_CACHE", Path(tempfile.gettemp
 
 #: name -> EngineSettings overrides (see module docstring).
 REPRESENTATIONS = {
-    "reference": dict(bonds="constraints", lj="custom", dt=0.001),
-    "reference-nb": dict(bonds="constraints", lj="nonbonded", dt=0.001),
-    "harmonic": dict(bonds="harmonic", lj="custom", dt=0.001),
-    "harmonic-nb": dict(bonds="harmonic", lj="nonbonded", dt=0.001),
-    "fast": dict(bonds="harmonic", lj="nonbonded", dt=0.004),
+    "reference": dict(bonds="constraints", lj="custom", bonded="native", dt=0.001),
+    "reference-nb": dict(bonds="constraints", lj="nonbonded", bonded="native", dt=0.001),
+    "harmonic": dict(bonds="harmonic", lj="custom", bonded="native", dt=0.001),
+    "harmonic-nb": dict(bonds="harmonic", lj="nonbonded", bonded="native", dt=0.001),
+    "default": dict(bonds="harmonic", lj="nonbonded", bonded="plugin", dt=0.001),
+    "fast": dict(bonds="harmonic", lj="nonbonded", bonded="plugin", dt=0.004),
 }
-#: harmonic-nb is the engine's default (EngineSettings()); fast is the default at dt = 0.004, the
+#: default is the engine's default (EngineSettings()); fast is the default at dt = 0.004, the
 #: largest time step benchmarks/equivalence.py shows within seed noise of the constrained reference
 #: at K = 100 (at K = 1000 only dt = 0.001 passed).
 
@@ -105,7 +110,8 @@ def time_setup(asm: GrainAssembly, settings: EngineSettings, effects=None) -> di
     """Seconds to build the System and to create the Context (with positions) of one assembly."""
     effects = model_effects() if effects is None else effects
     t0 = time.perf_counter()
-    system = build_system(asm, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj)
+    system = build_system(asm, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj,
+                          bonded=settings.bonded_kernel())
     t1 = time.perf_counter()
     integ = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
                                             units.friction(settings.friction), units.time(settings.dt))
@@ -238,6 +244,10 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
         return s
     if component == "integrator":
         return s
+    if component == "grain_bonded_plugin":  # bonds + angles + GrainCore in the C++ kernel
+        from ..model.assembly import _add_grain_bonded
+        _add_grain_bonded(s, asm, [GrainHardness(K=K), GrainCore()], bond_k)
+        return s
     # every other part sits on the stiff bonds (angles alone are singular at 180 degrees)
     hb = openmm.HarmonicBondForce()
     for i, j in asm.bonds():
@@ -259,7 +269,7 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
 
 
 PROFILE_COMPONENTS = ("integrator", "constraints", "harmonic_bonds", "angles", "grain_core", "lj_custom",
-                      "lj_nonbonded")
+                      "lj_nonbonded", "grain_bonded_plugin")
 
 
 def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps=200, repeats=3,
@@ -270,11 +280,18 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     are reported as their Context's step time minus that baseline; angles and the two LJ kernels
     are timed on top of the harmonic bonds (angle terms alone are singular at 180 degrees) and
     reported minus the harmonic-bond Context: the time each part adds to a step.
+    ``grain_bonded_plugin`` (bonds + angles + GrainCore in the C++ kernel) is reported minus the
+    integrator baseline: compare it with harmonic_bonds + angles + grain_core. It is left out when
+    the plugin is not available or the platform is not Reference/CPU.
     """
     from ..effects.fast_lj import INTEGRATION_GROUPS
 
+    from ..kernels import plugin
+
     items = []
-    for comp in PROFILE_COMPONENTS:
+    comps = [c for c in PROFILE_COMPONENTS
+             if c != "grain_bonded_plugin" or (plugin.supports(platform) and plugin.available())]
+    for comp in comps:
         s = _component_system(asm, comp)
         integ = openmm.LangevinMiddleIntegrator(units.temperature(units.PAPER_REDUCED_TEMPERATURE),
                                                 units.friction(0.5), units.time(dt))
@@ -297,8 +314,8 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     base_ms = 1000.0 / res["integrator"]["steps_per_s"]
     out = {"integrator_ms": base_ms}
     hb_ms = 1000.0 / res["harmonic_bonds"]["steps_per_s"]
-    for comp in PROFILE_COMPONENTS[1:]:
-        ref = base_ms if comp in ("constraints", "harmonic_bonds") else hb_ms
+    for comp in comps[1:]:
+        ref = base_ms if comp in ("constraints", "harmonic_bonds", "grain_bonded_plugin") else hb_ms
         out[f"{comp}_ms"] = 1000.0 / res[comp]["steps_per_s"] - ref
     return out
 
@@ -431,6 +448,13 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     """The whole benchmark as one JSON-able dict (see ``benchmarks/README.md`` for the fields)."""
     t_start = time.perf_counter()
     reps = list(reps or REPRESENTATIONS)
+    from ..kernels import plugin
+    if not (plugin.supports(platform) and plugin.available()):
+        dropped = [r for r in reps if REPRESENTATIONS[r].get("bonded") == "plugin"]
+        if dropped:
+            log(f"C++ GrainBondedForce unavailable on {platform} ({plugin._state.get('error', 'platform')}); "
+                f"skipping {dropped}")
+        reps = [r for r in reps if r not in dropped]
     sizes = list(sizes or ((8, 27) if quick else (8, 27, 64, 216)))
     n_steps, repeats = (100, 2) if quick else (300, 3)
     result = {"benchmark": "riceomm bench", "quick": quick, "environment": environment(platform, threads),
@@ -473,7 +497,7 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     # (strain ~0.72), then the packing stacked twice along z (54 grains), as run_compression does
     log("time to solution, Simulation 1 at K = 100 (27 grains, then 54 after stacking)")
     run_asm = main.replicated(1, 1, 2)
-    tts_reps = [r for r in ("reference", "reference-nb", "harmonic-nb", "fast") if r in reps]
+    tts_reps = [r for r in ("reference", "reference-nb", "harmonic-nb", "default", "fast") if r in reps]
     timed = [make_timed(r, run_asm, engine_settings(r, platform, threads), rescale_interval=10) for r in tts_reps]
     md54 = time_steps(timed, max(50, n_steps // 2), repeats, with_rescale=True)
     tts = {}

@@ -39,6 +39,17 @@ class GrainCore(Effect):
                 "sigma": check_number("sigma", v["sigma"], low=0.0, high=2 ** (-1 / 6), low_open=True,
                                       high_open=True)}
 
+    #: Context parameter of the live strength (the same name in the C++ GrainBondedForce).
+    plugin_kind = "cores"
+    plugin_parameter = "core_strength"
+
+    def plugin_rows(self, model):
+        """Rows (i, k, sigma_c [sigma], eps_c [epsilon]) of the 1-3 pairs for the C++ ``GrainBondedForce``;
+        shape (n, 4)."""
+        pairs = sorted({(min(i, k), max(i, k)) for i, _j, k, _th in model.angles()})
+        rows = np.array([(i, k, self["sigma"], self["epsilon"]) for i, k in pairs], dtype=float)
+        return rows.reshape(-1, 4)
+
     def add_to(self, system, model) -> None:
         rc = 2 ** (1 / 6) * self["sigma"]
         force = openmm.CustomBondForce(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import openmm
 
 from .base import Effect, check_number
@@ -29,7 +30,17 @@ class GrainHardness(Effect):
     def _validate(self, v):
         return {"K": check_number("K", v["K"], low=0.0)}
 
+    #: Context parameter of the live strength when the angles run in the C++ GrainBondedForce.
+    plugin_kind = "angles"
+    plugin_parameter = "hardness_strength"
+
+    def plugin_rows(self, model):
+        """Rows (i, j, k, theta0 [rad], K [epsilon/rad^2]) for the C++ ``GrainBondedForce``; shape (n, 5)."""
+        rows = np.array([(i, j, k, th, self["K"]) for i, j, k, th in model.angles()], dtype=float)
+        return rows.reshape(-1, 5)
+
     def add_to(self, system, model) -> None:
+        self._plugin = False
         force = openmm.HarmonicAngleForce()
         force.setForceGroup(self.group)
         force.setName("GrainHardness")
@@ -41,6 +52,9 @@ class GrainHardness(Effect):
 
     def set_strength(self, context, value: float) -> None:
         self.strength = check_number("GrainHardness.strength", value, low=0.0)
+        if getattr(self, "_plugin", False):
+            context.setParameter(self.plugin_parameter, self.strength)
+            return
         (force,) = self._forces
         k = self["K"] * self.strength
         for n in range(force.getNumAngles()):

@@ -105,7 +105,8 @@ class GrainAssembly:
 
 
 def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
-                 bonds: str = "constraints", bond_k: float = 5000.0, lj: str = "custom") -> openmm.System:
+                 bonds: str = "constraints", bond_k: float = 5000.0, lj: str = "custom",
+                 bonded: str = "native") -> openmm.System:
     """The OpenMM System of an assembly: beads, bonds, and the forces of each effect.
 
     Parameters
@@ -121,11 +122,20 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
         Kernel of the LJ adhesion: "custom" (``LJAdhesion``'s CustomNonbondedForce, reference) or
         "nonbonded" (every plain ``LJAdhesion`` is built as its ``FastLJAdhesion`` twin on OpenMM's
         NonbondedForce: identical forces and energies, cheaper; see ``riceomm.effects.fast_lj``).
+    bonded : {"native", "plugin"}
+        Kernel of the grain's bonded terms: "native" (OpenMM's HarmonicBondForce, the hardness'
+        HarmonicAngleForce, GrainCore's CustomBondForce; reference) or "plugin" (the stiff bonds and
+        every effect with ``plugin_rows`` - GrainHardness, GrainCore - in one C++
+        ``GrainBondedForce``, ``riceomm.kernels``: identical energies and forces, Reference and CPU
+        platforms only). With constraints the angles stay a HarmonicAngleForce (the constraint
+        solver reads it).
     """
     if bonds not in ("constraints", "harmonic"):
         raise ValueError(f"bonds={bonds!r} must be 'constraints' or 'harmonic'")
     if lj not in ("custom", "nonbonded"):
         raise ValueError(f"lj={lj!r} must be 'custom' or 'nonbonded'")
+    if bonded not in ("native", "plugin"):
+        raise ValueError(f"bonded={bonded!r} must be 'native' or 'plugin'")
     if lj == "nonbonded":
         from ..effects import FastLJAdhesion, LJAdhesion
         effects = [FastLJAdhesion.like(e) if type(e) is LJAdhesion else e for e in effects]
@@ -136,7 +146,7 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
     if bonds == "constraints":
         for i, j in assembly.bonds():
             system.addConstraint(int(i), int(j), b)
-    else:
+    elif bonded == "native":
         hb = openmm.HarmonicBondForce()
         hb.setName("StiffBonds")
         hb.setForceGroup(4)
@@ -144,12 +154,42 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
             hb.addBond(int(i), int(j), b, bond_k)
         system.addForce(hb)
     set_box(system, assembly.box)
+    plugged = [e for e in effects if bonded == "plugin" and hasattr(e, "plugin_rows")
+               # OpenMM's constraint solver (CCMA) builds its coupling matrix from the System's
+               # HarmonicAngleForce: without it the rigid grain network diverges in one step
+               and not (bonds == "constraints" and e.plugin_kind == "angles")]
     for effect in effects:
-        effect.add_to(system, assembly)
+        if effect not in plugged:
+            effect.add_to(system, assembly)
+    if bonded == "plugin":
+        _add_grain_bonded(system, assembly, plugged, bond_k if bonds == "harmonic" else None)
     cutoffs = [e.cutoff for e in effects if getattr(e, "pairwise", False)]
     if cutoffs:
         check_box(assembly.box, max(cutoffs))
     return system
+
+
+def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
+    """One C++ GrainBondedForce (group 4) for the stiff bonds (``bond_k`` [epsilon/sigma^2], None: the
+    bonds are constraints) and the ``plugin_rows`` of ``effects``; each effect's live strength becomes
+    the force's Context parameter."""
+    from ..kernels import plugin
+
+    rows = {"angles": None, "cores": None}
+    strengths = {}
+    for e in effects:
+        kind, r = e.plugin_kind, e.plugin_rows(assembly)
+        if rows[kind] is not None:
+            raise ValueError(f"two effects give GrainBondedForce {kind}: {type(e).__name__} and another")
+        rows[kind] = r
+        strengths[e.plugin_parameter] = e.strength
+    b = assembly.grain.spec.bond_length
+    bonds = None if bond_k is None else np.column_stack(
+        [assembly.bonds().astype(float), np.full(len(assembly.bonds()), b), np.full(len(assembly.bonds()), bond_k)])
+    force = plugin.grain_bonded_force(bonds, rows["angles"], rows["cores"], group=4, name="GrainBonded", **strengths)
+    system.addForce(force)
+    for e in effects:
+        e._forces, e._plugin = [force], True
 
 
 def box_vectors(box):

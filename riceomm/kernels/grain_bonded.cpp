@@ -1,0 +1,268 @@
+// riceomm GrainBondedForce: a grain's bonded terms in one OpenMM force with a threaded C++ kernel.
+//
+// Exactly the energies and forces of OpenMM's HarmonicBondForce (E = k/2 (r - b)^2),
+// HarmonicAngleForce (E = K/2 (theta - theta0)^2, scaled by the global parameter
+// "hardness_strength") and riceomm's GrainCore CustomBondForce (WCA between 1-3 beads,
+// E = 4 eps [(s/r)^12 - (s/r)^6 + 1/4] for r < 2^(1/6) s, scaled by "core_strength"), in double
+// precision, without periodic images (grains are whole). One kernel serves the Reference and
+// CPU platforms (both keep double positions and forces in ReferencePlatform::PlatformData);
+// the terms are split in fixed slices over the platform's ThreadPool, each thread with its own
+// force buffer, summed in a fixed order (the result does not depend on thread timing).
+//
+// Built and loaded by riceomm/kernels/plugin.py; created from Python through XmlSerializer
+// (the serialization proxy below), so no SWIG wrapper is needed.
+
+#include "openmm/Force.h"
+#include "openmm/Kernel.h"
+#include "openmm/KernelFactory.h"
+#include "openmm/KernelImpl.h"
+#include "openmm/OpenMMException.h"
+#include "openmm/Platform.h"
+#include "openmm/System.h"
+#include "openmm/internal/ContextImpl.h"
+#include "openmm/internal/ForceImpl.h"
+#include "openmm/internal/ThreadPool.h"
+#include "openmm/reference/ReferencePlatform.h"
+#include "openmm/serialization/SerializationNode.h"
+#include "openmm/serialization/SerializationProxy.h"
+
+#include <cmath>
+#include <map>
+#include <string>
+#include <typeinfo>
+#include <utility>
+#include <vector>
+
+using namespace OpenMM;
+
+namespace riceomm {
+
+static const char* KERNEL_NAME = "CalcRiceommGrainBondedForce";
+static const char* HARDNESS = "hardness_strength";
+static const char* CORE = "core_strength";
+
+struct Bond { int i, j; double b, k; };
+struct Angle { int i, j, k; double t0, K; };
+struct Core { int i, j; double s, e; };
+
+class GrainBondedForce : public Force {
+public:
+    std::vector<Bond> bonds;
+    std::vector<Angle> angles;
+    std::vector<Core> cores;
+    double hardnessStrength = 1.0, coreStrength = 1.0;
+    bool usesPeriodicBoundaryConditions() const override { return false; }
+protected:
+    ForceImpl* createImpl() const override;
+};
+
+class CalcGrainBondedKernel : public KernelImpl {
+public:
+    CalcGrainBondedKernel(std::string name, const Platform& platform) : KernelImpl(name, platform) {}
+    void initialize(const GrainBondedForce& force) {
+        bonds = force.bonds;
+        angles = force.angles;
+        cores = force.cores;
+    }
+    double execute(ContextImpl& context, bool includeForces, bool includeEnergy) {
+        auto* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
+        const std::vector<Vec3>& x = *data->positions;
+        std::vector<Vec3>& f = *data->forces;
+        const double hs = context.getParameter(HARDNESS), cs = context.getParameter(CORE);
+        ThreadPool& pool = data->threads;
+        const int nt = pool.getNumThreads(), n = (int) x.size();
+        buffers.resize(nt);
+        energies.assign(nt, 0.0);
+        pool.execute([&](ThreadPool&, int t) {
+            std::vector<Vec3>& out = buffers[t];
+            out.assign(n, Vec3());
+            energies[t] = compute(x, out, t, nt, hs, cs);
+        });
+        pool.waitForThreads();
+        if (includeForces) {
+            pool.execute([&](ThreadPool&, int t) {
+                const int lo = (int) ((long long) n * t / nt), hi = (int) ((long long) n * (t + 1) / nt);
+                for (int b = 0; b < nt; b++)
+                    for (int i = lo; i < hi; i++)
+                        f[i] += buffers[b][i];
+            });
+            pool.waitForThreads();
+        }
+        double e = 0.0;
+        for (int t = 0; t < nt; t++)
+            e += energies[t];
+        return includeEnergy ? e : 0.0;
+    }
+
+private:
+    template <class T>
+    static std::pair<size_t, size_t> slice(const std::vector<T>& v, int t, int nt) {
+        return {v.size() * t / nt, v.size() * (t + 1) / nt};
+    }
+    double compute(const std::vector<Vec3>& x, std::vector<Vec3>& out, int t, int nt, double hs, double cs) const {
+        double e = 0.0;
+        auto [b0, b1] = slice(bonds, t, nt);
+        for (size_t m = b0; m < b1; m++) {
+            const Bond& q = bonds[m];
+            const Vec3 d = x[q.j] - x[q.i];
+            const double r = std::sqrt(d.dot(d)), dr = r - q.b;
+            e += 0.5 * q.k * dr * dr;
+            const Vec3 fj = d * (-q.k * dr / r);
+            out[q.j] += fj;
+            out[q.i] -= fj;
+        }
+        if (hs != 0.0) {
+            auto [a0, a1] = slice(angles, t, nt);
+            for (size_t m = a0; m < a1; m++) {
+                const Angle& q = angles[m];
+                const Vec3 a = x[q.i] - x[q.j], c = x[q.k] - x[q.j];
+                const Vec3 nrm = a.cross(c);
+                const double rn = std::sqrt(nrm.dot(nrm));
+                const double theta = std::atan2(rn, a.dot(c));
+                const double kk = hs * q.K, d = theta - q.t0;
+                e += 0.5 * kk * d * d;
+                if (rn < 1e-12)  // collinear: no defined bending direction
+                    continue;
+                // d theta / d x_i = (a x n) / (|a|^2 |n|),  d theta / d x_k = -(c x n) / (|c|^2 |n|)
+                const Vec3 fi = a.cross(nrm) * (-kk * d / (a.dot(a) * rn));
+                const Vec3 fk = c.cross(nrm) * (kk * d / (c.dot(c) * rn));
+                out[q.i] += fi;
+                out[q.k] += fk;
+                out[q.j] -= fi + fk;
+            }
+        }
+        if (cs != 0.0) {
+            const double wca = std::pow(2.0, 1.0 / 6.0);
+            auto [c0, c1] = slice(cores, t, nt);
+            for (size_t m = c0; m < c1; m++) {
+                const Core& q = cores[m];
+                const Vec3 d = x[q.j] - x[q.i];
+                const double r2 = d.dot(d), rc = wca * q.s;
+                if (r2 >= rc * rc)
+                    continue;
+                const double sr2 = q.s * q.s / r2, sr6 = sr2 * sr2 * sr2, eps = cs * q.e;
+                e += 4.0 * eps * (sr6 * sr6 - sr6 + 0.25);
+                const Vec3 fj = d * (24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2);
+                out[q.j] += fj;
+                out[q.i] -= fj;
+            }
+        }
+        return e;
+    }
+    std::vector<Bond> bonds;
+    std::vector<Angle> angles;
+    std::vector<Core> cores;
+    std::vector<std::vector<Vec3>> buffers;
+    std::vector<double> energies;
+};
+
+class GrainBondedForceImpl : public ForceImpl {
+public:
+    explicit GrainBondedForceImpl(const GrainBondedForce& owner) : owner(owner) {}
+    void initialize(ContextImpl& context) override {
+        kernel = context.getPlatform().createKernel(KERNEL_NAME, context);
+        kernel.getAs<CalcGrainBondedKernel>().initialize(owner);
+    }
+    const Force& getOwner() const override { return owner; }
+    void updateContextState(ContextImpl&, bool&) override {}
+    double calcForcesAndEnergy(ContextImpl& context, bool includeForces, bool includeEnergy, int groups) override {
+        if ((groups & (1 << owner.getForceGroup())) == 0)
+            return 0.0;
+        return kernel.getAs<CalcGrainBondedKernel>().execute(context, includeForces, includeEnergy);
+    }
+    std::map<std::string, double> getDefaultParameters() override {
+        return {{HARDNESS, owner.hardnessStrength}, {CORE, owner.coreStrength}};
+    }
+    std::vector<std::string> getKernelNames() override { return {KERNEL_NAME}; }
+    std::vector<std::pair<int, int>> getBondedParticles() const override {
+        std::vector<std::pair<int, int>> out;
+        for (const Bond& b : owner.bonds)
+            out.emplace_back(b.i, b.j);
+        return out;
+    }
+private:
+    const GrainBondedForce& owner;
+    Kernel kernel;
+};
+
+ForceImpl* GrainBondedForce::createImpl() const { return new GrainBondedForceImpl(*this); }
+
+class GrainBondedKernelFactory : public KernelFactory {
+public:
+    KernelImpl* createKernelImpl(std::string name, const Platform& platform, ContextImpl&) const override {
+        if (name == KERNEL_NAME)
+            return new CalcGrainBondedKernel(name, platform);
+        throw OpenMMException("riceomm GrainBondedForce: unknown kernel " + name);
+    }
+};
+
+// Serialised form: <Force type="RiceommGrainBondedForce" version="1" forceGroup=.. name=..
+//   hardness_strength=.. core_strength=..> <Bonds><Bond i j b k/>..</Bonds>
+//   <Angles><Angle i j k t0 K/>..</Angles> <Cores><Core i j s e/>..</Cores> </Force>
+class GrainBondedForceProxy : public SerializationProxy {
+public:
+    GrainBondedForceProxy() : SerializationProxy("RiceommGrainBondedForce") {}
+    void serialize(const void* object, SerializationNode& node) const override {
+        const auto& f = *reinterpret_cast<const GrainBondedForce*>(object);
+        node.setIntProperty("version", 1);
+        node.setIntProperty("forceGroup", f.getForceGroup());
+        node.setStringProperty("name", f.getName());
+        node.setDoubleProperty(HARDNESS, f.hardnessStrength);
+        node.setDoubleProperty(CORE, f.coreStrength);
+        SerializationNode& bonds = node.createChildNode("Bonds");
+        for (const Bond& b : f.bonds)
+            bonds.createChildNode("Bond").setIntProperty("i", b.i).setIntProperty("j", b.j)
+                .setDoubleProperty("b", b.b).setDoubleProperty("k", b.k);
+        SerializationNode& angles = node.createChildNode("Angles");
+        for (const Angle& a : f.angles)
+            angles.createChildNode("Angle").setIntProperty("i", a.i).setIntProperty("j", a.j)
+                .setIntProperty("k", a.k).setDoubleProperty("t0", a.t0).setDoubleProperty("K", a.K);
+        SerializationNode& cores = node.createChildNode("Cores");
+        for (const Core& c : f.cores)
+            cores.createChildNode("Core").setIntProperty("i", c.i).setIntProperty("j", c.j)
+                .setDoubleProperty("s", c.s).setDoubleProperty("e", c.e);
+    }
+    void* deserialize(const SerializationNode& node) const override {
+        if (node.getIntProperty("version") != 1)
+            throw OpenMMException("RiceommGrainBondedForce: unsupported version");
+        auto* f = new GrainBondedForce();
+        try {
+            f->setForceGroup(node.getIntProperty("forceGroup", 0));
+            f->setName(node.getStringProperty("name", "GrainBonded"));
+            f->hardnessStrength = node.getDoubleProperty(HARDNESS, 1.0);
+            f->coreStrength = node.getDoubleProperty(CORE, 1.0);
+            for (const SerializationNode& b : node.getChildNode("Bonds").getChildren())
+                f->bonds.push_back({b.getIntProperty("i"), b.getIntProperty("j"), b.getDoubleProperty("b"),
+                                    b.getDoubleProperty("k")});
+            for (const SerializationNode& a : node.getChildNode("Angles").getChildren())
+                f->angles.push_back({a.getIntProperty("i"), a.getIntProperty("j"), a.getIntProperty("k"),
+                                     a.getDoubleProperty("t0"), a.getDoubleProperty("K")});
+            for (const SerializationNode& c : node.getChildNode("Cores").getChildren())
+                f->cores.push_back({c.getIntProperty("i"), c.getIntProperty("j"), c.getDoubleProperty("s"),
+                                    c.getDoubleProperty("e")});
+        } catch (...) {
+            delete f;
+            throw;
+        }
+        return f;
+    }
+};
+
+}  // namespace riceomm
+
+extern "C" int riceomm_register() {
+    static bool done = false;
+    if (done)
+        return 0;
+    int registered = 0;
+    for (int p = 0; p < Platform::getNumPlatforms(); p++) {
+        Platform& platform = Platform::getPlatform(p);
+        if (platform.getName() == "Reference" || platform.getName() == "CPU") {
+            platform.registerKernelFactory(riceomm::KERNEL_NAME, new riceomm::GrainBondedKernelFactory());
+            registered++;
+        }
+    }
+    SerializationProxy::registerProxy(typeid(riceomm::GrainBondedForce), new riceomm::GrainBondedForceProxy());
+    done = true;
+    return registered;
+}

@@ -1,0 +1,138 @@
+"""Build (once, cached) and load the C++ ``GrainBondedForce`` plugin; create the force from Python.
+
+The plugin (``grain_bonded.cpp``) is compiled against the headers and ``libOpenMM.so`` of the
+installed ``openmm`` wheel with the system C++ compiler (``$CXX``, else ``c++``/``g++``) on first use,
+and cached under ``$RICEOMM_KERNEL_CACHE`` (default ``~/.cache/riceomm/kernels``) by a hash of the
+source, the OpenMM version and the compiler. Without a compiler :func:`available` is False and
+the engine keeps OpenMM's own bonded forces (``bonded="native"``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import openmm
+
+SOURCE = Path(__file__).with_name("grain_bonded.cpp")
+TYPE_NAME = "RiceommGrainBondedForce"
+PLATFORMS = ("Reference", "CPU")
+
+_state: dict = {}
+
+
+class PluginUnavailable(RuntimeError):
+    """The C++ kernel could not be built or loaded (reason in the message)."""
+
+
+def _openmm_dirs() -> tuple[Path, Path]:
+    root = Path(openmm.__file__).resolve().parent.parent / "OpenMM.libs"
+    inc, lib = root / "include", root / "lib"
+    if not (inc / "openmm" / "Force.h").exists() or not (lib / "libOpenMM.so").exists():
+        raise PluginUnavailable(f"OpenMM headers/library not found under {root} (need the PyPI openmm wheel)")
+    return inc, lib
+
+
+def _compiler() -> str:
+    for cand in (os.environ.get("CXX"), "c++", "g++", "clang++"):
+        if cand and shutil.which(cand):
+            return shutil.which(cand)
+    raise PluginUnavailable("no C++ compiler found ($CXX, c++, g++, clang++)")
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("RICEOMM_KERNEL_CACHE", Path.home() / ".cache" / "riceomm" / "kernels"))
+
+
+def build(force: bool = False) -> Path:
+    """Compile the plugin if its cached build is missing; return the shared library's path."""
+    inc, lib = _openmm_dirs()
+    cxx = _compiler()
+    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
+    key = hashlib.sha1(SOURCE.read_bytes() + openmm.__version__.encode() + str(lib).encode()
+                       + "".join(version).encode()).hexdigest()[:16]
+    out = cache_dir() / f"riceomm_grain_bonded-{key}.so"
+    if out.exists() and not force:
+        return out
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError:  # read-only home: build in the temporary directory instead
+        out = Path(tempfile.gettempdir()) / "riceomm-kernels" / out.name
+        if out.exists() and not force:
+            return out
+        out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        tmp_so = Path(tmp) / out.name
+        cmd = [cxx, "-O3", "-std=c++17", "-fPIC", "-shared", f"-I{inc}", str(SOURCE), f"-L{lib}", "-lOpenMM",
+               f"-Wl,-rpath,{lib}", "-o", str(tmp_so)]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise PluginUnavailable(f"compiling {SOURCE.name} failed ({' '.join(cmd)}):\n{r.stderr[-2000:]}")
+        os.replace(tmp_so, out)  # atomic: concurrent builders never see half a library
+    return out
+
+
+def load() -> None:
+    """Build if needed and register the kernel on the Reference and CPU platforms (idempotent)."""
+    if _state.get("loaded"):
+        return
+    if "error" in _state:
+        raise PluginUnavailable(_state["error"])
+    try:
+        path = build()
+        libh = ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
+        n = libh.riceomm_register()
+    except (PluginUnavailable, OSError) as exc:
+        _state["error"] = str(exc)
+        raise PluginUnavailable(str(exc)) from None
+    _state.update(loaded=True, path=str(path), platforms_registered=n, lib=libh)
+
+
+def available() -> bool:
+    """True when the plugin builds and loads on this machine."""
+    try:
+        load()
+        return True
+    except PluginUnavailable:
+        return False
+
+
+def supports(platform: str) -> bool:
+    return platform in PLATFORMS
+
+
+def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength: float = 1.0,
+                       core_strength: float = 1.0, group: int = 4, name: str = "GrainBonded") -> openmm.Force:
+    """A ``RiceommGrainBondedForce`` (an ``openmm.Force`` ready for ``System.addForce``).
+
+    bonds : (nb, 4) rows (i, j, b [sigma], k [epsilon/sigma^2]), E = k/2 (r - b)^2
+    angles : (na, 5) rows (i, j, k, theta0 [rad], K [epsilon/rad^2]), j the vertex,
+        E = hardness_strength K/2 (theta - theta0)^2
+    cores : (nc, 4) rows (i, j, sigma_c [sigma], eps_c [epsilon]),
+        E = core_strength 4 eps_c [(s/r)^12 - (s/r)^6 + 1/4] for r < 2^(1/6) s
+    """
+    load()
+    parts = [f'<Force type="{TYPE_NAME}" version="1" forceGroup="{int(group)}" name="{name}" '
+             f'hardness_strength="{float(hardness_strength)!r}" core_strength="{float(core_strength)!r}">']
+
+    def rows(tag, item, arr, ints, keys):
+        parts.append(f"<{tag}>")
+        if arr is not None and len(arr):
+            a = np.asarray(arr, dtype=float)
+            for row in a:
+                fields = [f'{k}="{int(v)}"' if c < ints else f'{k}="{float(v)!r}"'
+                          for c, (k, v) in enumerate(zip(keys, row))]
+                parts.append(f"<{item} {' '.join(fields)}/>")
+        parts.append(f"</{tag}>")
+
+    rows("Bonds", "Bond", bonds, 2, ("i", "j", "b", "k"))
+    rows("Angles", "Angle", angles, 3, ("i", "j", "k", "t0", "K"))
+    rows("Cores", "Core", cores, 2, ("i", "j", "s", "e"))
+    parts.append("</Force>")
+    return openmm.XmlSerializer._deserializeForce("\n".join(parts))

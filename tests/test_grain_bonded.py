@@ -1,0 +1,170 @@
+"""The C++ GrainBondedForce (riceomm.kernels): analytic three-bead references, finite differences,
+identity with OpenMM's native bonded forces, live strengths, serialisation, platform agreement."""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm
+import pytest
+
+from riceomm.effects import GrainCore, GrainHardness, LJAdhesion
+from riceomm.engine import EngineSettings, make_simulation
+from riceomm.kernels import plugin
+from riceomm.model.assembly import build_system
+from riceomm.platforms import make_context
+
+from conftest import PLATFORMS
+
+pytestmark = pytest.mark.skipif(not plugin.available(), reason=f"C++ plugin unavailable: {plugin._state.get('error')}")
+
+
+def _ctx(force, n, platform="Reference"):
+    s = openmm.System()
+    for _ in range(n):
+        s.addParticle(1.0)
+    s.addForce(force)
+    return make_context(s, openmm.VerletIntegrator(0.001), platform)
+
+
+def _ef(ctx, x):
+    ctx.setPositions(np.asarray(x, dtype=float))
+    st = ctx.getState(getEnergy=True, getForces=True)
+    return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+def test_three_bead_angle_energy_and_finite_difference_forces(platform):
+    K, t0 = 80.0, 2.0
+    ctx = _ctx(plugin.grain_bonded_force(angles=[[0, 1, 2, t0, K]]), 3, platform)
+    rng = np.random.default_rng(4)
+    for theta in (0.7, 1.5, 2.0, 2.6, 3.0):
+        x = np.array([[1.3 * np.cos(theta), 1.3 * np.sin(theta), 0.0], [0.0, 0.0, 0.0], [0.8, 0.0, 0.0]])
+        x = x @ np.linalg.qr(rng.normal(size=(3, 3)))[0] + 5.0  # arbitrary orientation and origin
+        e, f = _ef(ctx, x)
+        assert e == pytest.approx(0.5 * K * (theta - t0) ** 2, rel=1e-10, abs=1e-12)
+        h = 1e-6
+        for p in range(3):
+            for d in range(3):
+                xp, xm = x.copy(), x.copy()
+                xp[p, d] += h
+                xm[p, d] -= h
+                fd = -(_ef(ctx, xp)[0] - _ef(ctx, xm)[0]) / (2 * h)
+                assert f[p, d] == pytest.approx(fd, rel=1e-6, abs=1e-6)
+        assert np.abs(f.sum(axis=0)).max() < 1e-9  # no net force
+        torque = np.cross(x - x.mean(axis=0), f).sum(axis=0)
+        assert np.abs(torque).max() < 1e-9  # no net torque
+
+
+def test_collinear_angle_is_finite_and_at_rest():
+    ctx = _ctx(plugin.grain_bonded_force(angles=[[0, 1, 2, np.pi, 100.0]]), 3)
+    e, f = _ef(ctx, [[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    assert e == pytest.approx(0.0, abs=1e-20) and np.all(np.isfinite(f)) and np.abs(f).max() < 1e-12
+    # slightly bent: restoring, magnitude K (pi - theta) / |a| on the end bead
+    d = 1e-3
+    e, f = _ef(ctx, [[-1, 0, 0], [0, 0, 0], [np.cos(d), np.sin(d), 0]])
+    assert e == pytest.approx(0.5 * 100.0 * d**2, rel=1e-6)
+    assert np.linalg.norm(f[2]) == pytest.approx(100.0 * d, rel=1e-5) and f[2, 1] < 0
+
+
+def test_two_bead_bond_and_core_against_analytic():
+    b, k, sc, ec = 1.0, 5000.0, 0.85, 1.3
+    ctx = _ctx(plugin.grain_bonded_force(bonds=[[0, 1, b, k]], cores=[[0, 1, sc, ec]]), 2)
+    rc = 2 ** (1 / 6) * sc
+    for r in np.linspace(0.8, 1.1, 31):
+        e, f = _ef(ctx, [[3, 3, 3], [3 + r, 3, 3]])
+        wca = np.where(r < rc, 4 * ec * ((sc / r) ** 12 - (sc / r) ** 6 + 0.25), 0.0)
+        fw = np.where(r < rc, 4 * ec * (12 * sc**12 / r**13 - 6 * sc**6 / r**7), 0.0)
+        assert e == pytest.approx(0.5 * k * (r - b) ** 2 + wca, rel=1e-10, abs=1e-10)
+        assert f[1, 0] == pytest.approx(-k * (r - b) + fw, rel=1e-9, abs=1e-9)
+        assert f[0, 0] == pytest.approx(-f[1, 0], rel=1e-12, abs=1e-12)
+
+
+def _native_and_plugin(asm, effects_factory, platform):
+    out = {}
+    for kind in ("native", "plugin"):
+        s = build_system(asm, effects_factory(), bonds="harmonic", bonded=kind)
+        out[kind] = make_context(s, openmm.VerletIntegrator(0.001), platform)
+    return out
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+def test_identical_to_native_forces_on_a_deformed_packing(small_packing, platform):
+    asm, _ = small_packing
+    x = asm.positions + np.random.default_rng(7).normal(0, 0.05, asm.positions.shape)
+    ctxs = _native_and_plugin(asm, lambda: [GrainHardness(K=250.0), GrainCore(), LJAdhesion()], platform)
+    (e_n, f_n), (e_p, f_p) = (_ef(ctxs[k], x) for k in ("native", "plugin"))
+    assert e_p == pytest.approx(e_n, rel=1e-10)
+    assert np.abs(f_p - f_n).max() <= 1e-8 * np.abs(f_n).max()
+    names = [f.getName() for f in ctxs["plugin"].getSystem().getForces()]
+    assert "GrainBonded" in names and not {"StiffBonds", "GrainHardness", "GrainCore"} & set(names)
+
+
+def test_live_strengths_through_the_effects(small_packing):
+    asm, _ = small_packing
+    x = asm.positions + np.random.default_rng(8).normal(0, 0.04, asm.positions.shape)
+    energies = {}
+    for kind in ("native", "plugin"):
+        hard, core = GrainHardness(K=100.0), GrainCore()
+        s = build_system(asm, [hard, core], bonds="harmonic", bonded=kind)
+        ctx = make_context(s, openmm.VerletIntegrator(0.001), "Reference")
+        row = [_ef(ctx, x)[0]]
+        hard.set_strength(ctx, 0.5)
+        row.append(_ef(ctx, x)[0])
+        core.set_strength(ctx, 0.0)
+        row.append(_ef(ctx, x)[0])
+        hard.set_strength(ctx, 0.0)
+        row.append(_ef(ctx, x)[0])
+        energies[kind] = row
+    np.testing.assert_allclose(energies["plugin"], energies["native"], rtol=1e-10)
+    assert energies["plugin"][0] > energies["plugin"][1] > energies["plugin"][3] > 0  # bonds remain
+
+
+def test_xml_round_trip_and_constraints_variant(small_packing):
+    asm, _ = small_packing
+    x = asm.positions + np.random.default_rng(9).normal(0, 0.03, asm.positions.shape)
+    for bonds in ("harmonic", "constraints"):
+        s = build_system(asm, [GrainHardness(K=100.0), GrainCore()], bonds=bonds, bonded="plugin")
+        s2 = openmm.XmlSerializer.deserialize(openmm.XmlSerializer.serialize(s))
+        e1 = _ef(make_context(s, openmm.VerletIntegrator(0.001), "Reference"), x)[0]
+        e2 = _ef(make_context(s2, openmm.VerletIntegrator(0.001), "Reference"), x)[0]
+        assert e1 == e2
+        nat = build_system(asm, [GrainHardness(K=100.0), GrainCore()], bonds=bonds, bonded="native")
+        assert e1 == pytest.approx(_ef(make_context(nat, openmm.VerletIntegrator(0.001), "Reference"), x)[0],
+                                   rel=1e-10)
+
+
+def test_dynamics_follow_the_native_trajectory(small_packing):
+    """Same start, same seed: plugin and native Langevin runs stay together to round-off (Reference)."""
+    asm, _ = small_packing
+    effects = lambda: [GrainHardness(K=100.0), GrainCore(), LJAdhesion()]
+    pos = {}
+    for kind in ("native", "plugin"):
+        sim = make_simulation(asm, effects(), EngineSettings(platform="Reference", bonded=kind), seed=5)
+        sim.step(200)
+        pos[kind] = sim.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    assert np.abs(pos["plugin"] - pos["native"]).max() < 1e-6
+
+
+def test_engine_default_uses_the_plugin_and_keeps_run_keys():
+    st = EngineSettings(platform="Reference")
+    assert st.bonded == "auto" and st.bonded_kernel() == "plugin"
+    assert "bonded" not in st.to_dict()  # packing cache keys and run.json as before the plugin
+    assert EngineSettings(platform="Reference", bonded="native").to_dict()["bonded"] == "native"
+    with pytest.raises(ValueError, match="bonded='fused'"):
+        EngineSettings(bonded="fused")
+    with pytest.raises(ValueError, match="bonded"):
+        build_system(None, [], bonded="fused")
+
+
+def test_constrained_grains_keep_their_angle_force_for_the_constraint_solver(small_packing):
+    """CCMA builds its coupling matrix from the System's HarmonicAngleForce; without it the rigid
+    network diverged in one step (bond lengths 1e90). With constraints the plugin takes GrainCore only."""
+    asm, _ = small_packing
+    sim = make_simulation(asm, [GrainHardness(K=100.0), GrainCore(), LJAdhesion()],
+                          EngineSettings(platform="Reference", bonds="constraints", bonded="plugin"), seed=2)
+    names = [f.getName() for f in sim.system.getForces()]
+    assert "GrainHardness" in names and "GrainBonded" in names and "GrainCore" not in names
+    sim.step(50)
+    x = sim.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    b = asm.bonds()
+    assert np.abs(np.linalg.norm(x[b[:, 0]] - x[b[:, 1]], axis=1) - 1.0).max() < 1e-5
