@@ -1,9 +1,10 @@
 """Build (once, cached) and load the C++ ``GrainBondedForce`` plugin; create the force from Python.
 
 The plugin (``grain_bonded.cpp``) is compiled against the headers and ``libOpenMM.so`` of the
-installed ``openmm`` wheel with the system C++ compiler (``$CXX``, else ``c++``/``g++``) on first use,
-and cached under ``$RICEOMM_KERNEL_CACHE`` (default ``~/.cache/riceomm/kernels``) by a hash of the
-source, the OpenMM version and the compiler. Without a compiler :func:`available` is False and
+installed ``openmm`` wheel with the system C++ compiler (``$CXX``, else ``c++``/``g++``) on first use
+(about 3 s), and cached under ``$RICEOMM_KERNEL_CACHE`` (default ``~/.cache/riceomm/kernels``) by a
+hash of the source, the OpenMM version, the compiler, the flags (``$RICEOMM_KERNEL_FLAGS``, default
+:data:`DEFAULT_FLAGS`) and the CPU. Without a compiler :func:`available` is False and
 the engine keeps OpenMM's own bonded forces (``bonded="native"``).
 """
 
@@ -24,7 +25,22 @@ SOURCE = Path(__file__).with_name("grain_bonded.cpp")
 TYPE_NAME = "RiceommGrainBondedForce"
 PLATFORMS = ("Reference", "CPU")
 
+#: -march=native: the cached build is keyed by this machine's CPU (``_cpu_id``). -fno-math-errno
+#: lets sqrt inline; no fast-math (results stay IEEE, NaN from a blown-up run propagate).
+DEFAULT_FLAGS = "-O3 -march=native -fno-math-errno"
+
 _state: dict = {}
+
+
+def _cpu_id() -> bytes:
+    """Model name and flags of this CPU (the build uses -march=native)."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        import platform
+        return platform.processor().encode() + platform.machine().encode()
+    keep = [ln for ln in lines if ln.startswith(("model name", "flags"))][:2]
+    return "\n".join(keep).encode()
 
 
 class PluginUnavailable(RuntimeError):
@@ -55,8 +71,9 @@ def build(force: bool = False) -> Path:
     inc, lib = _openmm_dirs()
     cxx = _compiler()
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
+    flags = os.environ.get("RICEOMM_KERNEL_FLAGS", DEFAULT_FLAGS).split()
     key = hashlib.sha1(SOURCE.read_bytes() + openmm.__version__.encode() + str(lib).encode()
-                       + "".join(version).encode()).hexdigest()[:16]
+                       + "".join(version).encode() + " ".join(flags).encode() + _cpu_id()).hexdigest()[:16]
     out = cache_dir() / f"riceomm_grain_bonded-{key}.so"
     if out.exists() and not force:
         return out
@@ -69,7 +86,7 @@ def build(force: bool = False) -> Path:
         out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
         tmp_so = Path(tmp) / out.name
-        cmd = [cxx, "-O3", "-std=c++17", "-fPIC", "-shared", f"-I{inc}", str(SOURCE), f"-L{lib}", "-lOpenMM",
+        cmd = [cxx, *flags, "-std=c++17", "-fPIC", "-shared", f"-I{inc}", str(SOURCE), f"-L{lib}", "-lOpenMM",
                f"-Wl,-rpath,{lib}", "-o", str(tmp_so)]
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
