@@ -15,7 +15,7 @@ from riceomm.analysis.pairs import interacting_pairs
 from riceomm.bench import lammps as blmp
 from riceomm.bench.cli import register
 from riceomm.bench.core import REPRESENTATIONS, engine_settings, paper_run_steps, sized_assembly
-from riceomm.effects import FastLJAdhesion, GrainHardness, LJAdhesion
+from riceomm.effects import FastLJAdhesion, GrainCore, GrainHardness, LJAdhesion
 from riceomm.effects.fast_lj import ENERGY_ONLY_GROUP
 from riceomm.engine import EngineSettings, make_simulation
 from riceomm.model.assembly import build_system
@@ -146,11 +146,13 @@ def test_lammps_data_file(small_packing, tmp_path):
     text = (tmp_path / "data.riceomm").read_text()
     head, box = _data_counts(text)
     n_excl_bonds = len(g.excluded_pairs) - len(g.bonds)
+    core_pairs = {(min(i, k), max(i, k)) for i, _j, k in g.angles.tolist()} - {tuple(sorted(b)) for b in g.bonds.tolist()}
     assert head["atoms"] == asm.n_particles
     assert head["bonds"] == asm.n_grains * (len(g.bonds) + n_excl_bonds)
     assert counts["bonds"] == asm.n_grains * len(g.bonds)
+    assert counts["core_bonds"] == asm.n_grains * len(core_pairs)
     assert head["angles"] == asm.n_grains * len(g.angles)
-    assert head["atom types"] == 1 and head["bond types"] == 2
+    assert head["atom types"] == 1 and head["bond types"] == 3
     assert head["angle types"] == len(np.unique(np.round(np.degrees(g.theta0), 6)))
     np.testing.assert_allclose([b[1] - b[0] for b in box], asm.box, rtol=0, atol=1e-12)
 
@@ -167,6 +169,10 @@ def test_lammps_data_file(small_packing, tmp_path):
     # 1-2 neighbours (real + zero-style bonds) = exactly riceomm's excluded pairs
     pairs = {tuple(sorted(p)) for p in (bonds[:, 2:] - 1).tolist()}
     assert pairs == {tuple(sorted(p)) for p in asm.excluded_pairs().tolist()}
+    # the GrainCore bonds (type 3) are exactly the 1-3 pairs of the angles that are not bonds
+    core = {tuple(sorted(p)) for p in (bonds[bonds[:, 1] == 3][:, 2:] - 1).tolist()}
+    assert core == {(min(i, k), max(i, k)) for i, _j, k in asm._tile(g.angles).tolist()} - \
+        {tuple(sorted(b)) for b in asm.bonds().tolist()}
 
     angles = _section(text, "Angles", 5).astype(int)
     tdeg = np.array(counts["angle_types_deg"])
@@ -176,6 +182,7 @@ def test_lammps_data_file(small_packing, tmp_path):
     inp = (tmp_path / "in.riceomm").read_text()
     assert "pair_modify shift yes" in inp and "special_bonds lj 0.0 1.0 1.0" in inp
     assert "bond_coeff 1 harmonic 2000.0 1.0" in inp        # LAMMPS K = k/2
+    assert "bond_coeff 3 fene 0.0 50.0 1.0 0.85" in inp     # GrainCore: WCA, FENE spring K = 0
     assert re.search(r"angle_coeff \d+ 75\.0 ", inp)       # LAMMPS K = K/2
     kt = f"{units.PAPER_REDUCED_TEMPERATURE!r}"
     assert f"fix 2 all langevin {kt} {kt} 2.0 " in inp  # damp = 1/friction
@@ -188,11 +195,11 @@ def test_lammps_energy_equals_riceomm(small_packing, tmp_path):
     from lammps import lammps
 
     asm, _ = small_packing
-    K, bond_k = 120.0, 5000.0
+    K, bond_k, core_sigma = 120.0, 5000.0, 0.89  # core range 0.999 sigma: some 60-degree pairs inside
     x = asm.positions.copy()
     x += np.random.default_rng(0).normal(0, 0.02, x.shape)  # stretch bonds and bend angles a little
     asm2 = type(asm)(asm.grain, x, asm.box)
-    blmp.write_lammps(asm2, tmp_path, K=K, bond_k=bond_k, n_steps=0)
+    blmp.write_lammps(asm2, tmp_path, K=K, bond_k=bond_k, n_steps=0, core_sigma=core_sigma)
     inp = (tmp_path / "in.riceomm").read_text().replace("thermo 0", "thermo_modify norm no\nthermo 1")
     (tmp_path / "in.riceomm").write_text(inp)
     lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
@@ -205,7 +212,12 @@ def test_lammps_energy_equals_riceomm(small_packing, tmp_path):
     finally:
         os.chdir(cwd)
         lmp.close()
-    e, _ = _energy_forces(build_system(asm2, [GrainHardness(K=K), LJAdhesion()], bonds="harmonic", bond_k=bond_k), x)
+    core = GrainCore(sigma=core_sigma)
+    e, _ = _energy_forces(build_system(asm2, [GrainHardness(K=K), core, LJAdhesion()], bonds="harmonic",
+                                       bond_k=bond_k), x)
+    e_core, _ = _energy_forces(build_system(asm2, [core], bonds="harmonic", bond_k=bond_k), x)
+    e_bonds, _ = _energy_forces(build_system(asm2, [], bonds="harmonic", bond_k=bond_k), x)
+    assert e_core - e_bonds > 1e-3  # the core term is really exercised
     assert pe == pytest.approx(e, rel=1e-7)
 
 

@@ -14,8 +14,10 @@ The model written for LAMMPS (``write_lammps``) is riceomm's harmonic-bond repre
   reference grain). The bonded ones are 1-2 neighbours; the others are written as bonds of a
   second type with ``bond_style zero`` (no force, no cost), and ``special_bonds lj 0 1 1``
   excludes every 1-2 neighbour and nothing else;
-* not written: riceomm's ``GrainCore`` (WCA between 1-3 beads, range 0.954 sigma, exactly zero
-  in the undeformed grain); its cost in riceomm is one small CustomBondForce;
+* riceomm's ``GrainCore`` (WCA between the 1-3 beads of every angle, sigma_c = 0.85, eps_c = 1):
+  those pairs are bonds of a third type, ``fene`` with K = 0 (E = 4 eps [(s/r)^12 - (s/r)^6] + eps
+  for r < 2^(1/6) s: exactly GrainCore), so both programs run the same model
+  (``write_data(core=False)`` leaves it out, as the benchmarks before 2026-12-13 afternoon did);
 * Langevin NVT: ``fix nve`` + ``fix langevin`` (damp = 1/friction), kT = 0.02568;
 * compression: ``fix deform`` every ``rescale_interval`` steps at the true strain rate
   (``trate``), lateral edges with the Poisson ratio. ``remap x`` maps every bead affinely, where
@@ -91,8 +93,11 @@ def angle_types(theta0) -> np.ndarray:
     return np.unique(np.round(np.degrees(np.asarray(theta0)), 6))
 
 
-def write_data(asm, path) -> dict:
-    """LAMMPS data file (atom_style angle) of an assembly; returns the counts written."""
+def write_data(asm, path, core: bool = True) -> dict:
+    """LAMMPS data file (atom_style angle) of an assembly; returns the counts written.
+
+    Bond types: 1 the grain's bonds (harmonic), 2 the other excluded pairs (zero), 3 (``core``) the
+    1-3 pairs of the angles that are not bonds (fene with K = 0: the GrainCore WCA)."""
     g = asm.grain
     n, nb = asm.n_particles, asm.n_beads
     box = np.asarray(asm.box, float)
@@ -102,7 +107,12 @@ def write_data(asm, path) -> dict:
     bonds = asm.bonds()
     bset = {(int(min(i, j)), int(max(i, j))) for i, j in g.bonds}
     extra = np.array([p for p in map(tuple, g.excluded_pairs) if (min(p), max(p)) not in bset], dtype=int)
-    zero = asm._tile(extra.reshape(-1, 2)) if len(extra) else np.zeros((0, 2), int)
+    core_set = {(int(min(i, k)), int(max(i, k))) for i, _j, k in g.angles} - bset if core else set()
+    core_pairs = np.array(sorted(core_set), dtype=int).reshape(-1, 2)
+    extra = np.array([p for p in map(tuple, extra.tolist()) if (min(p), max(p)) not in core_set],
+                     dtype=int).reshape(-1, 2)
+    zero = asm._tile(extra) if len(extra) else np.zeros((0, 2), int)
+    cores = asm._tile(core_pairs) if len(core_pairs) else np.zeros((0, 2), int)
     tdeg = angle_types(g.theta0)
     t_of = {t: k + 1 for k, t in enumerate(tdeg)}
     atype_grain = np.array([t_of[t] for t in np.round(np.degrees(g.theta0), 6)])
@@ -110,33 +120,36 @@ def write_data(asm, path) -> dict:
     atype = np.tile(atype_grain, asm.n_grains)
     mol = asm.grain_index + 1
     lines = [f"riceomm: {asm.n_grains} grains x {nb} beads (reduced LJ units)", "",
-             f"{n} atoms", f"{len(bonds) + len(zero)} bonds", f"{len(tri)} angles", "",
-             "1 atom types", "2 bond types", f"{len(tdeg)} angle types", "",
+             f"{n} atoms", f"{len(bonds) + len(zero) + len(cores)} bonds", f"{len(tri)} angles", "",
+             "1 atom types", f"{3 if core else 2} bond types", f"{len(tdeg)} angle types", "",
              f"0.0 {float(box[0])!r} xlo xhi", f"0.0 {float(box[1])!r} ylo yhi", f"0.0 {float(box[2])!r} zlo zhi", "",
              "Masses", "", "1 1.0", "", "Atoms # angle", ""]
     lines += [f"{i + 1} {mol[i]} 1 {float(xw[i, 0])!r} {float(xw[i, 1])!r} {float(xw[i, 2])!r} {img[i, 0]} {img[i, 1]} {img[i, 2]}"
               for i in range(n)]
     lines += ["", "Bonds", ""]
     k = 0
-    for btype, arr in ((1, bonds), (2, zero)):
+    for btype, arr in ((1, bonds), (2, zero), (3, cores)):
         for i, j in arr:
             k += 1
             lines.append(f"{k} {btype} {i + 1} {j + 1}")
     lines += ["", "Angles", ""]
     lines += [f"{m + 1} {atype[m]} {a + 1} {b + 1} {c + 1}" for m, (a, b, c) in enumerate(tri)]
     Path(path).write_text("\n".join(lines) + "\n")
-    per_atom = np.bincount(np.concatenate([bonds.ravel(), zero.ravel()]), minlength=n).max() if n else 0
-    return {"atoms": n, "bonds": len(bonds), "exclusion_bonds": len(zero), "angles": len(tri),
+    per_atom = np.bincount(np.concatenate([bonds.ravel(), zero.ravel(), cores.ravel()]), minlength=n).max() if n else 0
+    return {"atoms": n, "bonds": len(bonds), "exclusion_bonds": len(zero), "core_bonds": len(cores),
+            "angles": len(tri),
             "angle_types_deg": tdeg.tolist(), "box": box.tolist(), "max_special_per_atom": int(per_atom)}
 
 
 def write_input(path, data_file, counts, *, K=100.0, epsilon=1.0, cutoff=2.5, bond_k=5000.0,
                 temperature=units.PAPER_REDUCED_TEMPERATURE, friction=0.5, dt=0.001, seed=1,
                 n_steps=1000, compression_rate=0.005, poisson_ratio=0.2, rescale_interval=10,
-                skin=0.3, thermo=0) -> None:
+                skin=0.3, thermo=0, core_sigma=0.85, core_epsilon=1.0) -> None:
     """LAMMPS input of the riceomm model (see module docstring); prints 'Loop time' per run."""
     ang = "\n".join(f"angle_coeff {k + 1} {K / 2!r} {t!r}" for k, t in enumerate(counts["angle_types_deg"]))
     extra_special = counts["max_special_per_atom"] + 8
+    # GrainCore as fene with K = 0 (R0 = 50 sigma: the log term is multiplied by K = 0 and never long)
+    core_line = f"\nbond_coeff 3 fene 0.0 50.0 {core_epsilon!r} {core_sigma!r}" if counts.get("core_bonds") else ""
     lat = poisson_ratio * compression_rate
     text = f"""# riceomm model in LAMMPS (written by riceomm.bench.lammps)
 units lj
@@ -147,9 +160,9 @@ read_data {data_file} extra/special/per/atom {extra_special}
 pair_style lj/cut {cutoff!r}
 pair_modify shift yes
 pair_coeff 1 1 {epsilon!r} 1.0 {cutoff!r}
-bond_style hybrid harmonic zero
+bond_style hybrid harmonic zero{" fene" if counts.get("core_bonds") else ""}
 bond_coeff 1 harmonic {bond_k / 2!r} 1.0
-bond_coeff 2 zero
+bond_coeff 2 zero{core_line}
 angle_style harmonic
 {ang}
 neighbor {skin!r} bin
@@ -169,7 +182,7 @@ def write_lammps(asm, directory, **kw) -> dict:
     """Write ``data.riceomm`` and ``in.riceomm`` into ``directory``; returns the counts."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    counts = write_data(asm, d / "data.riceomm")
+    counts = write_data(asm, d / "data.riceomm", core=kw.pop("core", True))
     write_input(d / "in.riceomm", "data.riceomm", counts, **kw)
     return counts
 
