@@ -241,6 +241,9 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
     if component == "constraints":
         for i, j in asm.bonds():
             s.addConstraint(int(i), int(j), b)
+        # CCMA builds its coupling matrix from the System's HarmonicAngleForce; without one the rigid
+        # network diverges at once. The angles come with k = 0; profile_components subtracts their cost.
+        GrainHardness(K=0.0).add_to(s, asm)
         return s
     if component == "integrator":
         return s
@@ -280,7 +283,8 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     are reported as their Context's step time minus that baseline; angles and the two LJ kernels
     are timed on top of the harmonic bonds (angle terms alone are singular at 180 degrees) and
     reported minus the harmonic-bond Context: the time each part adds to a step.
-    ``grain_bonded_plugin`` (bonds + angles + GrainCore in the C++ kernel) is reported minus the
+    ``constraints`` carries a k = 0 HarmonicAngleForce (the constraint solver needs it) whose cost,
+    ``angles``, is subtracted. ``grain_bonded_plugin`` (bonds + angles + GrainCore in the C++ kernel) is reported minus the
     integrator baseline: compare it with harmonic_bonds + angles + grain_core. It is left out when
     the plugin is not available or the platform is not Reference/CPU.
     """
@@ -317,6 +321,7 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     for comp in comps[1:]:
         ref = base_ms if comp in ("constraints", "harmonic_bonds", "grain_bonded_plugin") else hb_ms
         out[f"{comp}_ms"] = 1000.0 / res[comp]["steps_per_s"] - ref
+    out["constraints_ms"] -= out["angles_ms"]  # its Context also evaluates the (k = 0) angles
     return out
 
 

@@ -46,9 +46,15 @@ class GrainCore(Effect):
     def plugin_rows(self, model):
         """Rows (i, k, sigma_c [sigma], eps_c [epsilon]) of the 1-3 pairs for the C++ ``GrainBondedForce``;
         shape (n, 4)."""
-        pairs = sorted({(min(i, k), max(i, k)) for i, _j, k, _th in model.angles()})
-        rows = np.array([(i, k, self["sigma"], self["epsilon"]) for i, k in pairs], dtype=float)
-        return rows.reshape(-1, 4)
+        if hasattr(model, "grain") and hasattr(model, "_tile"):  # a GrainAssembly: one grain's pairs, tiled
+            tri = model.grain.angles
+            pairs = np.unique(np.sort(tri[:, [0, 2]], axis=1), axis=0)
+            pairs = model._tile(pairs)
+        else:
+            pairs = np.array(sorted({(min(i, k), max(i, k)) for i, _j, k, _th in model.angles()}), dtype=int)
+        pairs = pairs.reshape(-1, 2)
+        return np.column_stack([pairs, np.full(len(pairs), self["sigma"]),
+                                np.full(len(pairs), self["epsilon"])]).astype(float)
 
     def add_to(self, system, model) -> None:
         rc = 2 ** (1 / 6) * self["sigma"]

@@ -36,6 +36,9 @@ class GrainHardness(Effect):
 
     def plugin_rows(self, model):
         """Rows (i, j, k, theta0 [rad], K [epsilon/rad^2]) for the C++ ``GrainBondedForce``; shape (n, 5)."""
+        if hasattr(model, "angle_table"):
+            idx, th = model.angle_table()
+            return np.column_stack([idx, th, np.full(len(th), self["K"])]).astype(float)
         rows = np.array([(i, j, k, th, self["K"]) for i, j, k, th in model.angles()], dtype=float)
         return rows.reshape(-1, 5)
 

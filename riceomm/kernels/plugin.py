@@ -141,11 +141,12 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
     def rows(tag, item, arr, ints, keys):
         parts.append(f"<{tag}>")
         if arr is not None and len(arr):
-            a = np.asarray(arr, dtype=float)
-            for row in a:
-                fields = [f'{k}="{int(v)}"' if c < ints else f'{k}="{float(v)!r}"'
-                          for c, (k, v) in enumerate(zip(keys, row))]
-                parts.append(f"<{item} {' '.join(fields)}/>")
+            a = np.asarray(arr, dtype=float).reshape(len(arr), len(keys))
+            # %d for indices, %r (repr: shortest exact round trip) for the float parameters
+            fmt = f"<{item} " + " ".join(f'{k}="%d"' if c < ints else f'{k}="%r"'
+                                         for c, k in enumerate(keys)) + "/>"
+            cols = [a[:, c].astype(np.int64).tolist() if c < ints else a[:, c].tolist() for c in range(len(keys))]
+            parts.extend(fmt % row for row in zip(*cols))
         parts.append(f"</{tag}>")
 
     rows("Bonds", "Bond", bonds, 2, ("i", "j", "b", "k"))

@@ -81,6 +81,11 @@ class GrainAssembly:
     def excluded_pairs(self) -> np.ndarray:
         return self._tile(self.grain.excluded_pairs)
 
+    def angle_table(self):
+        """All angles as arrays: (i, j, k) shape (n, 3) int (j the vertex) and theta0 [rad] shape (n,),
+        in the order of :meth:`angles`."""
+        return self._tile(self.grain.angles), np.tile(self.grain.theta0, self.n_grains)
+
     def angles(self):
         """Yield (i, j, k, theta0 [rad]) for every angle of every grain."""
         tri, th = self.grain.angles, self.grain.theta0
