@@ -15,7 +15,7 @@ from riceomm.platforms import make_context
 
 from conftest import PLATFORMS
 
-pytestmark = pytest.mark.skipif(not plugin.available(), reason=f"C++ plugin unavailable: {plugin._state.get('error')}")
+pytestmark = pytest.mark.skipif(not plugin.available(), reason=f"C++ plugin unavailable: {plugin.unavailable_reason()}")
 
 
 def _ctx(force, n, platform="Reference"):
@@ -91,10 +91,18 @@ def _native_and_plugin(asm, effects_factory, platform):
 def test_identical_to_native_forces_on_a_deformed_packing(small_packing, platform):
     asm, _ = small_packing
     x = asm.positions + np.random.default_rng(7).normal(0, 0.05, asm.positions.shape)
-    ctxs = _native_and_plugin(asm, lambda: [GrainHardness(K=250.0), GrainCore(), LJAdhesion()], platform)
+    # bonded terms alone: both kernels are double precision
+    ctxs = _native_and_plugin(asm, lambda: [GrainHardness(K=250.0), GrainCore()], platform)
     (e_n, f_n), (e_p, f_p) = (_ef(ctxs[k], x) for k in ("native", "plugin"))
     assert e_p == pytest.approx(e_n, rel=1e-10)
-    assert np.abs(f_p - f_n).max() <= 1e-8 * np.abs(f_n).max()
+    assert np.abs(f_p - f_n).max() <= 1e-10 * np.abs(f_n).max()
+    # the whole model: the CPU platform's LJ kernel sums in single precision over threads, so two
+    # Contexts differ there by ~1e-8 of the largest force whatever the bonded kernel
+    ctxs = _native_and_plugin(asm, lambda: [GrainHardness(K=250.0), GrainCore(), LJAdhesion()], platform)
+    (e_n, f_n), (e_p, f_p) = (_ef(ctxs[k], x) for k in ("native", "plugin"))
+    tol = 1e-10 if platform == "Reference" else 1e-6
+    assert e_p == pytest.approx(e_n, rel=tol)
+    assert np.abs(f_p - f_n).max() <= tol * np.abs(f_n).max()
     names = [f.getName() for f in ctxs["plugin"].getSystem().getForces()]
     assert "GrainBonded" in names and not {"StiffBonds", "GrainHardness", "GrainCore"} & set(names)
 

@@ -457,7 +457,7 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     if not (plugin.supports(platform) and plugin.available()):
         dropped = [r for r in reps if REPRESENTATIONS[r].get("bonded") == "plugin"]
         if dropped:
-            log(f"C++ GrainBondedForce unavailable on {platform} ({plugin._state.get('error', 'platform')}); "
+            log(f"C++ GrainBondedForce unavailable on {platform} ({plugin.unavailable_reason() or 'platform'}); "
                 f"skipping {dropped}")
         reps = [r for r in reps if r not in dropped]
     sizes = list(sizes or ((8, 27) if quick else (8, 27, 64, 216)))

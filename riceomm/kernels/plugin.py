@@ -120,6 +120,11 @@ def available() -> bool:
         return False
 
 
+def unavailable_reason() -> str | None:
+    """Why the plugin cannot be used here (None when it loads)."""
+    return None if available() else _state.get("error")
+
+
 def supports(platform: str) -> bool:
     return platform in PLATFORMS
 

@@ -343,6 +343,10 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
             "units": "reduced LJ: sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, "
                      "1 epsilon = 1 kJ/mol, 1 mass = 1 Da, 1 tau = 1 ps"}
     atomic_write_json(run_json, info)
+    if info["bonded_kernel"] == "native" and config.engine.bonded == "auto":
+        from ..kernels import plugin
+        why = plugin.unavailable_reason() or f"no C++ kernel for platform {config.engine.platform}"
+        log(f"{config.name}: bonded terms on OpenMM's native forces ({why.splitlines()[0]})")
     atomic_write_bytes(out / "system.xml", openmm.XmlSerializer.serialize(sim.system).encode())
     np.save(out / "excluded_pairs.npy", asm.excluded_pairs())
 
