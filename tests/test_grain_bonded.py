@@ -55,6 +55,21 @@ def test_three_bead_angle_energy_and_finite_difference_forces(platform):
         assert np.abs(torque).max() < 1e-9  # no net torque
 
 
+@pytest.mark.parametrize("t0", [np.pi / 3, 2 * np.pi / 3, np.pi, 1.1])
+def test_angle_energy_over_the_whole_range(t0):
+    """Every angle in (0, pi) against 1/2 K (theta - theta0)^2: both branches of the kernel's angle
+    difference (the rational atan for |tan d| <= 0.66, atan2 beyond) and the switch between them."""
+    K = 50.0
+    ctx = _ctx(plugin.grain_bonded_force(angles=[[0, 1, 2, t0, K]]), 3)
+    sw = np.arctan(0.66)  # |theta - theta0| where the kernel switches branch
+    edges = t0 + sw * np.array([-1 - 1e-9, -1 + 1e-9, 1 - 1e-9, 1 + 1e-9])
+    thetas = np.concatenate([np.linspace(0.02, np.pi - 0.02, 301), edges])
+    for theta in thetas[(thetas > 0.01) & (thetas < np.pi - 0.01)]:
+        x = [[1.2 * np.cos(theta), 1.2 * np.sin(theta), 0.3], [0.0, 0.0, 0.3], [0.9, 0.0, 0.3]]
+        e, _ = _ef(ctx, x)
+        assert e == pytest.approx(0.5 * K * (theta - t0) ** 2, rel=1e-12, abs=1e-14)
+
+
 def test_collinear_angle_is_finite_and_at_rest():
     ctx = _ctx(plugin.grain_bonded_force(angles=[[0, 1, 2, np.pi, 100.0]]), 3)
     e, f = _ef(ctx, [[0, 0, 0], [1, 0, 0], [2, 0, 0]])
