@@ -49,20 +49,22 @@ def test_early_stress_rise_grows_with_epsilon(workdir):
     """Fig. 9: stickier grains keep their arrangement, so the stress rises more in the initial stage.
 
     Measured as the rise of the stress over strain (0, 0.1] above its value at the start (the
-    adhesive pre-tension of the packing), averaged over four seeds, at a 4x slower rate than quick.
-    In this 8-grain system the effect is of the order of the seed-to-seed spread (seed 4 alone
-    shows the opposite), hence the average.
+    adhesive pre-tension of the packing), at a 4x slower rate than quick, for six seeds; both
+    epsilons of one seed start from the same packing, so the comparison is paired per seed. In this
+    8-grain system the effect is of the order of the seed-to-seed spread (four seeds were too few:
+    1 CI run in ~5 had the 4-seed means reversed, CPU runs not being bit-reproducible).
     """
     rise = {}
     for eps in (0.5, 2.0):
         r = []
-        for seed in (1, 2, 3, 4):
+        for seed in (1, 2, 3, 4, 5, 6):
             df = compress(workdir, f"eps{eps}", seed=seed, epsilon=eps, compression_rate=0.05, total_steps=2200,
                           max_strain=0.1)
             early = df[(df["strain"] > 0) & (df["strain"] <= 0.1)][STRESS].mean()
             r.append(early - df[STRESS].iloc[0])
-        rise[eps] = np.mean(r)
-    assert rise[2.0] > rise[0.5]
+        rise[eps] = np.array(r)
+    paired = rise[2.0] - rise[0.5]
+    assert paired.mean() > 0 and (paired > 0).sum() >= 4, paired
 
 
 def test_dense_packing_stiffens_earlier(workdir):
