@@ -93,7 +93,7 @@ class EngineSettings:
         if self.bonded != "auto":
             return self.bonded
         from .kernels import plugin
-        return "plugin" if plugin.supports(self.platform) and plugin.available() else "native"
+        return "plugin" if plugin.usable(self.platform) else "native"
 
     def to_dict(self):
         d = asdict(self)

@@ -289,12 +289,10 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     the plugin is not available or the platform is not Reference/CPU.
     """
     from ..effects.fast_lj import INTEGRATION_GROUPS
-
     from ..kernels import plugin
 
     items = []
-    comps = [c for c in PROFILE_COMPONENTS
-             if c != "grain_bonded_plugin" or (plugin.supports(platform) and plugin.available())]
+    comps = [c for c in PROFILE_COMPONENTS if c != "grain_bonded_plugin" or plugin.usable(platform)]
     for comp in comps:
         s = _component_system(asm, comp)
         integ = openmm.LangevinMiddleIntegrator(units.temperature(units.PAPER_REDUCED_TEMPERATURE),
@@ -454,7 +452,7 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     t_start = time.perf_counter()
     reps = list(reps or REPRESENTATIONS)
     from ..kernels import plugin
-    if not (plugin.supports(platform) and plugin.available()):
+    if not plugin.usable(platform):
         dropped = [r for r in reps if REPRESENTATIONS[r].get("bonded") == "plugin"]
         if dropped:
             log(f"C++ GrainBondedForce unavailable on {platform} ({plugin.unavailable_reason() or 'platform'}); "

@@ -106,10 +106,10 @@ def write_data(asm, path, core: bool = True) -> dict:
     xw = x - img * box
     bonds = asm.bonds()
     bset = {(int(min(i, j)), int(max(i, j))) for i, j in g.bonds}
-    extra = np.array([p for p in map(tuple, g.excluded_pairs) if (min(p), max(p)) not in bset], dtype=int)
     core_set = {(int(min(i, k)), int(max(i, k))) for i, _j, k in g.angles} - bset if core else set()
     core_pairs = np.array(sorted(core_set), dtype=int).reshape(-1, 2)
-    extra = np.array([p for p in map(tuple, extra.tolist()) if (min(p), max(p)) not in core_set],
+    typed = bset | core_set  # pairs written as bonds of type 1 or 3
+    extra = np.array([p for p in map(tuple, g.excluded_pairs.tolist()) if (min(p), max(p)) not in typed],
                      dtype=int).reshape(-1, 2)
     zero = asm._tile(extra) if len(extra) else np.zeros((0, 2), int)
     cores = asm._tile(core_pairs) if len(core_pairs) else np.zeros((0, 2), int)

@@ -39,20 +39,21 @@ class GrainCore(Effect):
                 "sigma": check_number("sigma", v["sigma"], low=0.0, high=2 ** (-1 / 6), low_open=True,
                                       high_open=True)}
 
-    #: Context parameter of the live strength (the same name in the C++ GrainBondedForce).
     plugin_kind = "cores"
+    #: Context parameter of the live strength (the same name in the C++ GrainBondedForce).
     plugin_parameter = "core_strength"
+
+    @staticmethod
+    def pairs(model) -> np.ndarray:
+        """The 1-3 pairs (i < k) of every angle, sorted, shape (n, 2) int."""
+        if hasattr(model, "grain") and hasattr(model, "_tile"):  # a GrainAssembly: one grain's pairs, tiled
+            return model._tile(np.unique(np.sort(model.grain.angles[:, [0, 2]], axis=1), axis=0))
+        return np.array(sorted({(min(i, k), max(i, k)) for i, _j, k, _th in model.angles()}), dtype=int).reshape(-1, 2)
 
     def plugin_rows(self, model):
         """Rows (i, k, sigma_c [sigma], eps_c [epsilon]) of the 1-3 pairs for the C++ ``GrainBondedForce``;
         shape (n, 4)."""
-        if hasattr(model, "grain") and hasattr(model, "_tile"):  # a GrainAssembly: one grain's pairs, tiled
-            tri = model.grain.angles
-            pairs = np.unique(np.sort(tri[:, [0, 2]], axis=1), axis=0)
-            pairs = model._tile(pairs)
-        else:
-            pairs = np.array(sorted({(min(i, k), max(i, k)) for i, _j, k, _th in model.angles()}), dtype=int)
-        pairs = pairs.reshape(-1, 2)
+        pairs = self.pairs(model)
         return np.column_stack([pairs, np.full(len(pairs), self["sigma"]),
                                 np.full(len(pairs), self["epsilon"])]).astype(float)
 
@@ -67,10 +68,7 @@ class GrainCore(Effect):
         # Grains are whole in the Context (bonds and angles are not periodic either); the
         # periodic form gave the same numbers at 2.4x the cost (1.4 vs 0.6 ms/step, 27 grains).
         force.setUsesPeriodicBoundaryConditions(False)
-        pairs = set()
-        for i, _j, k, _th in model.angles():
-            pairs.add((min(i, k), max(i, k)))
-        for i, k in sorted(pairs):
+        for i, k in self.pairs(model).tolist():
             force.addBond(i, k, [])
         system.addForce(force)
         self._forces = [force]

@@ -30,8 +30,8 @@ class GrainHardness(Effect):
     def _validate(self, v):
         return {"K": check_number("K", v["K"], low=0.0)}
 
-    #: Context parameter of the live strength when the angles run in the C++ GrainBondedForce.
     plugin_kind = "angles"
+    #: Context parameter of the live strength when the angles run in the C++ GrainBondedForce.
     plugin_parameter = "hardness_strength"
 
     def plugin_rows(self, model):

@@ -129,6 +129,11 @@ def supports(platform: str) -> bool:
     return platform in PLATFORMS
 
 
+def usable(platform: str) -> bool:
+    """The plugin has a kernel for ``platform`` and builds and loads here."""
+    return supports(platform) and available()
+
+
 def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength: float = 1.0,
                        core_strength: float = 1.0, group: int = 4, name: str = "GrainBonded") -> openmm.Force:
     """A ``RiceommGrainBondedForce`` (an ``openmm.Force`` ready for ``System.addForce``).

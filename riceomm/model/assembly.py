@@ -188,9 +188,10 @@ def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
             raise ValueError(f"two effects give GrainBondedForce {kind}: {type(e).__name__} and another")
         rows[kind] = r
         strengths[e.plugin_parameter] = e.strength
-    b = assembly.grain.spec.bond_length
-    bonds = None if bond_k is None else np.column_stack(
-        [assembly.bonds().astype(float), np.full(len(assembly.bonds()), b), np.full(len(assembly.bonds()), bond_k)])
+    bonds = None
+    if bond_k is not None:
+        ij = assembly.bonds()
+        bonds = np.column_stack([ij, np.full(len(ij), assembly.grain.spec.bond_length), np.full(len(ij), bond_k)])
     force = plugin.grain_bonded_force(bonds, rows["angles"], rows["cores"], group=4, name="GrainBonded", **strengths)
     system.addForce(force)
     for e in effects:
