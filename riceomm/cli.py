@@ -40,9 +40,11 @@ def _add_protocol(sub):
     p.add_argument("--bonds", default="harmonic", choices=["harmonic", "constraints"],
                    help="grain bonds: stiff harmonic (default, k = 5000 epsilon/sigma^2) or rigid OpenMM "
                         "constraints (the design card's reference; unstable for soft grains, see README)")
-    p.add_argument("--lj", default="nonbonded", choices=["nonbonded", "custom"],
-                   help="LJ kernel: OpenMM NonbondedForce (default) or CustomNonbondedForce (the design "
-                        "card's); identical forces and energies")
+    p.add_argument("--lj", default="auto", choices=["auto", "plugin", "nonbonded", "custom"],
+                   help="LJ kernel: riceomm's C++ GrainPairForce ('plugin': a Verlet list without the "
+                        "excluded pairs; Reference/CPU), OpenMM's NonbondedForce ('nonbonded') or "
+                        "CustomNonbondedForce ('custom', the design card's); 'auto' (default) takes the "
+                        "plugin where it builds, else nonbonded. Identical forces and energies")
     p.add_argument("--bonded", default="auto", choices=["auto", "plugin", "native"],
                    help="kernel of bonds, angles (K) and GrainCore: riceomm's C++ GrainBondedForce "
                         "('plugin', built once with the system C++ compiler; Reference/CPU platforms) or "

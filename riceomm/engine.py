@@ -46,9 +46,11 @@ class EngineSettings:
     constraint_tolerance : float
         Relative tolerance of the constraint solver when bonds = "constraints".
     lj : str
-        "nonbonded" (default: the LJ on OpenMM's NonbondedForce kernel, ``riceomm.effects.fast_lj``)
-        or "custom" (the design card's CustomNonbondedForce). Identical forces and energies
-        (tested to 1e-10 relative); the native kernel is about 25 % cheaper per LJ evaluation.
+        "auto" (default): "plugin" where it is available (as for ``bonded``), else "nonbonded".
+        "plugin": riceomm's C++ ``GrainPairForce`` (a Verlet list that leaves out the excluded
+        intra-grain pairs, three quarters of the neighbours; ``riceomm.kernels``); "nonbonded": the LJ
+        on OpenMM's NonbondedForce kernel (``riceomm.effects.fast_lj``); "custom": the design card's
+        CustomNonbondedForce (reference). Identical forces and energies (tested).
     bonded : str
         "auto" (default): "plugin" where it is available (Reference and CPU platforms, a C++
         compiler to build it once), else "native". "plugin": the stiff bonds, angles (K) and
@@ -64,7 +66,7 @@ class EngineSettings:
     threads: int | None = None
     bonds: str = "harmonic"
     bond_k: float = 5000.0
-    lj: str = "nonbonded"
+    lj: str = "auto"
     bonded: str = "auto"
     constraint_tolerance: float = 1e-6
 
@@ -77,16 +79,17 @@ class EngineSettings:
             raise ValueError(f"bonds={self.bonds!r} must be 'harmonic' or 'constraints'")
         check_number("bond_k", self.bond_k, low=0.0, low_open=True)
         check_number("constraint_tolerance", self.constraint_tolerance, low=0.0, low_open=True)
-        if self.lj not in ("custom", "nonbonded"):
-            raise ValueError(f"lj={self.lj!r} must be 'custom' or 'nonbonded'")
+        if self.lj not in ("auto", "custom", "nonbonded", "plugin"):
+            raise ValueError(f"lj={self.lj!r} must be 'auto', 'custom', 'nonbonded' or 'plugin'")
         if self.bonded not in ("auto", "plugin", "native"):
             raise ValueError(f"bonded={self.bonded!r} must be 'auto', 'plugin' or 'native'")
-        if self.bonded == "plugin":
-            from .kernels import plugin
-            if not plugin.supports(self.platform):
-                raise ValueError(f"bonded='plugin' runs on {' and '.join(plugin.PLATFORMS)} only, not "
-                                 f"platform={self.platform!r}; use bonded='native' or 'auto'")
-            plugin.load()  # raises PluginUnavailable with the compiler's message
+        for name, value, native in (("bonded", self.bonded, "native"), ("lj", self.lj, "nonbonded")):
+            if value == "plugin":
+                from .kernels import plugin
+                if not plugin.supports(self.platform):
+                    raise ValueError(f"{name}='plugin' runs on {' and '.join(plugin.PLATFORMS)} only, not "
+                                     f"platform={self.platform!r}; use {name}='{native}' or 'auto'")
+                plugin.load()  # raises PluginUnavailable with the compiler's message
 
     def bonded_kernel(self) -> str:
         """The bonded kernel this run uses: "plugin" or "native" ("auto" resolved)."""
@@ -95,10 +98,17 @@ class EngineSettings:
         from .kernels import plugin
         return "plugin" if plugin.usable(self.platform) else "native"
 
+    def lj_kernel(self) -> str:
+        """The LJ kernel this run uses: "plugin", "nonbonded" or "custom" ("auto" resolved)."""
+        if self.lj != "auto":
+            return self.lj
+        from .kernels import plugin
+        return "plugin" if plugin.usable(self.platform) else "nonbonded"
+
     def to_dict(self):
         d = asdict(self)
-        if d["lj"] == "nonbonded":  # the default is left out: run.json and packing keys as before the
-            del d["lj"]               # switch (the two kernels give identical forces and energies)
+        if d["lj"] in ("auto", "nonbonded"):  # the defaults are left out: run.json and packing keys as before
+            del d["lj"]                      # (these kernels give identical forces and energies)
         if d["bonded"] == "auto":  # likewise: plugin and native bonded kernels give identical forces
             del d["bonded"]
         return d
@@ -107,7 +117,7 @@ class EngineSettings:
 def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, seed: int,
                     friction: float | None = None) -> app.Simulation:
     """A Simulation of the assembly with Langevin NVT dynamics, positions and a seeded RNG set."""
-    system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj,
+    system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj_kernel(),
                           bonded=settings.bonded_kernel())
     gamma = settings.friction if friction is None else friction
     integrator = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),

@@ -98,7 +98,7 @@ def test_engine_lj_setting(small_packing):
     with pytest.raises(ValueError, match="lj="):
         build_system(asm, [LJAdhesion()], lj="fancy")
     # the default (native kernel) is left out of the dict (packing-cache keys and run.json as before)
-    assert "lj" not in EngineSettings().to_dict() and EngineSettings().lj == "nonbonded"
+    assert "lj" not in EngineSettings().to_dict() and EngineSettings().lj == "auto"
     assert EngineSettings(lj="custom").to_dict()["lj"] == "custom"
     assert EngineSettings(**EngineSettings(lj="custom").to_dict()).lj == "custom"
     sim = make_simulation(asm, [GrainHardness(K=100), LJAdhesion()],

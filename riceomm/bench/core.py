@@ -13,12 +13,14 @@ reference          constraints   custom      native   0.001     the physical ref
 reference-nb       constraints   nonbonded   native   0.001     identical forces, faster LJ kernel
 harmonic           harmonic      custom      native   0.001     stiff bonds (k = 5000 epsilon/sigma^2)
 harmonic-nb        harmonic      nonbonded   native   0.001     stiff bonds + native LJ kernel
-default            harmonic      nonbonded   plugin   0.001     + C++ GrainBondedForce (EngineSettings())
-fast               harmonic      nonbonded   plugin   0.004     the default at dt 0.004 (see benchmarks/)
+bonded-plugin      harmonic      nonbonded   plugin   0.001     + C++ GrainBondedForce
+default            harmonic      plugin      plugin   0.001     + C++ GrainPairForce (EngineSettings())
+fast               harmonic      plugin      plugin   0.004     the default at dt 0.004 (see benchmarks/)
 =================  ============  ==========  =======  ========  ======================================
 
 "bonded" is the kernel of the grain's bonds, angles and GrainCore: OpenMM's own forces
 ("native") or riceomm's C++ ``GrainBondedForce`` ("plugin", identical energies and forces).
+LJ "plugin" is riceomm's C++ ``GrainPairForce`` (a Verlet list without the excluded pairs).
 """
 
 from __future__ import annotations
@@ -49,8 +51,9 @@ REPRESENTATIONS = {
     "reference-nb": dict(bonds="constraints", lj="nonbonded", bonded="native", dt=0.001),
     "harmonic": dict(bonds="harmonic", lj="custom", bonded="native", dt=0.001),
     "harmonic-nb": dict(bonds="harmonic", lj="nonbonded", bonded="native", dt=0.001),
-    "default": dict(bonds="harmonic", lj="nonbonded", bonded="plugin", dt=0.001),
-    "fast": dict(bonds="harmonic", lj="nonbonded", bonded="plugin", dt=0.004),
+    "bonded-plugin": dict(bonds="harmonic", lj="nonbonded", bonded="plugin", dt=0.001),
+    "default": dict(bonds="harmonic", lj="plugin", bonded="plugin", dt=0.001),
+    "fast": dict(bonds="harmonic", lj="plugin", bonded="plugin", dt=0.004),
 }
 #: default is the engine's default (EngineSettings()); fast is the default at dt = 0.004, the
 #: largest time step benchmarks/equivalence.py shows within seed noise of the constrained reference
@@ -110,7 +113,7 @@ def time_setup(asm: GrainAssembly, settings: EngineSettings, effects=None) -> di
     """Seconds to build the System and to create the Context (with positions) of one assembly."""
     effects = model_effects() if effects is None else effects
     t0 = time.perf_counter()
-    system = build_system(asm, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj,
+    system = build_system(asm, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj_kernel(),
                           bonded=settings.bonded_kernel())
     t1 = time.perf_counter()
     integ = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
@@ -266,13 +269,17 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
         LJAdhesion().add_to(s, asm)
     elif component == "lj_nonbonded":
         FastLJAdhesion().add_to(s, asm)
+    elif component == "lj_plugin":
+        from ..model.assembly import _add_grain_pairs
+        _add_grain_pairs(s, asm, LJAdhesion())
     else:
         raise ValueError(component)
     return s
 
 
 PROFILE_COMPONENTS = ("integrator", "constraints", "harmonic_bonds", "angles", "grain_core", "lj_custom",
-                      "lj_nonbonded", "grain_bonded_plugin")
+                      "lj_nonbonded", "lj_plugin", "grain_bonded_plugin")
+PLUGIN_COMPONENTS = ("lj_plugin", "grain_bonded_plugin")
 
 
 def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps=200, repeats=3,
@@ -285,14 +292,15 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     reported minus the harmonic-bond Context: the time each part adds to a step.
     ``constraints`` carries a k = 0 HarmonicAngleForce (the constraint solver needs it) whose cost,
     ``angles``, is subtracted. ``grain_bonded_plugin`` (bonds + angles + GrainCore in the C++ kernel) is reported minus the
-    integrator baseline: compare it with harmonic_bonds + angles + grain_core. It is left out when
-    the plugin is not available or the platform is not Reference/CPU.
+    integrator baseline: compare it with harmonic_bonds + angles + grain_core; ``lj_plugin`` (the C++
+    GrainPairForce) compares with ``lj_nonbonded``. Both are left out when the plugin is not
+    available or the platform is not Reference/CPU.
     """
     from ..effects.fast_lj import INTEGRATION_GROUPS
     from ..kernels import plugin
 
     items = []
-    comps = [c for c in PROFILE_COMPONENTS if c != "grain_bonded_plugin" or plugin.usable(platform)]
+    comps = [c for c in PROFILE_COMPONENTS if c not in PLUGIN_COMPONENTS or plugin.usable(platform)]
     for comp in comps:
         s = _component_system(asm, comp)
         integ = openmm.LangevinMiddleIntegrator(units.temperature(units.PAPER_REDUCED_TEMPERATURE),
@@ -453,9 +461,9 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     reps = list(reps or REPRESENTATIONS)
     from ..kernels import plugin
     if not plugin.usable(platform):
-        dropped = [r for r in reps if REPRESENTATIONS[r].get("bonded") == "plugin"]
+        dropped = [r for r in reps if "plugin" in (REPRESENTATIONS[r].get("bonded"), REPRESENTATIONS[r].get("lj"))]
         if dropped:
-            log(f"C++ GrainBondedForce unavailable on {platform} ({plugin.unavailable_reason() or 'platform'}); "
+            log(f"riceomm's C++ plugin unavailable on {platform} ({plugin.unavailable_reason() or 'platform'}); "
                 f"skipping {dropped}")
         reps = [r for r in reps if r not in dropped]
     sizes = list(sizes or ((8, 27) if quick else (8, 27, 64, 216)))

@@ -275,6 +275,8 @@ public:
     }
 };
 
+int registerGrainPairForce();  // grain_pairs.cpp
+
 }  // namespace riceomm
 
 extern "C" int riceomm_register() {
@@ -290,6 +292,7 @@ extern "C" int riceomm_register() {
         }
     }
     SerializationProxy::registerProxy(typeid(riceomm::GrainBondedForce), new riceomm::GrainBondedForceProxy());
+    riceomm::registerGrainPairForce();
     done = true;
     return registered;
 }

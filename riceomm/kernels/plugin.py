@@ -1,11 +1,13 @@
-"""Build (once, cached) and load the C++ ``GrainBondedForce`` plugin; create the force from Python.
+"""Build (once, cached) and load riceomm's C++ plugin; create its forces from Python.
 
-The plugin (``grain_bonded.cpp``) is compiled against the headers and ``libOpenMM.so`` of the
+Two forces: ``GrainBondedForce`` (``grain_bonded.cpp``: stiff bonds, angles, GrainCore) and
+``GrainPairForce`` (``grain_pairs.cpp``: the LJ adhesion over a Verlet list without the excluded
+intra-grain pairs). The plugin is compiled against the headers and ``libOpenMM.so`` of the
 installed ``openmm`` wheel with the system C++ compiler (``$CXX``, else ``c++``/``g++``) on first use
 (about 3 s), and cached under ``$RICEOMM_KERNEL_CACHE`` (default ``~/.cache/riceomm/kernels``) by a
 hash of the source, the OpenMM version, the compiler, the flags (``$RICEOMM_KERNEL_FLAGS``, default
 :data:`DEFAULT_FLAGS`) and the CPU. Without a compiler :func:`available` is False and
-the engine keeps OpenMM's own bonded forces (``bonded="native"``).
+the engine keeps OpenMM's own forces (``bonded="native"``, ``lj="nonbonded"``).
 """
 
 from __future__ import annotations
@@ -21,8 +23,10 @@ from pathlib import Path
 import numpy as np
 import openmm
 
-SOURCE = Path(__file__).with_name("grain_bonded.cpp")
+#: The plugin's sources, compiled into one library (grain_bonded.cpp registers both forces).
+SOURCES = (Path(__file__).with_name("grain_bonded.cpp"), Path(__file__).with_name("grain_pairs.cpp"))
 TYPE_NAME = "RiceommGrainBondedForce"
+PAIR_TYPE_NAME = "RiceommGrainPairForce"
 PLATFORMS = ("Reference", "CPU")
 
 #: -march=native: the cached build is keyed by this machine's CPU (``_cpu_id``). -fno-math-errno
@@ -72,7 +76,7 @@ def build(force: bool = False) -> Path:
     cxx = _compiler()
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
     flags = os.environ.get("RICEOMM_KERNEL_FLAGS", DEFAULT_FLAGS).split()
-    key = hashlib.sha1(SOURCE.read_bytes() + openmm.__version__.encode() + str(lib).encode()
+    key = hashlib.sha1(b"".join(src.read_bytes() for src in SOURCES) + openmm.__version__.encode() + str(lib).encode()
                        + "".join(version).encode() + " ".join(flags).encode() + _cpu_id()).hexdigest()[:16]
     out = cache_dir() / f"riceomm_grain_bonded-{key}.so"
     if out.exists() and not force:
@@ -86,11 +90,11 @@ def build(force: bool = False) -> Path:
         out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
         tmp_so = Path(tmp) / out.name
-        cmd = [cxx, *flags, "-std=c++17", "-fPIC", "-shared", f"-I{inc}", str(SOURCE), f"-L{lib}", "-lOpenMM",
+        cmd = [cxx, *flags, "-std=c++17", "-fPIC", "-shared", f"-I{inc}", *map(str, SOURCES), f"-L{lib}", "-lOpenMM",
                f"-Wl,-rpath,{lib}", "-o", str(tmp_so)]
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
-            raise PluginUnavailable(f"compiling {SOURCE.name} failed ({' '.join(cmd)}):\n{r.stderr[-2000:]}")
+            raise PluginUnavailable(f"compiling {', '.join(src.name for src in SOURCES)} failed ({' '.join(cmd)}):\n{r.stderr[-2000:]}")
         os.replace(tmp_so, out)  # atomic: concurrent builders never see half a library
     return out
 
@@ -164,3 +168,44 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
     rows("Cores", "Core", cores, 2, ("i", "j", "s", "e"))
     parts.append("</Force>")
     return openmm.XmlSerializer._deserializeForce("\n".join(parts))
+
+
+def grain_pair_force(n_particles: int, exclusions, *, epsilon: float, sigma: float, cutoff: float,
+                     strength: float = 1.0, skin: float = 0.3, group: int = 2, name: str = "GrainPairs",
+                     strength_name: str = "adhesion_strength", epsilon_name: str = "adhesion_epsilon") -> openmm.Force:
+    """A ``RiceommGrainPairForce``: cut-and-shifted LJ between all non-excluded pairs, periodic.
+
+    E = strength 4 epsilon [(sigma/r)^12 - (sigma/r)^6 - (sigma/rc)^12 + (sigma/rc)^6] for r < rc
+    [epsilon], with ``strength`` and ``epsilon`` live Context parameters named ``strength_name`` and
+    ``epsilon_name`` (those of ``LJAdhesion``'s CustomNonbondedForce). exclusions: (n, 2) bead
+    indices. skin [sigma]: Verlet-list margin (cost only; forces do not depend on it).
+    """
+    load()
+    ex = np.asarray(exclusions, dtype=np.int64).reshape(-1, 2) if len(exclusions) else np.zeros((0, 2), np.int64)
+    if len(ex) and (ex.min() < 0 or ex.max() >= n_particles):
+        raise ValueError(f"exclusions index beads outside 0..{n_particles - 1}")
+    if not skin >= 0:
+        raise ValueError(f"skin={skin!r} must be >= 0 [sigma]")
+    xml = (f'<Force type="{PAIR_TYPE_NAME}" version="1" forceGroup="{int(group)}" name="{name}" '
+           f'numParticles="{int(n_particles)}" epsilon="{float(epsilon)!r}" sigma="{float(sigma)!r}" '
+           f'cutoff="{float(cutoff)!r}" strength="{float(strength)!r}" skin="{float(skin)!r}" '
+           f'strengthName="{strength_name}" epsilonName="{epsilon_name}" '
+           f'exclusions="{" ".join(map(str, ex.ravel().tolist()))}"/>')
+    return openmm.XmlSerializer._deserializeForce(xml)
+
+
+def _counter(name: str) -> int:
+    load()
+    fn = getattr(_state["lib"], name)
+    fn.restype = ctypes.c_longlong
+    return int(fn())
+
+
+def pair_list_builds() -> int:
+    """Verlet-list builds of every GrainPairForce in this process so far (for benchmarks)."""
+    return _counter("riceomm_pair_list_builds")
+
+
+def pair_list_size() -> int:
+    """Pairs in the Verlet list built last by any GrainPairForce in this process (for benchmarks)."""
+    return _counter("riceomm_pair_list_size")

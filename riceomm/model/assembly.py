@@ -123,10 +123,12 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
     bonds : {"constraints", "harmonic"}
         Rigid bonds as OpenMM constraints (the reference model of the design card), or stiff
         harmonic bonds of stiffness ``bond_k`` [epsilon/sigma^2].
-    lj : {"custom", "nonbonded"}
-        Kernel of the LJ adhesion: "custom" (``LJAdhesion``'s CustomNonbondedForce, reference) or
+    lj : {"custom", "nonbonded", "plugin"}
+        Kernel of the LJ adhesion: "custom" (``LJAdhesion``'s CustomNonbondedForce, reference),
         "nonbonded" (every plain ``LJAdhesion`` is built as its ``FastLJAdhesion`` twin on OpenMM's
-        NonbondedForce: identical forces and energies, cheaper; see ``riceomm.effects.fast_lj``).
+        NonbondedForce: identical forces and energies, cheaper; see ``riceomm.effects.fast_lj``) or
+        "plugin" (every plain ``LJAdhesion`` as riceomm's C++ ``GrainPairForce``, a Verlet list
+        without the excluded pairs: identical energies and forces, Reference and CPU platforms).
     bonded : {"native", "plugin"}
         Kernel of the grain's bonded terms: "native" (OpenMM's HarmonicBondForce, the hardness'
         HarmonicAngleForce, GrainCore's CustomBondForce; reference) or "plugin" (the stiff bonds and
@@ -137,8 +139,8 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
     """
     if bonds not in ("constraints", "harmonic"):
         raise ValueError(f"bonds={bonds!r} must be 'constraints' or 'harmonic'")
-    if lj not in ("custom", "nonbonded"):
-        raise ValueError(f"lj={lj!r} must be 'custom' or 'nonbonded'")
+    if lj not in ("custom", "nonbonded", "plugin"):
+        raise ValueError(f"lj={lj!r} must be 'custom', 'nonbonded' or 'plugin'")
     if bonded not in ("native", "plugin"):
         raise ValueError(f"bonded={bonded!r} must be 'native' or 'plugin'")
     if lj == "nonbonded":
@@ -163,8 +165,11 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
                # OpenMM's constraint solver (CCMA) builds its coupling matrix from the System's
                # HarmonicAngleForce: without it the rigid grain network diverges in one step
                and not (bonds == "constraints" and e.plugin_kind == "angles")]
+    from ..effects import LJAdhesion
     for effect in effects:
-        if effect not in plugged:
+        if lj == "plugin" and type(effect) is LJAdhesion:
+            _add_grain_pairs(system, assembly, effect)
+        elif effect not in plugged:
             effect.add_to(system, assembly)
     if bonded == "plugin":
         _add_grain_bonded(system, assembly, plugged, bond_k if bonds == "harmonic" else None)
@@ -196,6 +201,18 @@ def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
     system.addForce(force)
     for e in effects:
         e._forces, e._plugin = [force], True
+
+
+def _add_grain_pairs(system, assembly, lj) -> None:
+    """``lj`` (a plain LJAdhesion) as one C++ GrainPairForce in its force group, with the same Context
+    parameters (``adhesion_strength``, ``adhesion_epsilon``), so its ``set_strength``/``set_epsilon`` work."""
+    from ..kernels import plugin
+
+    force = plugin.grain_pair_force(assembly.n_particles, assembly.excluded_pairs(), epsilon=lj["epsilon"],
+                                    sigma=lj["sigma"], cutoff=lj.cutoff, strength=lj.strength, group=lj.group,
+                                    name="LJAdhesion")
+    system.addForce(force)
+    lj._forces = [force]
 
 
 def box_vectors(box):

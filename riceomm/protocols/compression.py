@@ -340,6 +340,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
             "n_beads_per_grain": asm.n_beads, "box0 [sigma]": box0.tolist(), "end_step": n_end,
             "final_strain": final_strain, "strain_limit_2cutoff": strain_limit, "packing": pack_info,
             "replicated_at_step": stack_step, "bonded_kernel": config.engine.bonded_kernel(),
+            "lj_kernel": config.engine.lj_kernel(),
             "units": "reduced LJ: sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, "
                      "1 epsilon = 1 kJ/mol, 1 mass = 1 Da, 1 tau = 1 ps"}
     atomic_write_json(run_json, info)
@@ -347,6 +348,8 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
         from ..kernels import plugin
         why = plugin.unavailable_reason() or f"no C++ kernel for platform {config.engine.platform}"
         log(f"{config.name}: bonded terms on OpenMM's native forces ({why.splitlines()[0]})")
+    if info["lj_kernel"] != "plugin" and config.engine.lj == "auto":
+        log(f"{config.name}: LJ adhesion on OpenMM's NonbondedForce (riceomm's pair kernel unavailable)")
     atomic_write_bytes(out / "system.xml", openmm.XmlSerializer.serialize(sim.system).encode())
     np.save(out / "excluded_pairs.npy", asm.excluded_pairs())
 

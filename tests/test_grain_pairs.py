@@ -1,0 +1,227 @@
+"""The C++ GrainPairForce (riceomm.kernels): two-bead LJ against the analytic formula, periodic
+images, exclusions, identity with LJAdhesion's CustomNonbondedForce, a Verlet list that never misses a
+pair while the box is compressed, live parameters, errors, serialisation."""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm
+import pytest
+
+from riceomm.effects import GrainCore, GrainHardness, LJAdhesion
+from riceomm.engine import EngineSettings, make_simulation
+from riceomm.kernels import plugin
+from riceomm.model.assembly import build_system, set_box
+from riceomm.platforms import make_context
+
+from conftest import PLATFORMS
+
+pytestmark = pytest.mark.skipif(not plugin.available(), reason=f"C++ plugin unavailable: {plugin.unavailable_reason()}")
+
+RC = 2.5
+
+
+def lj_ref(r, eps=1.0, sig=1.0, rc=RC):
+    """Cut-and-shifted LJ energy [epsilon] and -dU/dr [epsilon/sigma], written out independently."""
+    u = lambda x: 4 * eps * ((sig / x) ** 12 - (sig / x) ** 6)
+    e = u(r) - u(rc) if r < rc else 0.0
+    f = 24 * eps * (2 * (sig / r) ** 12 - (sig / r) ** 6) / r if r < rc else 0.0
+    return e, f
+
+
+def _ctx(force, n, box, platform="Reference"):
+    s = openmm.System()
+    for _ in range(n):
+        s.addParticle(1.0)
+    set_box(s, box)
+    s.addForce(force)
+    return make_context(s, openmm.VerletIntegrator(0.001), platform)
+
+
+def _ef(ctx, x, groups=None):
+    ctx.setPositions(np.asarray(x, dtype=float))
+    kw = {} if groups is None else {"groups": groups}
+    st = ctx.getState(getEnergy=True, getForces=True, **kw)
+    return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+def test_two_beads_against_the_analytic_cut_and_shifted_lj(platform):
+    box = (10.0, 11.0, 12.0)
+    ctx = _ctx(plugin.grain_pair_force(2, [], epsilon=1.7, sigma=1.1, cutoff=RC), 2, box, platform)
+    direction = np.array([0.48, -0.6, 0.64])
+    for r in (0.95, 1.1 * 2 ** (1 / 6), 1.6, 2.2, 2.4999, 2.5001, 3.0):
+        for origin in ((1.0, 2.0, 3.0), (9.8, 0.2, 11.9), (-25.0, 40.0, 7.0)):  # inside, across faces, far images
+            x0 = np.array(origin)
+            x = np.array([x0, x0 + r * direction])
+            e, f = _ef(ctx, x)
+            e_ref, f_ref = lj_ref(r, eps=1.7, sig=1.1)
+            assert e == pytest.approx(e_ref, rel=1e-12, abs=1e-14)
+            np.testing.assert_allclose(f[1], f_ref * direction, rtol=1e-12, atol=1e-12)  # f = 0 at the minimum
+            np.testing.assert_allclose(f[0], -f[1], rtol=0, atol=1e-14)  # Newton's third law
+    # the minimum image: beads 1 sigma apart through the x face
+    e, f = _ef(ctx, [[0.2, 5.0, 5.0], [9.2, 5.0, 5.0]])
+    assert e == pytest.approx(lj_ref(1.0, eps=1.7, sig=1.1)[0], rel=1e-12)
+    assert f[0, 0] > 0 and f[1, 0] < 0  # repulsive (1.0 < 2^(1/6) 1.1): pushed apart through the face
+
+
+def test_finite_difference_forces_and_exclusions():
+    rng = np.random.default_rng(11)
+    n, box = 40, np.array([7.0, 7.5, 8.0])
+    grid = np.stack(np.meshgrid(np.arange(4), np.arange(4), np.arange(3), indexing="ij"), -1).reshape(-1, 3)
+    x = (grid[:n] + 0.5 + rng.normal(0, 0.12, (n, 3))) * box / (4, 4, 3)  # no overlaps, some pairs near rc
+    excl = [(0, 1), (2, 5), (7, 30), (3, 39)]
+    ctx = _ctx(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC, skin=0.0), n, box)
+    # pair sum written out: every non-excluded pair at its minimum image
+    e_ref = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if (i, j) in excl:
+                continue
+            d = x[j] - x[i]
+            d -= box * np.round(d / box)
+            e_ref += lj_ref(np.linalg.norm(d))[0]
+    e, f = _ef(ctx, x)
+    assert e == pytest.approx(e_ref, rel=1e-11)
+    h = 1e-6
+    for p in (0, 1, 17):
+        for d in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[p, d] += h
+            xm[p, d] -= h
+            fd = -(_ef(ctx, xp)[0] - _ef(ctx, xm)[0]) / (2 * h)
+            assert f[p, d] == pytest.approx(fd, rel=1e-5, abs=1e-5)
+    assert np.abs(f.sum(axis=0)).max() < 1e-9 * max(1.0, np.abs(f).max())
+
+
+def _custom_and_plugin(asm, effects_factory, platform):
+    out = {}
+    for kind in ("custom", "plugin"):
+        s = build_system(asm, effects_factory(), bonds="harmonic", lj=kind, bonded="native")
+        out[kind] = make_context(s, openmm.VerletIntegrator(0.001), platform)
+    return out
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+@pytest.mark.parametrize("tiles", [1, 2])  # 1: small box (all-pairs list build), 2: the cell-list build
+def test_identical_to_the_custom_nonbonded_force_on_a_deformed_packing(small_packing, platform, tiles):
+    asm, _ = small_packing
+    asm = asm.replicated(tiles, tiles, tiles)
+    x = asm.positions + np.random.default_rng(7).normal(0, 0.05, asm.positions.shape)
+    ctxs = _custom_and_plugin(asm, lambda: [LJAdhesion(epsilon=1.3)], platform)
+    (e_c, f_c), (e_p, f_p) = (_ef(ctxs[k], x) for k in ("custom", "plugin"))
+    # the CPU platform's CustomNonbondedForce is single precision; the plugin is double on both
+    tol = 1e-10 if platform == "Reference" else 2e-6
+    assert e_p == pytest.approx(e_c, rel=tol)
+    assert np.abs(f_p - f_c).max() <= tol * np.abs(f_c).max()
+    names = [f.getName() for f in ctxs["plugin"].getSystem().getForces()]
+    assert names.count("LJAdhesion") == 1 and not any(isinstance(f, (openmm.CustomNonbondedForce, openmm.NonbondedForce))
+                                                      for f in ctxs["plugin"].getSystem().getForces())
+
+
+def test_cpu_and_reference_agree_to_double_precision(small_packing):
+    asm, _ = small_packing
+    asm = asm.replicated(2, 2, 2)
+    x = asm.positions + np.random.default_rng(3).normal(0, 0.05, asm.positions.shape)
+    res = {}
+    for platform in PLATFORMS:
+        s = build_system(asm, [LJAdhesion()], bonds="harmonic", lj="plugin", bonded="native")
+        res[platform] = _ef(make_context(s, openmm.VerletIntegrator(0.001), platform), x, groups={2})
+    (e0, f0), (e1, f1) = res["Reference"], res[PLATFORMS[-1]]
+    assert e1 == pytest.approx(e0, rel=1e-12)
+    assert np.abs(f1 - f0).max() <= 1e-12 * np.abs(f0).max()
+
+
+def test_verlet_list_never_misses_a_pair_while_the_box_is_compressed(small_packing):
+    """Langevin dynamics with the box rescaled every 5 steps (z shrinks 10 %): at every check the
+    plugin's forces (its list built long before) equal those of a fresh CustomNonbondedForce Context."""
+    from riceomm.protocols.updaters import rescale_grains
+
+    asm, _ = small_packing
+    asm = asm.replicated(2, 2, 2)
+    effects = [GrainHardness(K=100.0), GrainCore(), LJAdhesion()]
+    sim = make_simulation(asm, effects, EngineSettings(platform="CPU", lj="plugin", temperature=0.3), seed=4)
+    ref = make_context(build_system(asm, [LJAdhesion()], bonds="harmonic", lj="custom", bonded="native"),
+                       openmm.VerletIntegrator(0.001), "Reference")
+    lj_group = {LJAdhesion.group}
+    builds0 = plugin.pair_list_builds()
+    box = asm.box.copy()
+    for block in range(20):
+        for _ in range(4):
+            sim.step(5)
+            st = sim.context.getState(getPositions=True)
+            new = box * np.array([1.0, 1.0, 1.0 - 0.1 / 80])
+            rescale_grains(sim.context, st.getPositions(asNumpy=True)._value, box, new, asm.n_beads)
+            box = new
+        st = sim.context.getState(getPositions=True, getForces=True, getEnergy=True, groups=lj_group)
+        x = st.getPositions(asNumpy=True)._value
+        set_box(ref, box)
+        e_r, f_r = _ef(ref, x, lj_group)
+        f_p = st.getForces(asNumpy=True)._value
+        assert st.getPotentialEnergy()._value == pytest.approx(e_r, rel=1e-9), f"block {block}"
+        assert np.abs(f_p - f_r).max() <= 1e-9 * np.abs(f_r).max(), f"block {block}"
+    builds = plugin.pair_list_builds() - builds0
+    assert 1 <= builds < 400 // 2  # rebuilt when needed, not every step
+
+
+def test_live_epsilon_and_strength_through_the_effect(small_packing):
+    asm, _ = small_packing
+    x = asm.positions + np.random.default_rng(8).normal(0, 0.04, asm.positions.shape)
+    rows = {}
+    for kind in ("custom", "plugin"):
+        lj = LJAdhesion(epsilon=1.0)
+        ctx = make_context(build_system(asm, [lj], bonds="harmonic", lj=kind, bonded="native"),
+                           openmm.VerletIntegrator(0.001), "Reference")
+        row = [_ef(ctx, x, {2})[0]]
+        lj.set_epsilon(ctx, 2.0)
+        row.append(_ef(ctx, x, {2})[0])
+        lj.set_strength(ctx, 0.25)
+        row.append(_ef(ctx, x, {2})[0])
+        lj.set_strength(ctx, 0.0)
+        row.append(_ef(ctx, x, {2})[0])
+        rows[kind] = row
+    np.testing.assert_allclose(rows["plugin"], rows["custom"], rtol=1e-10, atol=1e-12)
+    e = rows["plugin"]
+    assert e[1] == pytest.approx(2 * e[0], rel=1e-12) and e[2] == pytest.approx(0.5 * e[0], rel=1e-12) and e[3] == 0.0
+
+
+def test_box_too_small_triclinic_and_bad_input_are_named():
+    ctx = _ctx(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, (4.9, 10.0, 10.0))
+    with pytest.raises(openmm.OpenMMException, match=r"box edge 0 = 4.9 sigma is smaller than twice the cut-off 2.5"):
+        _ef(ctx, [[1, 1, 1], [2, 2, 2]])
+    ctx = _ctx(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, (10.0, 10.0, 10.0))
+    ctx.setPeriodicBoxVectors((10, 0, 0), (1, 10, 0), (0, 0, 10))
+    with pytest.raises(openmm.OpenMMException, match="orthorhombic"):
+        _ef(ctx, [[1, 1, 1], [2, 2, 2]])
+    with pytest.raises(ValueError, match="exclusions index beads outside 0..1"):
+        plugin.grain_pair_force(2, [(0, 2)], epsilon=1.0, sigma=1.0, cutoff=RC)
+    with pytest.raises(ValueError, match="skin=-0.1"):
+        plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC, skin=-0.1)
+    with pytest.raises(ValueError, match="lj='fused'"):
+        EngineSettings(lj="fused")
+
+
+def test_xml_round_trip_and_dynamics_follow_the_custom_force(small_packing):
+    asm, _ = small_packing
+    x = asm.positions + np.random.default_rng(9).normal(0, 0.03, asm.positions.shape)
+    s = build_system(asm, [GrainHardness(K=100.0), LJAdhesion()], bonds="harmonic", lj="plugin")
+    s2 = openmm.XmlSerializer.deserialize(openmm.XmlSerializer.serialize(s))
+    e1 = _ef(make_context(s, openmm.VerletIntegrator(0.001), "Reference"), x)[0]
+    e2 = _ef(make_context(s2, openmm.VerletIntegrator(0.001), "Reference"), x)[0]
+    assert e1 == e2
+    # same start, same seed: plugin and CustomNonbondedForce Langevin runs stay together (Reference)
+    effects = lambda: [GrainHardness(K=100.0), GrainCore(), LJAdhesion()]
+    pos = {}
+    for kind in ("custom", "plugin"):
+        sim = make_simulation(asm, effects(), EngineSettings(platform="Reference", lj=kind), seed=5)
+        sim.step(200)
+        pos[kind] = sim.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    assert np.abs(pos["plugin"] - pos["custom"]).max() < 1e-6
+
+
+def test_engine_default_uses_the_pair_kernel_and_keeps_run_keys():
+    st = EngineSettings(platform="Reference")
+    assert st.lj == "auto" and st.lj_kernel() == "plugin"
+    assert "lj" not in st.to_dict()  # packing cache keys and run.json as before the plugin
+    assert EngineSettings(platform="Reference", lj="custom").to_dict()["lj"] == "custom"
+    assert EngineSettings(**EngineSettings(platform="Reference", lj="plugin").to_dict()).lj == "plugin"
