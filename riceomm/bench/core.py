@@ -250,9 +250,11 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
         return s
     if component == "integrator":
         return s
-    if component == "grain_bonded_plugin":  # bonds + angles + GrainCore in the C++ kernel
-        from ..model.assembly import _add_grain_bonded
+    if component in ("grain_bonded_plugin", "lj_plugin"):  # bonds + angles + GrainCore in the C++ kernel
+        from ..model.assembly import _add_grain_bonded, _add_grain_pairs
         _add_grain_bonded(s, asm, [GrainHardness(K=K), GrainCore()], bond_k)
+        if component == "lj_plugin":  # on whole grains: without angles they crumple, and the list rebuilds every step
+            _add_grain_pairs(s, asm, LJAdhesion())
         return s
     # every other part sits on the stiff bonds (angles alone are singular at 180 degrees)
     hb = openmm.HarmonicBondForce()
@@ -269,17 +271,14 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
         LJAdhesion().add_to(s, asm)
     elif component == "lj_nonbonded":
         FastLJAdhesion().add_to(s, asm)
-    elif component == "lj_plugin":
-        from ..model.assembly import _add_grain_pairs
-        _add_grain_pairs(s, asm, LJAdhesion())
     else:
         raise ValueError(component)
     return s
 
 
 PROFILE_COMPONENTS = ("integrator", "constraints", "harmonic_bonds", "angles", "grain_core", "lj_custom",
-                      "lj_nonbonded", "lj_plugin", "grain_bonded_plugin")
-PLUGIN_COMPONENTS = ("lj_plugin", "grain_bonded_plugin")
+                      "lj_nonbonded", "grain_bonded_plugin", "lj_plugin")
+PLUGIN_COMPONENTS = ("grain_bonded_plugin", "lj_plugin")
 
 
 def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps=200, repeats=3,
@@ -293,7 +292,9 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     ``constraints`` carries a k = 0 HarmonicAngleForce (the constraint solver needs it) whose cost,
     ``angles``, is subtracted. ``grain_bonded_plugin`` (bonds + angles + GrainCore in the C++ kernel) is reported minus the
     integrator baseline: compare it with harmonic_bonds + angles + grain_core; ``lj_plugin`` (the C++
-    GrainPairForce) compares with ``lj_nonbonded``. Both are left out when the plugin is not
+    GrainPairForce, list builds included) compares with ``lj_nonbonded``; it is timed on top of
+    ``grain_bonded_plugin`` and reported minus it (whole grains: without angles the grains crumple
+    and its Verlet list would be rebuilt every few steps). Both are left out when the plugin is not
     available or the platform is not Reference/CPU.
     """
     from ..effects.fast_lj import INTEGRATION_GROUPS
@@ -326,6 +327,8 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     hb_ms = 1000.0 / res["harmonic_bonds"]["steps_per_s"]
     for comp in comps[1:]:
         ref = base_ms if comp in ("constraints", "harmonic_bonds", "grain_bonded_plugin") else hb_ms
+        if comp == "lj_plugin":
+            ref = 1000.0 / res["grain_bonded_plugin"]["steps_per_s"]
         out[f"{comp}_ms"] = 1000.0 / res[comp]["steps_per_s"] - ref
     out["constraints_ms"] -= out["angles_ms"]  # its Context also evaluates the (k = 0) angles
     return out

@@ -53,7 +53,7 @@ class GrainPairForce : public Force {
 public:
     int numParticles = 0;
     std::vector<std::pair<int, int>> exclusions;
-    double epsilon = 1.0, sigma = 1.0, cutoff = 2.5, strength = 1.0, skin = 0.3;
+    double epsilon = 1.0, sigma = 1.0, cutoff = 2.5, strength = 1.0, skin = 0.1;
     std::string strengthName = "adhesion_strength", epsilonName = "adhesion_epsilon";
     bool usesPeriodicBoundaryConditions() const override { return true; }
 protected:
@@ -319,7 +319,7 @@ private:
 
     int n = 0, numBuilds = 0;  // numBuilds: of this kernel
     bool built = false;
-    double sigma = 1.0, cutoff = 2.5, skin = 0.3, shift = 0.0;
+    double sigma = 1.0, cutoff = 2.5, skin = 0.1, shift = 0.0;
     double L0[3] = {0.0, 0.0, 0.0};
     std::string strengthName, epsilonName;
     std::vector<int> exStart, exList, start, neighbours, slices;
@@ -404,7 +404,7 @@ public:
             f->sigma = node.getDoubleProperty("sigma");
             f->cutoff = node.getDoubleProperty("cutoff");
             f->strength = node.getDoubleProperty("strength", 1.0);
-            f->skin = node.getDoubleProperty("skin", 0.3);
+            f->skin = node.getDoubleProperty("skin", 0.1);
             f->strengthName = node.getStringProperty("strengthName", "adhesion_strength");
             f->epsilonName = node.getStringProperty("epsilonName", "adhesion_epsilon");
             if (!(f->sigma > 0.0) || !(f->cutoff > 0.0) || !(f->skin >= 0.0) || f->numParticles < 0)

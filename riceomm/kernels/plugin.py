@@ -170,8 +170,15 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
     return openmm.XmlSerializer._deserializeForce("\n".join(parts))
 
 
+#: Verlet-list margin of GrainPairForce [sigma]. Measured on the 27-grain paper packing (2 cores,
+#: with box rescale): 0.05 / 0.1 / 0.15 / 0.2 -> 672 / 704 / 690 / 690 steps/s, 18.7 / 11.7 / 5.0 / 2.7
+#: list builds per 1000 steps. Above ~0.15 the list takes in the grains' own pairs at sqrt(7) sigma
+#: (the FCC shell just beyond the 2.5 sigma exclusion radius): 23.6k -> 38.8k pairs.
+DEFAULT_SKIN = 0.1
+
+
 def grain_pair_force(n_particles: int, exclusions, *, epsilon: float, sigma: float, cutoff: float,
-                     strength: float = 1.0, skin: float = 0.3, group: int = 2, name: str = "GrainPairs",
+                     strength: float = 1.0, skin: float = DEFAULT_SKIN, group: int = 2, name: str = "GrainPairs",
                      strength_name: str = "adhesion_strength", epsilon_name: str = "adhesion_epsilon") -> openmm.Force:
     """A ``RiceommGrainPairForce``: cut-and-shifted LJ between all non-excluded pairs, periodic.
 
