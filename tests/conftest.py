@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -11,8 +13,21 @@ from riceomm.model.packing import PackingSpec, pack
 from riceomm.effects import GrainHardness, LJAdhesion
 from riceomm.platforms import available_platforms
 
+def _plugin_mark():
+    """Skip where riceomm's C++ plugin cannot be built (no compiler), except in CI (CI=true), where
+    a plugin that fails to compile must fail the run instead of skipping its tests."""
+    from riceomm.kernels import plugin
+
+    in_ci = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+    return pytest.mark.skipif(not plugin.available() and not in_ci,
+                              reason=f"C++ plugin unavailable: {plugin.unavailable_reason()}")
+
+
 #: Platforms to compare: Reference always; CPU where present (it is on every PyPI build).
 PLATFORMS = [p for p in ("Reference", "CPU") if p in available_platforms()]
+
+
+requires_plugin = _plugin_mark()
 
 
 class PointModel:

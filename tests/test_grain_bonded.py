@@ -13,9 +13,9 @@ from riceomm.kernels import plugin
 from riceomm.model.assembly import build_system
 from riceomm.platforms import make_context
 
-from conftest import PLATFORMS
+from conftest import PLATFORMS, requires_plugin
 
-pytestmark = pytest.mark.skipif(not plugin.available(), reason=f"C++ plugin unavailable: {plugin.unavailable_reason()}")
+pytestmark = requires_plugin
 
 
 def _ctx(force, n, platform="Reference"):
@@ -68,6 +68,31 @@ def test_angle_energy_over_the_whole_range(t0):
         x = [[1.2 * np.cos(theta), 1.2 * np.sin(theta), 0.3], [0.0, 0.0, 0.3], [0.9, 0.0, 0.3]]
         e, _ = _ef(ctx, x)
         assert e == pytest.approx(0.5 * K * (theta - t0) ** 2, rel=1e-12, abs=1e-14)
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+def test_angle_blocks_match_native_angles(platform):
+    """Many angles in one force (the kernel's four-at-a-time path, where the build has AVX2), with
+    blocks mixing mild, strongly bent (the atan2 branch) and collinear angles, against OpenMM's
+    HarmonicAngleForce to 1e-10."""
+    rng = np.random.default_rng(21)
+    n, n_angles = 90, 83  # not a multiple of four: the scalar remainder runs too
+    x = rng.uniform(0, 6, (n, 3))
+    tri = np.array([rng.choice(n, 3, replace=False) for _ in range(n_angles)])
+    x[tri[5, 2]] = 2 * x[tri[5, 1]] - x[tri[5, 0]]  # one exactly collinear angle (theta = pi)
+    a, c = x[tri[:, 0]] - x[tri[:, 1]], x[tri[:, 2]] - x[tri[:, 1]]
+    theta = np.arccos(np.clip((a * c).sum(1) / np.linalg.norm(a, axis=1) / np.linalg.norm(c, axis=1), -1, 1))
+    theta0 = np.clip(theta + rng.choice([-0.3, 0.1, 0.5, 1.2], n_angles), 0.2, np.pi)  # mild and strong bends
+    K = rng.uniform(10, 200, n_angles)
+    rows = np.column_stack([tri, theta0, K])
+    native = openmm.HarmonicAngleForce()
+    for (i, j, k), t0, kk in zip(tri, theta0, K):
+        native.addAngle(int(i), int(j), int(k), float(t0), float(kk))
+    e_p, f_p = _ef(_ctx(plugin.grain_bonded_force(angles=rows), n, platform), x)
+    e_n, f_n = _ef(_ctx(native, n, platform), x)
+    assert e_p == pytest.approx(e_n, rel=1e-10)
+    assert e_p == pytest.approx((0.5 * K * (theta - theta0) ** 2).sum(), rel=1e-9)
+    assert np.abs(f_p - f_n).max() <= 1e-10 * np.abs(f_n).max()
 
 
 def test_collinear_angle_is_finite_and_at_rest():

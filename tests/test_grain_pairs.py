@@ -14,9 +14,9 @@ from riceomm.kernels import plugin
 from riceomm.model.assembly import build_system, set_box
 from riceomm.platforms import make_context
 
-from conftest import PLATFORMS
+from conftest import PLATFORMS, requires_plugin
 
-pytestmark = pytest.mark.skipif(not plugin.available(), reason=f"C++ plugin unavailable: {plugin.unavailable_reason()}")
+pytestmark = requires_plugin
 
 RC = 2.5
 

@@ -28,6 +28,9 @@
 
 #include <cmath>
 #include <map>
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#endif
 #include <string>
 #include <typeinfo>
 #include <utility>
@@ -122,6 +125,111 @@ private:
             return atanSmall(sd / cd);
         return std::atan2(rn, dot) - angles[m].t0;
     }
+    // One angle, scalar: E = K/2 d^2, d = theta - theta0.
+    double angleOne(const std::vector<Vec3>& x, std::vector<Vec3>& out, size_t m, double hs) const {
+        const Angle& q = angles[m];
+        const Vec3 a = x[q.i] - x[q.j], c = x[q.k] - x[q.j];
+        const Vec3 nrm = a.cross(c);
+        const double rn = std::sqrt(nrm.dot(nrm));
+        const double kk = hs * q.K, d = deviation(rn, a.dot(c), m);
+        if (rn < 1e-12)  // collinear: no defined bending direction
+            return 0.5 * kk * d * d;
+        // d theta / d x_i = (a x n) / (|a|^2 |n|),  d theta / d x_k = -(c x n) / (|c|^2 |n|)
+        const Vec3 fi = a.cross(nrm) * (-kk * d / (a.dot(a) * rn));
+        const Vec3 fk = c.cross(nrm) * (kk * d / (c.dot(c) * rn));
+        out[q.i] += fi;
+        out[q.k] += fk;
+        out[q.j] -= fi + fk;
+        return 0.5 * kk * d * d;
+    }
+
+    // Angles a0..a1. With AVX2 + FMA four angles at a time: the same formulas lane by lane, forces
+    // added to the beads in the scalar order; a block with a strongly bent (|tan d| > 0.66) or
+    // collinear angle is done by angleOne.
+    double angleRange(const std::vector<Vec3>& x, std::vector<Vec3>& out, size_t a0, size_t a1, double hs) const {
+        double e = 0.0;
+        size_t m = a0;
+#if defined(__AVX2__) && defined(__FMA__)
+        const double* X = reinterpret_cast<const double*>(x.data());
+        double* O = reinterpret_cast<double*>(out.data());
+        const __m256d zero = _mm256_setzero_pd(), hsv = _mm256_set1_pd(hs), lim = _mm256_set1_pd(0.66);
+        const __m256d tiny = _mm256_set1_pd(1e-12), half = _mm256_set1_pd(0.5);
+        const __m256d absMask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+        __m256d ev = zero;
+        for (; m + 4 <= a1; m += 4) {
+            const Angle* q = &angles[m];
+            auto get = [&](int c, int which) {  // coordinate c of bead i (0), j (1) or k (2) of the 4 angles
+                auto idx = [&](const Angle& g) { return which == 0 ? g.i : (which == 1 ? g.j : g.k); };
+                return _mm256_set_pd(X[3 * idx(q[3]) + c], X[3 * idx(q[2]) + c], X[3 * idx(q[1]) + c], X[3 * idx(q[0]) + c]);
+            };
+            const __m256d jx = get(0, 1), jy = get(1, 1), jz = get(2, 1);
+            const __m256d ax = _mm256_sub_pd(get(0, 0), jx), ay = _mm256_sub_pd(get(1, 0), jy), az = _mm256_sub_pd(get(2, 0), jz);
+            const __m256d cx = _mm256_sub_pd(get(0, 2), jx), cy = _mm256_sub_pd(get(1, 2), jy), cz = _mm256_sub_pd(get(2, 2), jz);
+            const __m256d nx = _mm256_fmsub_pd(ay, cz, _mm256_mul_pd(az, cy));
+            const __m256d ny = _mm256_fmsub_pd(az, cx, _mm256_mul_pd(ax, cz));
+            const __m256d nz = _mm256_fmsub_pd(ax, cy, _mm256_mul_pd(ay, cx));
+            const __m256d rn = _mm256_sqrt_pd(_mm256_fmadd_pd(nx, nx, _mm256_fmadd_pd(ny, ny, _mm256_mul_pd(nz, nz))));
+            const __m256d dot = _mm256_fmadd_pd(ax, cx, _mm256_fmadd_pd(ay, cy, _mm256_mul_pd(az, cz)));
+            const __m256d c0 = _mm256_loadu_pd(&cos0[m]), s0 = _mm256_loadu_pd(&sin0[m]);
+            const __m256d sd = _mm256_fmsub_pd(rn, c0, _mm256_mul_pd(dot, s0));
+            const __m256d cd = _mm256_fmadd_pd(dot, c0, _mm256_mul_pd(rn, s0));
+            const __m256d ok = _mm256_and_pd(_mm256_and_pd(_mm256_cmp_pd(cd, zero, _CMP_GT_OQ),
+                                                           _mm256_cmp_pd(_mm256_and_pd(sd, absMask), _mm256_mul_pd(lim, cd), _CMP_LE_OQ)),
+                                             _mm256_cmp_pd(rn, tiny, _CMP_GE_OQ));
+            if (_mm256_movemask_pd(ok) != 0xF) {
+                for (int l = 0; l < 4; l++)
+                    e += angleOne(x, out, m + l, hs);
+                continue;
+            }
+            const __m256d d = atanSmall4(_mm256_div_pd(sd, cd));
+            const __m256d kk = _mm256_mul_pd(hsv, _mm256_set_pd(q[3].K, q[2].K, q[1].K, q[0].K));
+            const __m256d kd = _mm256_mul_pd(kk, d);
+            ev = _mm256_fmadd_pd(_mm256_mul_pd(half, kd), d, ev);
+            const __m256d aa = _mm256_fmadd_pd(ax, ax, _mm256_fmadd_pd(ay, ay, _mm256_mul_pd(az, az)));
+            const __m256d cc = _mm256_fmadd_pd(cx, cx, _mm256_fmadd_pd(cy, cy, _mm256_mul_pd(cz, cz)));
+            const __m256d gi = _mm256_div_pd(_mm256_sub_pd(zero, kd), _mm256_mul_pd(aa, rn));
+            const __m256d gk = _mm256_div_pd(kd, _mm256_mul_pd(cc, rn));
+            alignas(32) double fi[3][4], fk[3][4];
+            _mm256_store_pd(fi[0], _mm256_mul_pd(_mm256_fmsub_pd(ay, nz, _mm256_mul_pd(az, ny)), gi));
+            _mm256_store_pd(fi[1], _mm256_mul_pd(_mm256_fmsub_pd(az, nx, _mm256_mul_pd(ax, nz)), gi));
+            _mm256_store_pd(fi[2], _mm256_mul_pd(_mm256_fmsub_pd(ax, ny, _mm256_mul_pd(ay, nx)), gi));
+            _mm256_store_pd(fk[0], _mm256_mul_pd(_mm256_fmsub_pd(cy, nz, _mm256_mul_pd(cz, ny)), gk));
+            _mm256_store_pd(fk[1], _mm256_mul_pd(_mm256_fmsub_pd(cz, nx, _mm256_mul_pd(cx, nz)), gk));
+            _mm256_store_pd(fk[2], _mm256_mul_pd(_mm256_fmsub_pd(cx, ny, _mm256_mul_pd(cy, nx)), gk));
+            for (int l = 0; l < 4; l++)
+                for (int c = 0; c < 3; c++) {
+                    O[3 * q[l].i + c] += fi[c][l];
+                    O[3 * q[l].k + c] += fk[c][l];
+                    O[3 * q[l].j + c] -= fi[c][l] + fk[c][l];
+                }
+        }
+        alignas(32) double eb[4];
+        _mm256_store_pd(eb, ev);
+        e += (eb[0] + eb[1]) + (eb[2] + eb[3]);
+#endif
+        for (; m < a1; m++)
+            e += angleOne(x, out, m, hs);
+        return e;
+    }
+
+#if defined(__AVX2__) && defined(__FMA__)
+    // atanSmall on four lanes (same coefficients, same evaluation order).
+    static __m256d atanSmall4(__m256d t) {
+        auto c = [](double v) { return _mm256_set1_pd(v); };
+        const __m256d z = _mm256_mul_pd(t, t);
+        __m256d p = _mm256_fmadd_pd(c(-8.750608600031904122785e-1), z, c(-1.615753718733365076637e1));
+        p = _mm256_fmadd_pd(p, z, c(-7.500855792314704667340e1));
+        p = _mm256_fmadd_pd(p, z, c(-1.228866684490136173410e2));
+        p = _mm256_fmadd_pd(p, z, c(-6.485021904942025371773e1));
+        __m256d q = _mm256_add_pd(z, c(2.485846490142306297962e1));
+        q = _mm256_fmadd_pd(q, z, c(1.650270098316988542046e2));
+        q = _mm256_fmadd_pd(q, z, c(4.328810604912902668951e2));
+        q = _mm256_fmadd_pd(q, z, c(4.853903996359136964868e2));
+        q = _mm256_fmadd_pd(q, z, c(1.945506571482613964425e2));
+        return _mm256_fmadd_pd(_mm256_mul_pd(t, z), _mm256_div_pd(p, q), t);
+    }
+#endif
+
     template <class T>
     static std::pair<size_t, size_t> slice(const std::vector<T>& v, int t, int nt) {
         return {v.size() * t / nt, v.size() * (t + 1) / nt};
@@ -140,22 +248,7 @@ private:
         }
         if (hs != 0.0) {
             auto [a0, a1] = slice(angles, t, nt);
-            for (size_t m = a0; m < a1; m++) {
-                const Angle& q = angles[m];
-                const Vec3 a = x[q.i] - x[q.j], c = x[q.k] - x[q.j];
-                const Vec3 nrm = a.cross(c);
-                const double rn = std::sqrt(nrm.dot(nrm));
-                const double kk = hs * q.K, d = deviation(rn, a.dot(c), m);
-                e += 0.5 * kk * d * d;
-                if (rn < 1e-12)  // collinear: no defined bending direction
-                    continue;
-                // d theta / d x_i = (a x n) / (|a|^2 |n|),  d theta / d x_k = -(c x n) / (|c|^2 |n|)
-                const Vec3 fi = a.cross(nrm) * (-kk * d / (a.dot(a) * rn));
-                const Vec3 fk = c.cross(nrm) * (kk * d / (c.dot(c) * rn));
-                out[q.i] += fi;
-                out[q.k] += fk;
-                out[q.j] -= fi + fk;
-            }
+            e += angleRange(x, out, a0, a1, hs);
         }
         if (cs != 0.0) {
             const double wca = std::pow(2.0, 1.0 / 6.0);
