@@ -50,6 +50,11 @@ def _add_protocol(sub):
                         "('plugin', built once with the system C++ compiler; Reference/CPU platforms) or "
                         "OpenMM's own forces ('native'); 'auto' (default) takes the plugin where it builds. "
                         "Identical forces and energies")
+    p.add_argument("--integrator", default="auto", choices=["auto", "plugin", "native"],
+                   help="Langevin integrator: riceomm's C++ GrainLangevinIntegrator ('plugin': OpenMM's "
+                        "LangevinMiddle step with threaded, counter-based random numbers; no constraints) or "
+                        "OpenMM's LangevinMiddleIntegrator ('native'); 'auto' (default) takes the plugin "
+                        "where it builds and the bonds are not constraints")
     p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
                    help="run only the sweep points with this value (e.g. --only K=100 --only K=1000)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -66,7 +71,7 @@ def _run_protocol(args) -> int:
         print("systems:  ", ", ".join(available("systems")))
         return 0 if args.list else 2
     kw = {"dt": args.dt, "friction": args.friction, "platform": args.platform, "threads": args.threads,
-          "bonds": args.bonds, "lj": args.lj, "bonded": args.bonded}
+          "bonds": args.bonds, "lj": args.lj, "bonded": args.bonded, "integrator": args.integrator}
     if args.temperature is not None:
         kw["temperature"] = args.temperature
     engine = EngineSettings(**kw)

@@ -57,6 +57,11 @@ class EngineSettings:
         GrainCore in riceomm's C++ ``GrainBondedForce`` (``riceomm.kernels``; identical energies
         and forces, tested); "native": OpenMM's HarmonicBondForce, HarmonicAngleForce and
         CustomBondForce (the design card's forces, reference).
+    integrator : str
+        "auto" (default): "plugin" where it is available and the bonds are not constraints, else
+        "native". "plugin": riceomm's C++ ``GrainLangevinIntegrator`` (OpenMM's LangevinMiddle step,
+        the same operations - identical trajectory at T = 0 - with counter-based random numbers
+        drawn on all threads; ``riceomm.kernels``); "native": OpenMM's LangevinMiddleIntegrator.
     """
 
     temperature: float = units.PAPER_REDUCED_TEMPERATURE
@@ -68,6 +73,7 @@ class EngineSettings:
     bond_k: float = 5000.0
     lj: str = "auto"
     bonded: str = "auto"
+    integrator: str = "auto"
     constraint_tolerance: float = 1e-6
 
     def __post_init__(self):
@@ -83,7 +89,13 @@ class EngineSettings:
             raise ValueError(f"lj={self.lj!r} must be 'auto', 'custom', 'nonbonded' or 'plugin'")
         if self.bonded not in ("auto", "plugin", "native"):
             raise ValueError(f"bonded={self.bonded!r} must be 'auto', 'plugin' or 'native'")
-        for name, value, native in (("bonded", self.bonded, "native"), ("lj", self.lj, "nonbonded")):
+        if self.integrator not in ("auto", "plugin", "native"):
+            raise ValueError(f"integrator={self.integrator!r} must be 'auto', 'plugin' or 'native'")
+        if self.integrator == "plugin" and self.bonds == "constraints":
+            raise ValueError("integrator='plugin' cannot hold constraints (bonds='constraints'); "
+                             "use integrator='native' or 'auto'")
+        for name, value, native in (("bonded", self.bonded, "native"), ("lj", self.lj, "nonbonded"),
+                                    ("integrator", self.integrator, "native")):
             if value == "plugin":
                 from .kernels import plugin
                 if not plugin.supports(self.platform):
@@ -98,6 +110,15 @@ class EngineSettings:
         from .kernels import plugin
         return "plugin" if plugin.usable(self.platform) else "native"
 
+    def integrator_kernel(self) -> str:
+        """The integrator this run uses: "plugin" or "native" ("auto" resolved)."""
+        if self.integrator != "auto":
+            return self.integrator
+        if self.bonds == "constraints":
+            return "native"
+        from .kernels import plugin
+        return "plugin" if plugin.usable(self.platform) else "native"
+
     def lj_kernel(self) -> str:
         """The LJ kernel this run uses: "plugin", "nonbonded" or "custom" ("auto" resolved)."""
         if self.lj != "auto":
@@ -109,9 +130,23 @@ class EngineSettings:
         d = asdict(self)
         if d["lj"] in ("auto", "nonbonded"):  # the defaults are left out: run.json and packing keys as before
             del d["lj"]                      # (these kernels give identical forces and energies)
-        if d["bonded"] == "auto":  # likewise: plugin and native bonded kernels give identical forces
-            del d["bonded"]
+        for key in ("bonded", "integrator"):  # likewise: "auto" picks kernels of identical physics
+            if d[key] == "auto":
+                del d[key]
         return d
+
+
+def make_integrator(settings: EngineSettings, friction: float, seed: int) -> openmm.Integrator:
+    """The Langevin integrator of ``settings`` (friction [1/tau]): OpenMM's LangevinMiddleIntegrator
+    or riceomm's GrainLangevinIntegrator (the same step, threaded random numbers)."""
+    T, gamma, dt = units.temperature(settings.temperature), units.friction(friction), units.time(settings.dt)
+    if settings.integrator_kernel() == "plugin":
+        from .kernels import plugin
+        return plugin.grain_langevin_integrator(T, gamma, dt, int(seed) % 2**31, settings.constraint_tolerance)
+    integrator = openmm.LangevinMiddleIntegrator(T, gamma, dt)
+    integrator.setRandomNumberSeed(int(seed) % 2**31)
+    integrator.setConstraintTolerance(settings.constraint_tolerance)
+    return integrator
 
 
 def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, seed: int,
@@ -120,10 +155,7 @@ def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, 
     system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj_kernel(),
                           bonded=settings.bonded_kernel())
     gamma = settings.friction if friction is None else friction
-    integrator = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
-                                                 units.friction(gamma), units.time(settings.dt))
-    integrator.setRandomNumberSeed(int(seed) % 2**31)
-    integrator.setConstraintTolerance(settings.constraint_tolerance)
+    integrator = make_integrator(settings, gamma, seed)
     if any(f.getForceGroup() == ENERGY_ONLY_GROUP for f in system.getForces()):
         integrator.setIntegrationForceGroups(set(INTEGRATION_GROUPS))  # energy-only terms (fast_lj) are not integrated
     platform, props = get_platform(settings.platform, settings.threads)

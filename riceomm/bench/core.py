@@ -6,21 +6,26 @@ shared machine disturbs every representation alike and the best round is the lea
 
 Representations (``REPRESENTATIONS``) are named engine settings of one model:
 
-=================  ============  ==========  =======  ========  ======================================
-name               bonds         LJ kernel   bonded   dt [tau]  status
-=================  ============  ==========  =======  ========  ======================================
-reference          constraints   custom      native   0.001     the physical reference (paper's model)
-reference-nb       constraints   nonbonded   native   0.001     identical forces, faster LJ kernel
-harmonic           harmonic      custom      native   0.001     stiff bonds (k = 5000 epsilon/sigma^2)
-harmonic-nb        harmonic      nonbonded   native   0.001     stiff bonds + native LJ kernel
-bonded-plugin      harmonic      nonbonded   plugin   0.001     + C++ GrainBondedForce
-default            harmonic      plugin      plugin   0.001     + C++ GrainPairForce (EngineSettings())
-fast               harmonic      plugin      plugin   0.004     the default at dt 0.004 (see benchmarks/)
-=================  ============  ==========  =======  ========  ======================================
+=================  ============  ==========  =======  ==========  ========  =================================
+name               bonds         LJ kernel   bonded   integrator  dt [tau]  status
+=================  ============  ==========  =======  ==========  ========  =================================
+reference          constraints   custom      native   native      0.001     the physical reference
+reference-nb       constraints   nonbonded   native   native      0.001     identical forces, faster LJ
+harmonic           harmonic      custom      native   native      0.001     stiff bonds (k = 5000)
+harmonic-nb        harmonic      nonbonded   native   native      0.001     + native LJ kernel
+bonded-plugin      harmonic      nonbonded   plugin   native      0.001     + C++ GrainBondedForce
+pairs-plugin       harmonic      plugin      plugin   native      0.001     + C++ GrainPairForce
+default            harmonic      plugin      plugin   plugin      0.001     + C++ GrainLangevinIntegrator
+fast               harmonic      plugin      plugin   plugin      0.004     the default at dt 0.004
+=================  ============  ==========  =======  ==========  ========  =================================
+
+``default`` is ``EngineSettings()``; ``fast`` the default at dt 0.004 (see benchmarks/).
 
 "bonded" is the kernel of the grain's bonds, angles and GrainCore: OpenMM's own forces
 ("native") or riceomm's C++ ``GrainBondedForce`` ("plugin", identical energies and forces).
-LJ "plugin" is riceomm's C++ ``GrainPairForce`` (a Verlet list without the excluded pairs).
+LJ "plugin" is riceomm's C++ ``GrainPairForce`` (a Verlet list without the excluded pairs);
+integrator "plugin" riceomm's ``GrainLangevinIntegrator`` (OpenMM's LangevinMiddle step, threaded
+random numbers), "native" OpenMM's ``LangevinMiddleIntegrator``.
 """
 
 from __future__ import annotations
@@ -39,21 +44,23 @@ import openmm
 
 from .. import __version__, units
 from ..effects import GrainCore, GrainHardness, LJAdhesion
-from ..engine import EngineSettings, make_simulation
+from ..engine import EngineSettings, make_integrator, make_simulation
 from ..model.assembly import GrainAssembly, build_system
 from ..platforms import get_platform
 
 DEFAULT_CACHE = Path(os.environ.get("RICEOMM_BENCH_CACHE", Path(tempfile.gettempdir()) / "bench-packings"))
 
 #: name -> EngineSettings overrides (see module docstring).
+_NATIVE = dict(bonded="native", integrator="native")
 REPRESENTATIONS = {
-    "reference": dict(bonds="constraints", lj="custom", bonded="native", dt=0.001),
-    "reference-nb": dict(bonds="constraints", lj="nonbonded", bonded="native", dt=0.001),
-    "harmonic": dict(bonds="harmonic", lj="custom", bonded="native", dt=0.001),
-    "harmonic-nb": dict(bonds="harmonic", lj="nonbonded", bonded="native", dt=0.001),
-    "bonded-plugin": dict(bonds="harmonic", lj="nonbonded", bonded="plugin", dt=0.001),
-    "default": dict(bonds="harmonic", lj="plugin", bonded="plugin", dt=0.001),
-    "fast": dict(bonds="harmonic", lj="plugin", bonded="plugin", dt=0.004),
+    "reference": dict(bonds="constraints", lj="custom", **_NATIVE, dt=0.001),
+    "reference-nb": dict(bonds="constraints", lj="nonbonded", **_NATIVE, dt=0.001),
+    "harmonic": dict(bonds="harmonic", lj="custom", **_NATIVE, dt=0.001),
+    "harmonic-nb": dict(bonds="harmonic", lj="nonbonded", **_NATIVE, dt=0.001),
+    "bonded-plugin": dict(bonds="harmonic", lj="nonbonded", bonded="plugin", integrator="native", dt=0.001),
+    "pairs-plugin": dict(bonds="harmonic", lj="plugin", bonded="plugin", integrator="native", dt=0.001),
+    "default": dict(bonds="harmonic", lj="plugin", bonded="plugin", integrator="plugin", dt=0.001),
+    "fast": dict(bonds="harmonic", lj="plugin", bonded="plugin", integrator="plugin", dt=0.004),
 }
 #: default is the engine's default (EngineSettings()); fast is the default at dt = 0.004, the
 #: largest time step benchmarks/equivalence.py shows within seed noise of the constrained reference
@@ -116,9 +123,7 @@ def time_setup(asm: GrainAssembly, settings: EngineSettings, effects=None) -> di
     system = build_system(asm, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj_kernel(),
                           bonded=settings.bonded_kernel())
     t1 = time.perf_counter()
-    integ = openmm.LangevinMiddleIntegrator(units.temperature(settings.temperature),
-                                            units.friction(settings.friction), units.time(settings.dt))
-    integ.setConstraintTolerance(1e-6)
+    integ = make_integrator(settings, settings.friction, seed=1)
     plat, props = get_platform(settings.platform, settings.threads)
     ctx = openmm.Context(system, integ, plat, props)
     ctx.setPositions(asm.positions)
@@ -248,7 +253,7 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
         # network diverges at once. The angles come with k = 0; profile_components subtracts their cost.
         GrainHardness(K=0.0).add_to(s, asm)
         return s
-    if component == "integrator":
+    if component in ("integrator", "integrator_plugin"):
         return s
     if component in ("grain_bonded_plugin", "lj_plugin"):  # bonds + angles + GrainCore in the C++ kernel
         from ..model.assembly import _add_grain_bonded, _add_grain_pairs
@@ -277,15 +282,16 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
 
 
 PROFILE_COMPONENTS = ("integrator", "constraints", "harmonic_bonds", "angles", "grain_core", "lj_custom",
-                      "lj_nonbonded", "grain_bonded_plugin", "lj_plugin")
-PLUGIN_COMPONENTS = ("grain_bonded_plugin", "lj_plugin")
+                      "lj_nonbonded", "grain_bonded_plugin", "lj_plugin", "integrator_plugin")
+PLUGIN_COMPONENTS = ("grain_bonded_plugin", "lj_plugin", "integrator_plugin")
 
 
 def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps=200, repeats=3,
                        dt=0.001) -> dict:
     """Per-step cost [ms] of each part of the model, from separate Contexts (one part each).
 
-    ``integrator`` is a Langevin step with no force at all; ``constraints`` and ``harmonic_bonds``
+    ``integrator`` is a Langevin step with no force at all (``integrator_plugin`` the same with
+    riceomm's GrainLangevinIntegrator); ``constraints`` and ``harmonic_bonds``
     are reported as their Context's step time minus that baseline; angles and the two LJ kernels
     are timed on top of the harmonic bonds (angle terms alone are singular at 180 degrees) and
     reported minus the harmonic-bond Context: the time each part adds to a step.
@@ -304,12 +310,11 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     comps = [c for c in PROFILE_COMPONENTS if c not in PLUGIN_COMPONENTS or plugin.usable(platform)]
     for comp in comps:
         s = _component_system(asm, comp)
-        integ = openmm.LangevinMiddleIntegrator(units.temperature(units.PAPER_REDUCED_TEMPERATURE),
-                                                units.friction(0.5), units.time(dt))
-        integ.setConstraintTolerance(1e-6)
+        integ = make_integrator(EngineSettings(platform=platform, dt=dt, constraint_tolerance=1e-6,
+                                               integrator="plugin" if comp == "integrator_plugin" else "native"),
+                                0.5, seed=1)
         if comp == "lj_nonbonded":
             integ.setIntegrationForceGroups(set(INTEGRATION_GROUPS))
-        integ.setRandomNumberSeed(1)
         plat, props = get_platform(platform, threads)
         ctx = openmm.Context(s, integ, plat, props)
         ctx.setPositions(asm.positions)
@@ -329,6 +334,8 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
         ref = base_ms if comp in ("constraints", "harmonic_bonds", "grain_bonded_plugin") else hb_ms
         if comp == "lj_plugin":
             ref = 1000.0 / res["grain_bonded_plugin"]["steps_per_s"]
+        if comp == "integrator_plugin":  # a whole step with no force, like "integrator"
+            ref = 0.0
         out[f"{comp}_ms"] = 1000.0 / res[comp]["steps_per_s"] - ref
     out["constraints_ms"] -= out["angles_ms"]  # its Context also evaluates the (k = 0) angles
     return out
@@ -464,7 +471,7 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     reps = list(reps or REPRESENTATIONS)
     from ..kernels import plugin
     if not plugin.usable(platform):
-        dropped = [r for r in reps if "plugin" in (REPRESENTATIONS[r].get("bonded"), REPRESENTATIONS[r].get("lj"))]
+        dropped = [r for r in reps if "plugin" in (REPRESENTATIONS[r].get(k) for k in ("bonded", "lj", "integrator"))]
         if dropped:
             log(f"riceomm's C++ plugin unavailable on {platform} ({plugin.unavailable_reason() or 'platform'}); "
                 f"skipping {dropped}")

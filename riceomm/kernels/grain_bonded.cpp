@@ -369,6 +369,7 @@ public:
 };
 
 int registerGrainPairForce();  // grain_pairs.cpp
+void registerGrainLangevinIntegrator();  // grain_langevin.cpp
 
 }  // namespace riceomm
 
@@ -386,6 +387,7 @@ extern "C" int riceomm_register() {
     }
     SerializationProxy::registerProxy(typeid(riceomm::GrainBondedForce), new riceomm::GrainBondedForceProxy());
     riceomm::registerGrainPairForce();
+    riceomm::registerGrainLangevinIntegrator();
     done = true;
     return registered;
 }

@@ -1,8 +1,9 @@
 """Build (once, cached) and load riceomm's C++ plugin; create its forces from Python.
 
-Two forces: ``GrainBondedForce`` (``grain_bonded.cpp``: stiff bonds, angles, GrainCore) and
-``GrainPairForce`` (``grain_pairs.cpp``: the LJ adhesion over a Verlet list without the excluded
-intra-grain pairs). The plugin is compiled against the headers and ``libOpenMM.so`` of the
+Two forces and an integrator: ``GrainBondedForce`` (``grain_bonded.cpp``: stiff bonds, angles,
+GrainCore), ``GrainPairForce`` (``grain_pairs.cpp``: the LJ adhesion over a Verlet list without the
+excluded intra-grain pairs) and ``GrainLangevinIntegrator`` (``grain_langevin.cpp``: OpenMM's
+LangevinMiddle step, threaded, counter-based random numbers). The plugin is compiled against the headers and ``libOpenMM.so`` of the
 installed ``openmm`` wheel with the system C++ compiler (``$CXX``, else ``c++``/``g++``) on first use
 (about 3 s), and cached under ``$RICEOMM_KERNEL_CACHE`` (default ``~/.cache/riceomm/kernels``) by a
 hash of the source, the OpenMM version, the compiler, the flags (``$RICEOMM_KERNEL_FLAGS``, default
@@ -23,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import openmm
 
-#: The plugin's sources, compiled into one library (grain_bonded.cpp registers both forces).
-SOURCES = (Path(__file__).with_name("grain_bonded.cpp"), Path(__file__).with_name("grain_pairs.cpp"))
+#: The plugin's sources, compiled into one library (grain_bonded.cpp registers everything).
+SOURCES = tuple(Path(__file__).with_name(f) for f in ("grain_bonded.cpp", "grain_pairs.cpp", "grain_langevin.cpp"))
 TYPE_NAME = "RiceommGrainBondedForce"
 PAIR_TYPE_NAME = "RiceommGrainPairForce"
 PLATFORMS = ("Reference", "CPU")
@@ -216,3 +217,22 @@ def pair_list_builds() -> int:
 def pair_list_size() -> int:
     """Pairs in the Verlet list built last by any GrainPairForce in this process (for benchmarks)."""
     return _counter("riceomm_pair_list_size")
+
+
+def grain_langevin_integrator(temperature_k: float, friction_per_ps: float, step_size_ps: float, seed: int,
+                              constraint_tolerance: float = 1e-5) -> openmm.Integrator:
+    """A ``RiceommGrainLangevinIntegrator`` (an ``openmm.Integrator``), OpenMM units like
+    ``LangevinMiddleIntegrator``: temperature [K], friction [1/ps], step [ps]; ``seed`` keys the
+    counter-based random stream (the same seed gives the same run whatever the thread count).
+    Systems without constraints, Reference and CPU platforms."""
+    load()
+    temperature_k, friction_per_ps, step_size_ps = (float(getattr(v, "_value", v)) for v in (temperature_k, friction_per_ps, step_size_ps))
+    for name, value, low_open in (("temperature_k", temperature_k, False), ("friction_per_ps", friction_per_ps, False),
+                                  ("step_size_ps", step_size_ps, True)):
+        if not (value > 0 if low_open else value >= 0) or not np.isfinite(value):
+            raise ValueError(f"{name}={value!r} must be {'> 0' if low_open else '>= 0'}")
+    xml = (f'<Integrator type="RiceommGrainLangevinIntegrator" version="1" stepSize="{float(step_size_ps)!r}" '
+           f'constraintTolerance="{float(constraint_tolerance)!r}" integrationForceGroups="-1" '
+           f'temperature="{float(temperature_k)!r}" friction="{float(friction_per_ps)!r}" '
+           f'seed="{int(seed)}" stepCounter="0"/>')
+    return openmm.XmlSerializer._deserializeIntegrator(xml)

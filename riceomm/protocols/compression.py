@@ -340,7 +340,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
             "n_beads_per_grain": asm.n_beads, "box0 [sigma]": box0.tolist(), "end_step": n_end,
             "final_strain": final_strain, "strain_limit_2cutoff": strain_limit, "packing": pack_info,
             "replicated_at_step": stack_step, "bonded_kernel": config.engine.bonded_kernel(),
-            "lj_kernel": config.engine.lj_kernel(),
+            "lj_kernel": config.engine.lj_kernel(), "integrator_kernel": config.engine.integrator_kernel(),
             "units": "reduced LJ: sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, "
                      "1 epsilon = 1 kJ/mol, 1 mass = 1 Da, 1 tau = 1 ps"}
     atomic_write_json(run_json, info)
