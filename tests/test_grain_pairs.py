@@ -94,6 +94,37 @@ def test_finite_difference_forces_and_exclusions():
     assert np.abs(f.sum(axis=0)).max() < 1e-9 * max(1.0, np.abs(f).max())
 
 
+@pytest.mark.parametrize("box", [(5.3, 5.3, 5.3), (12.0, 11.0, 5.2), (5.4, 8.0, 13.5), (16.0, 16.0, 16.0)])
+def test_list_build_for_flat_and_small_boxes(box):
+    """Boxes with 2, 3 and more cell-list cells per edge (a compressed packing ends near 2 x cutoff in
+    z): energy and forces against an all-pairs minimum-image sum written out in numpy."""
+    rng = np.random.default_rng(13)
+    box = np.array(box)
+    m = np.maximum(1, np.round(box / 1.15).astype(int))  # a jittered lattice, spacing ~1.15 sigma
+    grid = np.stack(np.meshgrid(*(np.arange(k) for k in m), indexing="ij"), -1).reshape(-1, 3)
+    x = (grid + 0.5 + rng.normal(0, 0.08, grid.shape)) * box / m
+    n = len(x)
+    excl = np.array([(i, i + 1) for i in range(0, n - 1, 3)])
+    d = x[None, :, :] - x[:, None, :]
+    d -= box * np.round(d / box)
+    r = np.linalg.norm(d, axis=-1)
+    iu = np.triu_indices(n, 1)
+    keep = np.ones(len(iu[0]), bool)
+    keep[np.searchsorted(iu[0] * n + iu[1], excl[:, 0] * n + excl[:, 1])] = False
+    ri, rj, rr = iu[0][keep], iu[1][keep], r[iu][keep]
+    inside = rr < RC
+    e_ref = sum(lj_ref(v)[0] for v in rr[inside])
+    f_ref = np.zeros((n, 3))
+    fmag = np.array([lj_ref(v)[1] for v in rr[inside]])
+    dv = d[ri[inside], rj[inside]] / rr[inside][:, None] * fmag[:, None]  # force on j
+    np.add.at(f_ref, rj[inside], dv)
+    np.add.at(f_ref, ri[inside], -dv)
+    ctx = _ctx(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC), n, box)
+    e, f = _ef(ctx, x)
+    assert e == pytest.approx(e_ref, rel=1e-10)
+    assert np.abs(f - f_ref).max() <= 1e-10 * np.abs(f_ref).max()
+
+
 def _custom_and_plugin(asm, effects_factory, platform):
     out = {}
     for kind in ("custom", "plugin"):
@@ -103,7 +134,7 @@ def _custom_and_plugin(asm, effects_factory, platform):
 
 
 @pytest.mark.parametrize("platform", PLATFORMS)
-@pytest.mark.parametrize("tiles", [1, 2])  # 1: small box (all-pairs list build), 2: the cell-list build
+@pytest.mark.parametrize("tiles", [1, 2])  # 1: 2 cells per edge (neighbour cells repeat), 2: >= 3 cells
 def test_identical_to_the_custom_nonbonded_force_on_a_deformed_packing(small_packing, platform, tiles):
     asm, _ = small_packing
     asm = asm.replicated(tiles, tiles, tiles)
@@ -111,7 +142,7 @@ def test_identical_to_the_custom_nonbonded_force_on_a_deformed_packing(small_pac
     ctxs = _custom_and_plugin(asm, lambda: [LJAdhesion(epsilon=1.3)], platform)
     (e_c, f_c), (e_p, f_p) = (_ef(ctxs[k], x) for k in ("custom", "plugin"))
     # the CPU platform's CustomNonbondedForce is single precision; the plugin is double on both
-    tol = 1e-10 if platform == "Reference" else 2e-6
+    tol = 1e-10 if platform == "Reference" else 2e-5  # the CPU custom force: single precision, threaded sums
     assert e_p == pytest.approx(e_c, rel=tol)
     assert np.abs(f_p - f_c).max() <= tol * np.abs(f_c).max()
     names = [f.getName() for f in ctxs["plugin"].getSystem().getForces()]

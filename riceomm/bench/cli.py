@@ -30,7 +30,7 @@ def register(subparsers) -> None:
                    help="also run the same model in LAMMPS if the lammps package is installed (default)")
     p.add_argument("--no-lammps", dest="lammps", action="store_false", help="skip LAMMPS")
     p.add_argument("--representations", default=None,
-                   help="comma-separated subset of: reference, reference-nb, harmonic, harmonic-nb, bonded-plugin, "
+                   help="comma-separated subset of: reference, reference-nb, harmonic, harmonic-nb, bonded-plugin, pairs-plugin, "
                         "default, fast")
     p.add_argument("--paper-run", default=None, metavar="REP[,REP]",
                    help="also run Simulation 1 at K = 100 for real with these representations and time it "

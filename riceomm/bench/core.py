@@ -437,14 +437,19 @@ def measured_paper_run(rep: str, out_dir, platform: str = "CPU", threads: int | 
     cfg = [c for c in Protocol("sim1").configs(engine_settings(rep, platform, threads)) if c.K == PAPER_RUN["K"]][0]
     get_packing(cfg, cache_dir, log=log)
     out = Path(out_dir) / f"paper-run-{rep}"
+    from ..kernels import plugin
+    counted = cfg.engine.lj_kernel() == "plugin"
+    builds0 = plugin.pair_list_builds() if counted else 0
     t0 = time.perf_counter()
     df = run_compression(cfg, out, packing_cache=cache_dir, log=log, progress=False)
     wall = time.perf_counter() - t0
+    builds = plugin.pair_list_builds() - builds0 if counted else None
     info = json.loads((out / "run.json").read_text())
     last = df.iloc[-1]
     return {"representation": rep, "engine": REPRESENTATIONS[rep], "steps": int(last["step"]),
             "stacked_at_step": info.get("replicated_at_step"), "n_grains": info["n_grains"],
             "wall_s": wall, "wall_min": wall / 60, "final_strain": float(last["strain"]),
+            "pair_list_builds": builds,
             "final_stress_zz [epsilon/sigma^3]": float(last["stress_zz [epsilon/sigma^3]"]),
             "stress_zz_at_strain [epsilon/sigma^3]": {
                 f"{e:.1f}": float(np.interp(e, df["strain"], df["stress_zz [epsilon/sigma^3]"]))

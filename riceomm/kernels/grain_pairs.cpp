@@ -11,8 +11,8 @@
 // NonbondedForce evaluates them in its SIMD blocks and masks them out; this list never holds them.
 // The list (cut-off + skin) is rebuilt when the beads' non-affine displacement since the last build,
 // measured in box-scaled coordinates, or the shrinking of the box could bring an unlisted pair
-// inside the cut-off: with lambda = min_k L_k / L0_k and d the largest displacement, rebuild when
-// 2 d > lambda (rc + skin) - rc. So a uniformly compressed box does not force rebuilds.
+// inside the cut-off: with lambda = min_k L_k / L0_k and d1, d2 the two largest displacements, rebuild
+// when d1 + d2 > lambda (rc + skin) - rc. So a uniformly compressed box does not force rebuilds.
 //
 // One kernel serves the Reference and CPU platforms (ReferencePlatform::PlatformData); pairs are
 // split in fixed slices over the platform's ThreadPool, a force buffer per thread, summed in a fixed
@@ -34,6 +34,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <functional>
 #include <map>
 #include <sstream>
 #include <string>
@@ -120,7 +121,7 @@ public:
         buffers.resize(nt);
         wrapAndMeasure(x, L, pool, nt);
         if (needsRebuild(L))
-            rebuild(x, L, nt);
+            rebuild(x, L, pool, nt);
         energies.assign(nt, 0.0);
         const double fscale = 24.0 * eps * s;
         pool.execute([&](ThreadPool&, int t) {
@@ -146,13 +147,13 @@ public:
 
 
 private:
-    // Wrapped positions w (in [0, L)) and the largest non-affine displacement since the last build.
+    // Wrapped positions w (in [0, L)) and the two largest non-affine displacements since the last build.
     void wrapAndMeasure(const std::vector<Vec3>& x, const double L[3], ThreadPool& pool, int nt) {
         w.resize(n);
-        maxDisp2.assign(nt, 0.0);
+        maxDisp2.assign(2 * nt, 0.0);
         pool.execute([&](ThreadPool&, int t) {
             const int lo = (int) ((long long) n * t / nt), hi = (int) ((long long) n * (t + 1) / nt);
-            double m = 0.0;
+            double m1 = 0.0, m2 = 0.0;
             for (int i = lo; i < hi; i++) {
                 double d2 = 0.0;
                 for (int k = 0; k < 3; k++) {
@@ -163,9 +164,15 @@ private:
                         d2 += dk * dk;
                     }
                 }
-                m = std::max(m, d2);
+                if (d2 > m1) {
+                    m2 = m1;
+                    m1 = d2;
+                } else if (d2 > m2) {
+                    m2 = d2;
+                }
             }
-            maxDisp2[t] = m;
+            maxDisp2[2 * t] = m1;
+            maxDisp2[2 * t + 1] = m2;
         });
         pool.waitForThreads();
     }
@@ -173,25 +180,28 @@ private:
     bool needsRebuild(const double L[3]) const {
         if (!built)
             return true;
-        double lambda = 1.0, d2 = 0.0;
+        // a pair's distance changed by at most the sum of the two largest displacements
+        double lambda = 1.0;
         for (int k = 0; k < 3; k++)
             lambda = std::min(lambda, L[k] / L0[k]);
-        for (double m : maxDisp2)
-            d2 = std::max(d2, m);
+        std::vector<double> d2(maxDisp2);
+        std::partial_sort(d2.begin(), d2.begin() + 2, d2.end(), std::greater<double>());
         const double margin = lambda * (cutoff + skin) - cutoff;
-        return margin <= 0.0 || 2.0 * std::sqrt(d2) > margin;
-    }
-
-    bool excluded(int i, int j) const {
-        return std::binary_search(exList.begin() + exStart[i], exList.begin() + exStart[i + 1], j);
+        return margin <= 0.0 || std::sqrt(d2[0]) + std::sqrt(d2[1]) > margin;
     }
 
     static double minImage(double d, double Lk) {
         return d > 0.5 * Lk ? d - Lk : (d < -0.5 * Lk ? d + Lk : d);
     }
 
-    // Verlet list of the non-excluded pairs closer than cutoff + skin, as i-sorted rows (i < j).
-    void rebuild(const std::vector<Vec3>& x, const double L[3], int nt) {
+    // Verlet list of the non-excluded pairs closer than cutoff + skin: row i holds its partners
+    // j > i, sorted. Cell list with cells at least rl/2 wide (members in index order, their wrapped
+    // coordinates stored cell by cell): row i scans the 5 x 5 x 5 cells around bead i, skipping those
+    // farther than rl from it (about half); along an edge with fewer than 5 cells it takes each cell
+    // once, unpruned, so no pair is seen twice. Rows are built in parallel over slices of i,
+    // exclusions checked in O(1) by stamping i's excluded partners; the list does not depend on the
+    // thread count.
+    void rebuild(const std::vector<Vec3>& x, const double L[3], ThreadPool& pool, int nt) {
         const double rl = cutoff + skin, rl2 = rl * rl;
         image.resize(n);
         frac0.resize(n);
@@ -203,70 +213,115 @@ private:
             }
         for (int k = 0; k < 3; k++)
             L0[k] = L[k];
-        std::vector<std::vector<int>> rows(n);
-        auto consider = [&](int i, int j) {
-            double r2 = 0.0;
-            for (int k = 0; k < 3; k++) {
-                const double d = minImage(w[j][k] - w[i][k], L[k]);
-                r2 += d * d;
-            }
-            if (r2 < rl2 && !excluded(i, j)) {
-                if (i < j)
-                    rows[i].push_back(j);
-                else
-                    rows[j].push_back(i);
-            }
-        };
+        // cells at least rl/2 wide: partners lie within two cells along each edge
         int nc[3];
-        for (int k = 0; k < 3; k++)
-            nc[k] = (int) std::floor(L[k] / rl);
-        if (nc[0] < 3 || nc[1] < 3 || nc[2] < 3) {  // small box: every pair once
-            for (int i = 0; i < n; i++)
-                for (int j = i + 1; j < n; j++)
-                    consider(i, j);
-        } else {
-            const int ncell = nc[0] * nc[1] * nc[2];
-            std::vector<int> cellOf(n), count(ncell + 1, 0), members(n);
-            for (int i = 0; i < n; i++) {
-                int ck[3];
-                for (int k = 0; k < 3; k++)
-                    ck[k] = std::min(nc[k] - 1, (int) (frac0[i][k] * nc[k]));
-                cellOf[i] = (ck[0] * nc[1] + ck[1]) * nc[2] + ck[2];
-                count[cellOf[i] + 1]++;
-            }
-            for (int q = 0; q < ncell; q++)
-                count[q + 1] += count[q];
-            std::vector<int> fill(count.begin(), count.end() - 1);
-            for (int i = 0; i < n; i++)
-                members[fill[cellOf[i]]++] = i;
-            for (int cx = 0; cx < nc[0]; cx++)
-                for (int cy = 0; cy < nc[1]; cy++)
-                    for (int cz = 0; cz < nc[2]; cz++) {
-                        const int home = (cx * nc[1] + cy) * nc[2] + cz;
-                        for (int ox = -1; ox <= 1; ox++)
-                            for (int oy = -1; oy <= 1; oy++)
-                                for (int oz = -1; oz <= 1; oz++) {
-                                    // half shell: each pair of distinct cells once
-                                    if (ox < 0 || (ox == 0 && (oy < 0 || (oy == 0 && oz < 0))))
-                                        continue;
-                                    const int other = (((cx + ox + nc[0]) % nc[0]) * nc[1] + (cy + oy + nc[1]) % nc[1]) *
-                                                          nc[2] + (cz + oz + nc[2]) % nc[2];
-                                    const bool same = other == home;
-                                    for (int p = count[home]; p < count[home + 1]; p++)
-                                        for (int q = same ? p + 1 : count[other]; q < count[other + 1]; q++)
-                                            consider(members[p], members[q]);
-                                }
-                    }
+        double cw[3];
+        for (int k = 0; k < 3; k++) {
+            nc[k] = std::max(1, (int) std::floor(2.0 * L[k] / rl));
+            cw[k] = L[k] / nc[k];
         }
-        start.assign(n + 1, 0);
+        const int ncell = nc[0] * nc[1] * nc[2];
+        cellOf.resize(n);
+        cellStart.assign(ncell + 1, 0);
+        std::vector<int> cellIdx(3 * n);
         for (int i = 0; i < n; i++) {
-            std::sort(rows[i].begin(), rows[i].end());
-            start[i + 1] = start[i] + (int) rows[i].size();
+            for (int k = 0; k < 3; k++)
+                cellIdx[3 * i + k] = std::min(nc[k] - 1, (int) (frac0[i][k] * nc[k]));
+            cellOf[i] = (cellIdx[3 * i] * nc[1] + cellIdx[3 * i + 1]) * nc[2] + cellIdx[3 * i + 2];
+            cellStart[cellOf[i] + 1]++;
         }
+        for (int q = 0; q < ncell; q++)
+            cellStart[q + 1] += cellStart[q];
+        members.resize(n);
+        cellW.resize(n);
+        {
+            std::vector<int> fill(cellStart.begin(), cellStart.end() - 1);
+            for (int i = 0; i < n; i++) {  // increasing i: members of a cell in index order
+                const int slot = fill[cellOf[i]]++;
+                members[slot] = i;
+                cellW[slot] = w[i];
+            }
+        }
+        threadRows.resize(nt);
+        threadCounts.resize(nt);
+        stamps.resize(nt);
+        pool.execute([&](ThreadPool&, int t) {
+            const int lo = (int) ((long long) n * t / nt), hi = (int) ((long long) n * (t + 1) / nt);
+            std::vector<int>& out = threadRows[t];
+            std::vector<int>& counts = threadCounts[t];
+            std::vector<int>& stamp = stamps[t];
+            size_t used = 0;
+            out.resize(std::max<size_t>(out.capacity(), 64 * (size_t) (hi - lo)));
+            counts.assign(hi - lo, 0);
+            stamp.assign(n, -1);
+            const double invL[3] = {1.0 / L[0], 1.0 / L[1], 1.0 / L[2]};
+            int cells[3][5];
+            double gap2[3][5];  // squared distance from bead i to that slab of cells along the edge
+            int ncand[3];
+            for (int i = lo; i < hi; i++) {
+                for (int e = exStart[i]; e < exStart[i + 1]; e++)
+                    stamp[exList[e]] = i;
+                const Vec3 wi = w[i];
+                for (int k = 0; k < 3; k++) {
+                    const int c = cellIdx[3 * i + k];
+                    if (nc[k] >= 5) {  // offsets -2..2, each a distinct cell
+                        const double f = wi[k] - c * cw[k];
+                        for (int o = -2; o <= 2; o++) {
+                            const double g = o > 0 ? o * cw[k] - f : (o < 0 ? f + (-o - 1) * cw[k] : 0.0);
+                            cells[k][o + 2] = (c + o + nc[k]) % nc[k];
+                            gap2[k][o + 2] = g > 0.0 ? g * g : 0.0;
+                        }
+                        ncand[k] = 5;
+                    } else {  // few cells along this edge: all of them, unpruned
+                        for (int o = 0; o < nc[k]; o++) {
+                            cells[k][o] = o;
+                            gap2[k][o] = 0.0;
+                        }
+                        ncand[k] = nc[k];
+                    }
+                }
+                const size_t rowBegin = used;
+                for (int a = 0; a < ncand[0]; a++)
+                    for (int b = 0; b < ncand[1]; b++) {
+                        const double gab = gap2[0][a] + gap2[1][b];
+                        if (gab >= rl2)
+                            continue;
+                        for (int c = 0; c < ncand[2]; c++) {
+                            if (gab + gap2[2][c] >= rl2)
+                                continue;
+                            const int oc = (cells[0][a] * nc[1] + cells[1][b]) * nc[2] + cells[2][c];
+                            const int q0 = cellStart[oc], q1 = cellStart[oc + 1];
+                            if (used + (q1 - q0) > out.size())
+                                out.resize(2 * (used + (q1 - q0)));
+                            int* dst = out.data();
+                            // branch-free: acceptance of a candidate is a coin flip for the predictor
+                            for (int q = q0; q < q1; q++) {
+                                const int j = members[q];
+                                double r2 = 0.0;
+                                for (int k = 0; k < 3; k++) {
+                                    double d = cellW[q][k] - wi[k];
+                                    d -= L[k] * std::nearbyint(d * invL[k]);
+                                    r2 += d * d;
+                                }
+                                dst[used] = j;
+                                used += (size_t) ((j > i) & (r2 < rl2) & (stamp[j] != i));
+                            }
+                        }
+                    }
+                std::sort(out.begin() + rowBegin, out.begin() + used);
+                counts[i - lo] = (int) (used - rowBegin);
+            }
+            out.resize(used);
+        });
+        pool.waitForThreads();
+        start.assign(n + 1, 0);
         neighbours.clear();
-        neighbours.reserve(start[n]);
-        for (int i = 0; i < n; i++)
-            neighbours.insert(neighbours.end(), rows[i].begin(), rows[i].end());
+        for (int t = 0; t < nt; t++) {
+            const int lo = (int) ((long long) n * t / nt);
+            for (size_t r = 0; r < threadCounts[t].size(); r++)
+                start[lo + r + 1] = start[lo + r] + threadCounts[t][r];
+            neighbours.insert(neighbours.end(), threadRows[t].begin(), threadRows[t].end());
+        }
         slicesFor(nt);  // thread slices of about equal pair counts (rows stay whole)
         built = true;
         numBuilds++;
@@ -323,6 +378,9 @@ private:
     double L0[3] = {0.0, 0.0, 0.0};
     std::string strengthName, epsilonName;
     std::vector<int> exStart, exList, start, neighbours, slices;
+    std::vector<int> cellOf, cellStart, members;  // the list build's cell list
+    std::vector<Vec3> cellW;
+    std::vector<std::vector<int>> threadRows, threadCounts, stamps;
     std::vector<Vec3> w, image, frac0;
     std::vector<std::vector<Vec3>> buffers;
     std::vector<double> energies, maxDisp2;
