@@ -103,28 +103,26 @@ class EngineSettings:
                                      f"platform={self.platform!r}; use {name}='{native}' or 'auto'")
                 plugin.load()  # raises PluginUnavailable with the compiler's message
 
+    def _resolve(self, value: str, fallback: str) -> str:
+        """``value``, or for "auto": "plugin" where riceomm's plugin serves this platform, else ``fallback``."""
+        if value != "auto":
+            return value
+        from .kernels import plugin
+        return "plugin" if plugin.usable(self.platform) else fallback
+
     def bonded_kernel(self) -> str:
         """The bonded kernel this run uses: "plugin" or "native" ("auto" resolved)."""
-        if self.bonded != "auto":
-            return self.bonded
-        from .kernels import plugin
-        return "plugin" if plugin.usable(self.platform) else "native"
+        return self._resolve(self.bonded, "native")
 
     def integrator_kernel(self) -> str:
-        """The integrator this run uses: "plugin" or "native" ("auto" resolved)."""
-        if self.integrator != "auto":
-            return self.integrator
-        if self.bonds == "constraints":
+        """The integrator this run uses: "plugin" or "native" ("auto" resolved; constraints: native)."""
+        if self.integrator == "auto" and self.bonds == "constraints":
             return "native"
-        from .kernels import plugin
-        return "plugin" if plugin.usable(self.platform) else "native"
+        return self._resolve(self.integrator, "native")
 
     def lj_kernel(self) -> str:
         """The LJ kernel this run uses: "plugin", "nonbonded" or "custom" ("auto" resolved)."""
-        if self.lj != "auto":
-            return self.lj
-        from .kernels import plugin
-        return "plugin" if plugin.usable(self.platform) else "nonbonded"
+        return self._resolve(self.lj, "nonbonded")
 
     def to_dict(self):
         d = asdict(self)

@@ -30,6 +30,38 @@ PLATFORMS = [p for p in ("Reference", "CPU") if p in available_platforms()]
 requires_plugin = _plugin_mark()
 
 
+def force_context(force, n, platform="Reference", box=None):
+    """A Context of ``n`` unit-mass particles holding only ``force`` (box [sigma]: periodic edges)."""
+    import openmm
+    from riceomm.model.assembly import set_box
+    from riceomm.platforms import make_context
+
+    s = openmm.System()
+    for _ in range(n):
+        s.addParticle(1.0)
+    if box is not None:
+        set_box(s, box)
+    s.addForce(force)
+    return make_context(s, openmm.VerletIntegrator(0.001), platform)
+
+
+def energy_forces(ctx, x, groups=None):
+    """Energy [epsilon] and forces [epsilon/sigma] (n, 3) at positions x [sigma] (optionally of some groups)."""
+    ctx.setPositions(np.asarray(x, dtype=float))
+    kw = {} if groups is None else {"groups": groups}
+    st = ctx.getState(getEnergy=True, getForces=True, **kw)
+    return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
+
+
+def final_positions(asm, effects, settings, seed, steps):
+    """Positions [sigma] after ``steps`` Langevin steps of a fresh Simulation (make_simulation)."""
+    from riceomm.engine import make_simulation
+
+    sim = make_simulation(asm, effects, settings, seed=seed)
+    sim.step(steps)
+    return sim.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+
+
 class PointModel:
     """Minimal stand-in for a GrainAssembly: n free beads, given exclusions and angles."""
 

@@ -13,23 +13,9 @@ from riceomm.kernels import plugin
 from riceomm.model.assembly import build_system
 from riceomm.platforms import make_context
 
-from conftest import PLATFORMS, requires_plugin
+from conftest import PLATFORMS, energy_forces as _ef, final_positions, force_context as _ctx, requires_plugin
 
 pytestmark = requires_plugin
-
-
-def _ctx(force, n, platform="Reference"):
-    s = openmm.System()
-    for _ in range(n):
-        s.addParticle(1.0)
-    s.addForce(force)
-    return make_context(s, openmm.VerletIntegrator(0.001), platform)
-
-
-def _ef(ctx, x):
-    ctx.setPositions(np.asarray(x, dtype=float))
-    st = ctx.getState(getEnergy=True, getForces=True)
-    return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
 
 
 @pytest.mark.parametrize("platform", PLATFORMS)
@@ -184,12 +170,9 @@ def test_xml_round_trip_and_constraints_variant(small_packing):
 def test_dynamics_follow_the_native_trajectory(small_packing):
     """Same start, same seed: plugin and native Langevin runs stay together to round-off (Reference)."""
     asm, _ = small_packing
-    effects = lambda: [GrainHardness(K=100.0), GrainCore(), LJAdhesion()]
-    pos = {}
-    for kind in ("native", "plugin"):
-        sim = make_simulation(asm, effects(), EngineSettings(platform="Reference", bonded=kind), seed=5)
-        sim.step(200)
-        pos[kind] = sim.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    pos = {kind: final_positions(asm, [GrainHardness(K=100.0), GrainCore(), LJAdhesion()],
+                                 EngineSettings(platform="Reference", bonded=kind), seed=5, steps=200)
+           for kind in ("native", "plugin")}
     assert np.abs(pos["plugin"] - pos["native"]).max() < 1e-6
 
 

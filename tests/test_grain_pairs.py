@@ -14,7 +14,7 @@ from riceomm.kernels import plugin
 from riceomm.model.assembly import build_system, set_box
 from riceomm.platforms import make_context
 
-from conftest import PLATFORMS, requires_plugin
+from conftest import PLATFORMS, energy_forces as _ef, final_positions, force_context, requires_plugin
 
 pytestmark = requires_plugin
 
@@ -29,26 +29,10 @@ def lj_ref(r, eps=1.0, sig=1.0, rc=RC):
     return e, f
 
 
-def _ctx(force, n, box, platform="Reference"):
-    s = openmm.System()
-    for _ in range(n):
-        s.addParticle(1.0)
-    set_box(s, box)
-    s.addForce(force)
-    return make_context(s, openmm.VerletIntegrator(0.001), platform)
-
-
-def _ef(ctx, x, groups=None):
-    ctx.setPositions(np.asarray(x, dtype=float))
-    kw = {} if groups is None else {"groups": groups}
-    st = ctx.getState(getEnergy=True, getForces=True, **kw)
-    return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
-
-
 @pytest.mark.parametrize("platform", PLATFORMS)
 def test_two_beads_against_the_analytic_cut_and_shifted_lj(platform):
     box = (10.0, 11.0, 12.0)
-    ctx = _ctx(plugin.grain_pair_force(2, [], epsilon=1.7, sigma=1.1, cutoff=RC), 2, box, platform)
+    ctx = force_context(plugin.grain_pair_force(2, [], epsilon=1.7, sigma=1.1, cutoff=RC), 2, platform, box)
     direction = np.array([0.48, -0.6, 0.64])
     for r in (0.95, 1.1 * 2 ** (1 / 6), 1.6, 2.2, 2.4999, 2.5001, 3.0):
         for origin in ((1.0, 2.0, 3.0), (9.8, 0.2, 11.9), (-25.0, 40.0, 7.0)):  # inside, across faces, far images
@@ -71,7 +55,7 @@ def test_finite_difference_forces_and_exclusions():
     grid = np.stack(np.meshgrid(np.arange(4), np.arange(4), np.arange(3), indexing="ij"), -1).reshape(-1, 3)
     x = (grid[:n] + 0.5 + rng.normal(0, 0.12, (n, 3))) * box / (4, 4, 3)  # no overlaps, some pairs near rc
     excl = [(0, 1), (2, 5), (7, 30), (3, 39)]
-    ctx = _ctx(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC, skin=0.0), n, box)
+    ctx = force_context(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC, skin=0.0), n, box=box)
     # pair sum written out: every non-excluded pair at its minimum image
     e_ref = 0.0
     for i in range(n):
@@ -119,7 +103,7 @@ def test_list_build_for_flat_and_small_boxes(box):
     dv = d[ri[inside], rj[inside]] / rr[inside][:, None] * fmag[:, None]  # force on j
     np.add.at(f_ref, rj[inside], dv)
     np.add.at(f_ref, ri[inside], -dv)
-    ctx = _ctx(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC), n, box)
+    ctx = force_context(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC), n, box=box)
     e, f = _ef(ctx, x)
     assert e == pytest.approx(e_ref, rel=1e-10)
     assert np.abs(f - f_ref).max() <= 1e-10 * np.abs(f_ref).max()
@@ -217,10 +201,10 @@ def test_live_epsilon_and_strength_through_the_effect(small_packing):
 
 
 def test_box_too_small_triclinic_and_bad_input_are_named():
-    ctx = _ctx(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, (4.9, 10.0, 10.0))
+    ctx = force_context(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, box=(4.9, 10.0, 10.0))
     with pytest.raises(openmm.OpenMMException, match=r"box edge 0 = 4.9 sigma is smaller than twice the cut-off 2.5"):
         _ef(ctx, [[1, 1, 1], [2, 2, 2]])
-    ctx = _ctx(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, (10.0, 10.0, 10.0))
+    ctx = force_context(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, box=(10.0, 10.0, 10.0))
     ctx.setPeriodicBoxVectors((10, 0, 0), (1, 10, 0), (0, 0, 10))
     with pytest.raises(openmm.OpenMMException, match="orthorhombic"):
         _ef(ctx, [[1, 1, 1], [2, 2, 2]])
@@ -241,12 +225,9 @@ def test_xml_round_trip_and_dynamics_follow_the_custom_force(small_packing):
     e2 = _ef(make_context(s2, openmm.VerletIntegrator(0.001), "Reference"), x)[0]
     assert e1 == e2
     # same start, same seed: plugin and CustomNonbondedForce Langevin runs stay together (Reference)
-    effects = lambda: [GrainHardness(K=100.0), GrainCore(), LJAdhesion()]
-    pos = {}
-    for kind in ("custom", "plugin"):
-        sim = make_simulation(asm, effects(), EngineSettings(platform="Reference", lj=kind), seed=5)
-        sim.step(200)
-        pos[kind] = sim.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    pos = {kind: final_positions(asm, [GrainHardness(K=100.0), GrainCore(), LJAdhesion()],
+                                 EngineSettings(platform="Reference", lj=kind), seed=5, steps=200)
+           for kind in ("custom", "plugin")}
     assert np.abs(pos["plugin"] - pos["custom"]).max() < 1e-6
 
 

@@ -25,6 +25,7 @@
 #include "openmm/reference/ReferencePlatform.h"
 #include "openmm/serialization/SerializationNode.h"
 #include "openmm/serialization/SerializationProxy.h"
+#include "threads.h"
 
 #include <cmath>
 #include <map>
@@ -79,27 +80,9 @@ public:
         std::vector<Vec3>& f = *data->forces;
         const double hs = context.getParameter(HARDNESS), cs = context.getParameter(CORE);
         ThreadPool& pool = data->threads;
-        const int nt = pool.getNumThreads(), n = (int) x.size();
-        buffers.resize(nt);
-        energies.assign(nt, 0.0);
-        pool.execute([&](ThreadPool&, int t) {
-            std::vector<Vec3>& out = buffers[t];
-            out.assign(n, Vec3());
-            energies[t] = compute(x, out, t, nt, hs, cs);
-        });
-        pool.waitForThreads();
-        if (includeForces) {
-            pool.execute([&](ThreadPool&, int t) {
-                const int lo = (int) ((long long) n * t / nt), hi = (int) ((long long) n * (t + 1) / nt);
-                for (int b = 0; b < nt; b++)
-                    for (int i = lo; i < hi; i++)
-                        f[i] += buffers[b][i];
-            });
-            pool.waitForThreads();
-        }
-        double e = 0.0;
-        for (int t = 0; t < nt; t++)
-            e += energies[t];
+        const int nt = pool.getNumThreads();
+        const double e = runBuffered(pool, buffers, energies, f, includeForces,
+                                     [&](std::vector<Vec3>& out, int t) { return compute(x, out, t, nt, hs, cs); });
         return includeEnergy ? e : 0.0;
     }
 
@@ -377,14 +360,7 @@ extern "C" int riceomm_register() {
     static bool done = false;
     if (done)
         return 0;
-    int registered = 0;
-    for (int p = 0; p < Platform::getNumPlatforms(); p++) {
-        Platform& platform = Platform::getPlatform(p);
-        if (platform.getName() == "Reference" || platform.getName() == "CPU") {
-            platform.registerKernelFactory(riceomm::KERNEL_NAME, new riceomm::GrainBondedKernelFactory());
-            registered++;
-        }
-    }
+    const int registered = riceomm::registerOnReferenceAndCpu<riceomm::GrainBondedKernelFactory>(riceomm::KERNEL_NAME);
     SerializationProxy::registerProxy(typeid(riceomm::GrainBondedForce), new riceomm::GrainBondedForceProxy());
     riceomm::registerGrainPairForce();
     riceomm::registerGrainLangevinIntegrator();

@@ -23,6 +23,7 @@
 #include "openmm/reference/ReferencePlatform.h"
 #include "openmm/serialization/SerializationNode.h"
 #include "openmm/serialization/SerializationProxy.h"
+#include "threads.h"
 
 #include <cmath>
 #include <cstdint>
@@ -188,7 +189,7 @@ private:
         ThreadPool& pool = data->threads;
         const int nt = pool.getNumThreads();
         pool.execute([&](ThreadPool&, int t) {
-            const int lo = (int) ((long long) n * t / nt), hi = (int) ((long long) n * (t + 1) / nt);
+            const auto [lo, hi] = threadRange(n, t, nt);
             for (int i = lo; i < hi; i++) {
                 if (invMass[i] == 0.0)
                     continue;

@@ -30,6 +30,7 @@
 #include "openmm/reference/ReferencePlatform.h"
 #include "openmm/serialization/SerializationNode.h"
 #include "openmm/serialization/SerializationProxy.h"
+#include "threads.h"
 
 #include <algorithm>
 #include <cmath>
@@ -118,30 +119,13 @@ public:
         const double s = context.getParameter(strengthName), eps = context.getParameter(epsilonName);
         ThreadPool& pool = data->threads;
         const int nt = pool.getNumThreads();
-        buffers.resize(nt);
         wrapAndMeasure(x, L, pool, nt);
         if (needsRebuild(L))
             rebuild(x, L, pool, nt);
-        energies.assign(nt, 0.0);
         const double fscale = 24.0 * eps * s;
-        pool.execute([&](ThreadPool&, int t) {
-            std::vector<Vec3>& out = buffers[t];
-            out.assign(n, Vec3());
-            energies[t] = computeSlice(out, L, slices[t], slices[t + 1], fscale);
+        const double e = runBuffered(pool, buffers, energies, f, includeForces, [&](std::vector<Vec3>& out, int t) {
+            return computeSlice(out, L, slices[t], slices[t + 1], fscale);
         });
-        pool.waitForThreads();
-        if (includeForces) {
-            pool.execute([&](ThreadPool&, int t) {
-                const int lo = (int) ((long long) n * t / nt), hi = (int) ((long long) n * (t + 1) / nt);
-                for (int q = 0; q < nt; q++)
-                    for (int i = lo; i < hi; i++)
-                        f[i] += buffers[q][i];
-            });
-            pool.waitForThreads();
-        }
-        double e = 0.0;
-        for (int t = 0; t < nt; t++)
-            e += energies[t];
         return includeEnergy ? 4.0 * eps * s * e : 0.0;
     }
 
@@ -152,7 +136,7 @@ private:
         w.resize(n);
         maxDisp2.assign(2 * nt, 0.0);
         pool.execute([&](ThreadPool&, int t) {
-            const int lo = (int) ((long long) n * t / nt), hi = (int) ((long long) n * (t + 1) / nt);
+            const auto [lo, hi] = threadRange(n, t, nt);
             double m1 = 0.0, m2 = 0.0;
             for (int i = lo; i < hi; i++) {
                 double d2 = 0.0;
@@ -177,17 +161,16 @@ private:
         pool.waitForThreads();
     }
 
-    bool needsRebuild(const double L[3]) const {
+    bool needsRebuild(const double L[3]) {
         if (!built)
             return true;
         // a pair's distance changed by at most the sum of the two largest displacements
         double lambda = 1.0;
         for (int k = 0; k < 3; k++)
             lambda = std::min(lambda, L[k] / L0[k]);
-        std::vector<double> d2(maxDisp2);
-        std::partial_sort(d2.begin(), d2.begin() + 2, d2.end(), std::greater<double>());
+        std::partial_sort(maxDisp2.begin(), maxDisp2.begin() + 2, maxDisp2.end(), std::greater<double>());
         const double margin = lambda * (cutoff + skin) - cutoff;
-        return margin <= 0.0 || std::sqrt(d2[0]) + std::sqrt(d2[1]) > margin;
+        return margin <= 0.0 || std::sqrt(maxDisp2[0]) + std::sqrt(maxDisp2[1]) > margin;
     }
 
     static double minImage(double d, double Lk) {
@@ -246,7 +229,7 @@ private:
         threadCounts.resize(nt);
         stamps.resize(nt);
         pool.execute([&](ThreadPool&, int t) {
-            const int lo = (int) ((long long) n * t / nt), hi = (int) ((long long) n * (t + 1) / nt);
+            const auto [lo, hi] = threadRange(n, t, nt);
             std::vector<int>& out = threadRows[t];
             std::vector<int>& counts = threadCounts[t];
             std::vector<int>& stamp = stamps[t];
@@ -317,7 +300,7 @@ private:
         start.assign(n + 1, 0);
         neighbours.clear();
         for (int t = 0; t < nt; t++) {
-            const int lo = (int) ((long long) n * t / nt);
+            const int lo = threadRange(n, t, nt).first;
             for (size_t r = 0; r < threadCounts[t].size(); r++)
                 start[lo + r + 1] = start[lo + r] + threadCounts[t][r];
             neighbours.insert(neighbours.end(), threadRows[t].begin(), threadRows[t].end());
@@ -383,7 +366,8 @@ private:
     std::vector<std::vector<int>> threadRows, threadCounts, stamps;
     std::vector<Vec3> w, image, frac0;
     std::vector<std::vector<Vec3>> buffers;
-    std::vector<double> energies, maxDisp2;
+    std::vector<double> energies;
+    std::vector<double> maxDisp2;
 };
 
 class GrainPairForceImpl : public ForceImpl {
@@ -490,14 +474,7 @@ public:
 };
 
 int registerGrainPairForce() {
-    int registered = 0;
-    for (int p = 0; p < Platform::getNumPlatforms(); p++) {
-        Platform& platform = Platform::getPlatform(p);
-        if (platform.getName() == "Reference" || platform.getName() == "CPU") {
-            platform.registerKernelFactory(PAIR_KERNEL_NAME, new GrainPairKernelFactory());
-            registered++;
-        }
-    }
+    const int registered = registerOnReferenceAndCpu<GrainPairKernelFactory>(PAIR_KERNEL_NAME);
     SerializationProxy::registerProxy(typeid(GrainPairForce), new GrainPairForceProxy());
     return registered;
 }

@@ -26,6 +26,8 @@ import openmm
 
 #: The plugin's sources, compiled into one library (grain_bonded.cpp registers everything).
 SOURCES = tuple(Path(__file__).with_name(f) for f in ("grain_bonded.cpp", "grain_pairs.cpp", "grain_langevin.cpp"))
+#: Headers the sources include (part of the cache key).
+HEADERS = (Path(__file__).with_name("threads.h"),)
 TYPE_NAME = "RiceommGrainBondedForce"
 PAIR_TYPE_NAME = "RiceommGrainPairForce"
 PLATFORMS = ("Reference", "CPU")
@@ -77,7 +79,7 @@ def build(force: bool = False) -> Path:
     cxx = _compiler()
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
     flags = os.environ.get("RICEOMM_KERNEL_FLAGS", DEFAULT_FLAGS).split()
-    key = hashlib.sha1(b"".join(src.read_bytes() for src in SOURCES) + openmm.__version__.encode() + str(lib).encode()
+    key = hashlib.sha1(b"".join(src.read_bytes() for src in SOURCES + HEADERS) + openmm.__version__.encode() + str(lib).encode()
                        + "".join(version).encode() + " ".join(flags).encode() + _cpu_id()).hexdigest()[:16]
     out = cache_dir() / f"riceomm_grain_bonded-{key}.so"
     if out.exists() and not force:
@@ -226,7 +228,12 @@ def grain_langevin_integrator(temperature_k: float, friction_per_ps: float, step
     counter-based random stream (the same seed gives the same run whatever the thread count).
     Systems without constraints, Reference and CPU platforms."""
     load()
-    temperature_k, friction_per_ps, step_size_ps = (float(getattr(v, "_value", v)) for v in (temperature_k, friction_per_ps, step_size_ps))
+    from openmm import unit
+    # Quantities are converted to these units; plain numbers are taken as already in them
+    temperature_k, friction_per_ps, step_size_ps = (
+        float(v.value_in_unit(u)) if unit.is_quantity(v) else float(v)
+        for v, u in ((temperature_k, unit.kelvin), (friction_per_ps, unit.picosecond**-1),
+                     (step_size_ps, unit.picosecond)))
     for name, value, low_open in (("temperature_k", temperature_k, False), ("friction_per_ps", friction_per_ps, False),
                                   ("step_size_ps", step_size_ps, True)):
         if not (value > 0 if low_open else value >= 0) or not np.isfinite(value):
