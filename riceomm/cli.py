@@ -57,11 +57,19 @@ def _add_protocol(sub):
                         "where it builds and the bonds are not constraints")
     p.add_argument("--only", action="append", default=[], metavar="KEY=VALUE",
                    help="run only the sweep points with this value (e.g. --only K=100 --only K=1000)")
+    p.add_argument("--effects", default=None, metavar="FILE.json",
+                   help="extra effects added to every run's model after the protocol's [[effects]]: a JSON list "
+                        "of effect tables ({'type': NAME, param: value, ...})")
+    p.add_argument("--plugin", action="append", default=[], metavar="FILE.py",
+                   help="load a file of user effect classes first (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_protocol)
 
 
 def _run_protocol(args) -> int:
+    import json
+
+    from .effects import load_plugins
     from .engine import EngineSettings
     from .protocols.runner import run_protocol
     from .protocols.sweep import available
@@ -86,8 +94,17 @@ def _run_protocol(args) -> int:
             raise ValueError(f"--only {item!r} must be KEY=VALUE")
         k, v = item.split("=", 1)
         only.setdefault(k, []).append(float(v))
+    load_plugins(args.plugin)
+    extra = []
+    if args.effects:
+        try:
+            extra = json.loads(Path(args.effects).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--effects {args.effects}: {exc}") from None
+        if not isinstance(extra, list):
+            raise ValueError(f"--effects {args.effects}: must hold a JSON list of effect tables")
     run_protocol(args.name, scale=args.scale, out_root=Path(args.out), engine=engine, seed=args.seed,
-                 overrides=overrides, only=only, progress=not args.no_progress)
+                 overrides=overrides, only=only, progress=not args.no_progress, extra_effects=extra)
     return 0
 
 
@@ -101,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     register_measurements(sub)
     from .compare.cli import register as register_compare
     register_compare(sub)
+    from .effects.cli import register as register_effects
+    register_effects(sub)
     from .bench.cli import register as register_bench
     register_bench(sub)
     return parser

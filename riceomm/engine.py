@@ -148,10 +148,16 @@ def make_integrator(settings: EngineSettings, friction: float, seed: int) -> ope
 
 
 def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, seed: int,
-                    friction: float | None = None) -> app.Simulation:
-    """A Simulation of the assembly with Langevin NVT dynamics, positions and a seeded RNG set."""
+                    friction: float | None = None, apparatus=()) -> app.Simulation:
+    """A Simulation of the assembly with Langevin NVT dynamics, positions and a seeded RNG set.
+
+    ``effects``: the model's effects (``Model.effects()``); the updaters of stateful effects are
+    attached as the Simulation's first reporters (keep them when setting others). ``apparatus``:
+    OpenMM forces of a test (plates, tethers, walls) added on top of the model."""
     system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj_kernel(),
                           bonded=settings.bonded_kernel())
+    for force in apparatus:
+        system.addForce(force)
     gamma = settings.friction if friction is None else friction
     integrator = make_integrator(settings, gamma, seed)
     if any(f.getForceGroup() == ENERGY_ONLY_GROUP for f in system.getForces()):
@@ -161,6 +167,8 @@ def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, 
     sim.context.setPositions(assembly.positions)
     if settings.temperature > 0:
         sim.context.setVelocitiesToTemperature(units.temperature(settings.temperature), int(seed) % 2**31)
+    sim.updaters = [u for e in effects for u in e.updaters(sim, assembly)]
+    sim.reporters.extend(sim.updaters)
     return sim
 
 

@@ -7,7 +7,7 @@ a named parameter of :class:`PhysicalScale`:
 * length   sigma [mm] = Table 1 major axis of the longitudinal section / model grain length
   (bead centres' extent + one bead diameter) - the grain has its measured size;
 * stress   epsilon/sigma^3 [kPa] = fitted: measured apparent grain modulus at the reference
-  water ratio / simulated single-grain modulus at the reference K (``calibrate``);
+  water ratio / simulated single-grain modulus of the model (``riceomm.compare.calibration``);
   every other stress, and force = stress x sigma^2, follows;
 * time     tau [s] = a chosen time scale, default 0.1 s: the paper's model rate 0.005/tau then
   corresponds to the rice-ball test's 1 mm/s on a 20 mm ball (0.05/s);
@@ -104,15 +104,3 @@ def bead_mass_g_for(spec: GrainSpec) -> float:
     a, b, c = TABLE1_AXES_MM[spec.water_ratio]
     volume_cm3 = np.pi / 6 * a * b * c * 1e-3
     return GRAIN_DENSITY_G_CM3 * volume_cm3 / spec.n_beads
-
-
-def calibrate(K: float = 100.0, spec: GrainSpec = GrainSpec(), tau_s: float = 0.1, platform: str = "CPU",
-              modulus_kpa: float | None = None) -> PhysicalScale:
-    """The scale whose stress unit makes the simulated single-grain modulus at K equal the measured one."""
-    from .virtual.single_grain import apparent_modulus, single_grain_compression
-
-    e_sim = apparent_modulus(single_grain_compression(build_grain(spec), K, np.linspace(0, 0.1, 6),
-                                                      platform=platform))
-    e_meas = REFERENCE_MODULUS_KPA[spec.water_ratio] if modulus_kpa is None else modulus_kpa
-    return PhysicalScale(sigma_mm=sigma_mm_for(spec), stress_kpa=e_meas / e_sim, tau_s=tau_s,
-                         bead_mass_g=bead_mass_g_for(spec))

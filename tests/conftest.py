@@ -9,7 +9,8 @@ import pytest
 
 from riceomm.engine import EngineSettings
 from riceomm.model.grain import GrainSpec, build_grain
-from riceomm.model.packing import PackingSpec, pack
+from riceomm.model.packing import PackingSpec
+from riceomm.protocols.packing import pack
 from riceomm.effects import GrainHardness, LJAdhesion
 from riceomm.platforms import available_platforms
 

@@ -51,10 +51,13 @@ def test_cli_help_and_list(capsys):
 
 def test_parameter_errors_name_value():
     from riceomm.protocols.compression import RunConfig
+    from riceomm.effects import Model
     with pytest.raises(ValueError, match="K=-5"):
-        RunConfig(K=-5)
+        RunConfig(model=Model(K=-5))
     with pytest.raises(ValueError, match="epsilon=-1"):
-        RunConfig(epsilon=-1)
+        Model(epsilon=-1)
+    with pytest.raises(ValueError, match="packing_epsilon|epsilon=-2"):
+        RunConfig(packing_epsilon=-2)
     with pytest.raises(ValueError, match="compression_rate=0"):
         CompressionSpec(compression_rate=0)
     with pytest.raises(ValueError, match="poisson_ratio=0.7"):

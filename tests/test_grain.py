@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from riceomm.model.grain import PRIMITIVE_DIRECTIONS, TABLE1_AXES_MM, GrainSpec, build_grain
+from riceomm.effects import Model
+from riceomm.engine import EngineSettings
 from riceomm.virtual import apparent_modulus, single_grain_compression
 
 
@@ -105,7 +107,8 @@ def test_network_is_floppy_without_angles_and_rigid_with_them():
 
 @pytest.mark.parametrize("platform", ["Reference"])
 def test_single_grain_modulus_rises_with_K(small_grain, platform):
-    mods = [apparent_modulus(single_grain_compression(small_grain, K, np.linspace(0, 0.1, 6), platform=platform))
+    mods = [apparent_modulus(single_grain_compression(small_grain, Model(K=K), np.linspace(0, 0.1, 6),
+                                                      engine=EngineSettings(platform=platform)))
             for K in (10.0, 100.0, 1000.0)]
     assert mods[0] > 0
     assert mods[0] < mods[1] < mods[2]

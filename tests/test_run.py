@@ -13,6 +13,7 @@ import pytest
 from riceomm.analysis.trajectory import recompute_frames
 from riceomm.engine import EngineSettings
 from riceomm.model.grain import GrainSpec
+from riceomm.effects import Model
 from riceomm.model.packing import PackingSpec
 from riceomm.protocols import compression as C
 
@@ -22,7 +23,7 @@ from conftest import PLATFORMS
 def small_config(name="small", platform="Reference", bonds="harmonic", **comp):
     kw = dict(compression_rate=0.5, total_steps=400, output_interval=100, max_strain=0.5, relax_time=0.1)
     kw.update(comp)
-    return C.RunConfig(name=name, K=100.0, epsilon=1.0, seed=3, grain=GrainSpec(n_beads=30),
+    return C.RunConfig(name=name, model=Model(K=100.0, epsilon=1.0), seed=3, grain=GrainSpec(n_beads=30),
                        packing=PackingSpec(grid=(2, 2, 2), free_volume=0.30, seed=3, compress_time=1.0,
                                            relax_time=0.5),
                        compression=C.CompressionSpec(**kw), engine=EngineSettings(platform=platform, bonds=bonds))
@@ -151,7 +152,7 @@ def test_stacked_copies_are_an_exact_periodic_image(cache):
         states.append(read_state(sim.context, energy=True))
     one, two = states
     np.testing.assert_allclose(two["potential"], 2 * one["potential"], rtol=1e-9)
-    pair = [e for e in cfg.effects() if e.pairwise]
+    pair = cfg.effects()
     s1 = grain_stress(one["positions"], one["box"], 30, pair, single.excluded_pairs()).configurational
     stacked = C.stack_z(one["positions"], one["box"][2], 2)
     s2 = grain_stress(stacked, one["box"] * [1, 1, 2], 30, pair,

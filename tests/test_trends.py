@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from riceomm.effects import Model
 from riceomm.engine import EngineSettings
 from riceomm.protocols.compression import CompressionSpec, RunConfig, run_compression
 from riceomm.protocols.sweep import load_system
@@ -32,7 +33,9 @@ def compress(workdir, name, seed=1, free_volume=0.30, **kw):
     grain, packing = load_system("quick8")
     comp = dict(compression_rate=0.2, total_steps=3500, output_interval=250, max_strain=0.5)
     comp.update({k: kw.pop(k) for k in list(kw) if k in CompressionSpec.__dataclass_fields__})
-    cfg = RunConfig(name=name, seed=seed, grain=grain, packing=replace(packing, seed=seed, free_volume=free_volume),
+    model = Model(**{k: kw.pop(k) for k in ("K", "epsilon", "cutoff") if k in kw})
+    cfg = RunConfig(name=name, model=model, seed=seed, grain=grain,
+                    packing=replace(packing, seed=seed, free_volume=free_volume),
                     compression=CompressionSpec(**comp), engine=EngineSettings(platform=PLATFORM), **kw)
     return run_compression(cfg, workdir / f"{name}-s{seed}-fv{free_volume}", packing_cache=workdir / "packings",
                            log=lambda *a: None, progress=False)

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from riceomm.cli import main
+from riceomm.effects import Model
 from riceomm.engine import EngineSettings
 from riceomm.protocols.sweep import Protocol
 from riceomm.virtual.adhesion import adhesion_test
@@ -62,7 +63,7 @@ def test_no_inflection_gives_nan(curve):
 
 def test_single_grain_modulus_rises_with_K_and_rows_have_units(tmp_path):
     base = dict(n_beads=40, max_strain=0.3, strain_step=0.05)
-    rows = {K: {r["observable"]: r for r in single_grain_test({**base, "K": K}, tmp_path / f"K{K}", CPU, **QUIET)}
+    rows = {K: {r["observable"]: r for r in single_grain_test(base, tmp_path / f"K{K}", CPU, model=Model(K=K), **QUIET)}
             for K in (50.0, 200.0)}
     e50, e200 = (rows[K]["grain_apparent_modulus"]["value"] for K in (50.0, 200.0))
     assert 0 < e50 < e200
@@ -80,7 +81,7 @@ ADHESION_SMALL = dict(n_beads=40, preload=100.0, approach_speed=0.5, hold_time=1
 
 
 def test_pull_off_force_vanishes_for_the_purely_repulsive_cutoff(tmp_path):
-    rows = {r["observable"]: r for r in adhesion_test({**ADHESION_SMALL, "cutoff": WCA}, tmp_path, CPU, **QUIET)}
+    rows = {r["observable"]: r for r in adhesion_test(ADHESION_SMALL, tmp_path, CPU, model=Model(cutoff=WCA), **QUIET)}
     assert rows["pull_off_force"]["unit"] == "epsilon/sigma"
     assert rows["pull_off_force"]["value"] < 1.0           # vs ~50-200 epsilon/sigma with attraction
     assert rows["detached"]["value"] == 1.0
@@ -155,14 +156,16 @@ molding_stress = [1.0, 8.0]   # epsilon/sigma^3
 @pytest.mark.parametrize("name,kind", [("virtual_single_grain", "single_grain"), ("virtual_adhesion", "adhesion"),
                                        ("virtual_molding", "molding")])
 def test_protocol_files_are_valid(name, kind):
-    from riceomm.virtual.registry import param_table, resolve
+    from riceomm.virtual.params import resolve
+    from riceomm.virtual.registry import param_table
     for scale in ("full", "quick"):
         proto = Protocol(name, scale)
         assert proto.kind == kind and kind in VIRTUAL_TESTS
         points = proto.point_params()
         assert len(points) >= 2
-        for _label, params in points:
+        for label, params in points:
             params.pop("seeds", None)
+            proto.model({k: params.pop(k) for k in ("K", "epsilon", "cutoff") if k in params}, label)
             resolve(param_table(kind), params, kind)
     quick = Protocol(name, "quick")
     if kind == "molding":

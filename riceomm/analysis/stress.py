@@ -9,6 +9,12 @@ with :math:`r_{ij}` the minimum-image bead separation, :math:`d_i = x_i - R_{I(i
 offset from its grain centre, and :math:`f^{ij}` the force on bead i from bead j. For a pair of
 one grain in the same image :math:`R^{ij} = 0`: intra-grain forces (and constraint forces) cancel.
 Compressive stress is positive. Units: epsilon / sigma^3.
+
+Every inter-grain effect is counted, by its ``stress_role``: "pair" effects by the pair formula
+above (``pair_energy_force(r)``), "general" ones (any other conservative form, e.g. with per-bead
+state) by :func:`affine_virial` on the live Context, "dissipative" ones by their own ``virial``;
+"intra" effects cancel. An effect of an unknown role, or a "general" one without a Context,
+raises instead of being left out.
 """
 
 from __future__ import annotations
@@ -37,8 +43,85 @@ class GrainStress:
         return (self.kinetic + self.virial) / self.volume
 
 
+#: Strain step of the central difference in :func:`affine_virial` (error ~1e-6 relative in double precision).
+AFFINE_STEP = 5e-4
+
+
+def affine_virial(context, n_beads: int, groups, h: float = AFFINE_STEP) -> np.ndarray:
+    """Virial [epsilon] (3, 3), diagonal, of the force groups ``groups`` in ``context``: W_aa = -dU/de_aa
+    under an affine strain e_aa of the grain centres (grains move rigidly, the box edge a scales by
+    1 + e_aa), by central difference; the Context's positions and box are restored exactly."""
+    import openmm
+
+    st = context.getState(getPositions=True)
+    x = st.getPositions(asNumpy=True)._value.copy()
+    vecs = st.getPeriodicBoxVectors(asNumpy=True)._value.copy()
+    ng = len(x) // n_beads
+    centres = np.repeat(x.reshape(ng, n_beads, 3).mean(axis=1), n_beads, axis=0)
+    groups = set(int(g) for g in groups)
+    w = np.zeros((3, 3))
+
+    def energy(axis, lam):
+        y = x.copy()
+        y[:, axis] += centres[:, axis] * (lam - 1.0)
+        v = vecs.copy()
+        v[axis, axis] *= lam
+        context.setPeriodicBoxVectors(*(openmm.Vec3(*row) for row in v))
+        context.setPositions(y)
+        return context.getState(getEnergy=True, groups=groups).getPotentialEnergy()._value
+
+    try:
+        for a in range(3):
+            w[a, a] = -(energy(a, 1 + h) - energy(a, 1 - h)) / (2 * h)
+    finally:
+        context.setPeriodicBoxVectors(*(openmm.Vec3(*row) for row in vecs))
+        context.setPositions(x)
+    return w
+
+
+def effects_virial(effects, positions, box, n_beads: int, excluded, velocities=None, context=None,
+                   context_copies: int = 1) -> np.ndarray:
+    """Configurational virial [epsilon] (3, 3) of every inter-grain effect (see the module docstring).
+
+    ``context`` holds the effects' forces for "general" ones; it may hold ``positions`` as
+    ``context_copies`` z-stacked copies of its own system (its virial is then multiplied)."""
+    x = np.asarray(positions, dtype=float)
+    w = np.zeros((3, 3))
+    general = []
+    for eff in effects:
+        role = getattr(eff, "stress_role", "pair" if getattr(eff, "pairwise", False) else None)
+        if role == "pair":
+            w += _pair_virial(x, box, n_beads, eff, excluded)
+        elif role == "general":
+            general.append(eff)
+        elif role == "dissipative":
+            if velocities is None:
+                raise ValueError(f"{type(eff).__name__} is dissipative: its stress needs the velocities")
+            w += eff.virial(x, velocities, box, n_beads)
+        elif role not in ("intra", "none"):
+            raise ValueError(f"{type(eff).__name__}: stress role {role!r} is not known; it cannot be left out "
+                             "of the stress")
+    if general:
+        if context is None:
+            raise ValueError(f"{', '.join(type(e).__name__ for e in general)}: their stress needs the live Context")
+        w += context_copies * affine_virial(context, n_beads, {e.group for e in general})
+    return w
+
+
+def _pair_virial(x, box, n_beads, eff, excluded) -> np.ndarray:
+    ng = len(x) // n_beads
+    d = x - np.repeat(x.reshape(ng, n_beads, 3).mean(axis=1), n_beads, axis=0)
+    i, j, rij = interacting_pairs(x, box, eff.cutoff, excluded)
+    if not len(i):
+        return np.zeros((3, 3))
+    r = np.linalg.norm(rij, axis=1)
+    _, fmag = eff.pair_energy_force(r)
+    f = rij * (fmag / r)[:, None]
+    return (rij - d[i] + d[j]).T @ f
+
+
 def grain_stress(positions, box, n_beads: int, pair_effects, excluded, velocities=None,
-                 bead_mass: float = 1.0) -> GrainStress:
+                 bead_mass: float = 1.0, context=None, context_copies: int = 1) -> GrainStress:
     """Grain-level stress of one configuration.
 
     Parameters
@@ -50,30 +133,23 @@ def grain_stress(positions, box, n_beads: int, pair_effects, excluded, velocitie
     n_beads : int
         Beads per grain.
     pair_effects : iterable
-        Objects with ``cutoff`` [sigma] and ``pair_energy_force(r) -> (U, -dU/dr)``.
+        The model's effects (each counted by its ``stress_role``, see :func:`effects_virial`); plain
+        objects with ``pairwise = True``, ``cutoff`` [sigma] and ``pair_energy_force(r) -> (U, -dU/dr)``.
     excluded : ndarray of int, shape (m, 2)
         Pairs without pair interaction.
     velocities : ndarray, shape (n, 3), optional
         Bead velocities [sigma/tau] for the kinetic part.
     bead_mass : float
         [m].
+    context, context_copies
+        The live Context, for "general" effects (:func:`effects_virial`).
     """
     x = np.asarray(positions, dtype=float)
     ng = len(x) // n_beads
     centres = x.reshape(ng, n_beads, 3).mean(axis=1)
-    d = x - np.repeat(centres, n_beads, axis=0)
     box = np.asarray(box, dtype=float)
     volume = float(np.prod(box)) if box.shape == (3,) else float(abs(np.linalg.det(box)))
-    w = np.zeros((3, 3))
-    for eff in pair_effects:
-        i, j, rij = interacting_pairs(x, box, eff.cutoff, excluded)
-        if not len(i):
-            continue
-        r = np.linalg.norm(rij, axis=1)
-        _, fmag = eff.pair_energy_force(r)
-        f = rij * (fmag / r)[:, None]
-        big_r = rij - d[i] + d[j]
-        w += big_r.T @ f
+    w = effects_virial(pair_effects, x, box, n_beads, excluded, velocities, context, context_copies)
     k = np.zeros((3, 3))
     if velocities is not None:
         v = np.asarray(velocities, dtype=float).reshape(ng, n_beads, 3).mean(axis=1)

@@ -47,7 +47,7 @@ def recompute_frames(run_dir) -> pd.DataFrame:
     excluded = np.load(Path(run_dir) / "excluded_pairs.npy")
     schedule = UniaxialTrueStrain(tuple(info["box0 [sigma]"]), config.compression.compression_rate,
                                   config.compression.poisson_ratio)
-    pair_effects = [e for e in config.effects() if e.pairwise]
+    effects = config.effects()  # a "general" effect needs a live Context: frame_row says so
     with md.formats.HDF5TrajectoryFile(str(Path(run_dir) / "trajectory.h5"), "r") as f:
         pe = np.asarray(f.root.potentialEnergy[:], dtype=float)
         ke = np.asarray(f.root.kineticEnergy[:], dtype=float)
@@ -56,6 +56,6 @@ def recompute_frames(run_dir) -> pd.DataFrame:
     for k in range(traj.n_frames):
         step = int(round(traj.time[k] / dt))
         rows.append(frame_row(config, n_beads, traj.n_residues, traj.xyz[k].astype(float), vel[k],
-                              traj.unitcell_lengths[k].astype(float), step, schedule, pair_effects, excluded,
+                              traj.unitcell_lengths[k].astype(float), step, schedule, effects, excluded,
                               pe[k], ke[k]))
     return pd.DataFrame(rows)

@@ -43,7 +43,7 @@ import numpy as np
 import openmm
 
 from .. import __version__, units
-from ..effects import GrainCore, GrainHardness, LJAdhesion
+from ..effects import GrainCore, GrainHardness, LJAdhesion, Model
 from ..engine import EngineSettings, make_integrator, make_simulation
 from ..model.assembly import GrainAssembly, build_system
 from ..platforms import get_platform
@@ -77,11 +77,9 @@ def engine_settings(rep: str, platform: str = "CPU", threads: int | None = None)
     return EngineSettings(platform=platform, threads=threads, **REPRESENTATIONS[rep])
 
 
-def model_effects(K: float = 100.0, epsilon: float = 1.0, cutoff: float = 2.5):
-    """The run's effects, exactly as a compression run builds them (``RunConfig.effects``)."""
-    from ..protocols.compression import RunConfig
-
-    return RunConfig(K=K, epsilon=epsilon, cutoff=cutoff).effects()
+def model_effects(K: float = 100.0, epsilon: float = 1.0, cutoff: float = 2.5, effects=()):
+    """The run's effects, exactly as a compression run builds them (``Model.effects``)."""
+    return Model(K=K, epsilon=epsilon, cutoff=cutoff, effects=effects).effects()
 
 
 def load_packing(system: str = "paper27", cache_dir=DEFAULT_CACHE, log=print) -> GrainAssembly:
@@ -185,7 +183,7 @@ def make_timed(name: str, asm: GrainAssembly, settings: EngineSettings, effects=
     rescale = None
     if rescale_interval:
         # a gentle compression (box shrinks 0.5 %/tau) so that the rescale does real work
-        cutoff = max(e.cutoff for e in effects if e.pairwise)
+        cutoff = max(e.cutoff for e in effects if e.cutoff is not None)
         rescale = BoxResize(Periodic(rescale_interval), UniaxialTrueStrain(tuple(asm.box), compression_rate),
                             settings.dt, asm.n_beads, cutoff)
     return Timed(name, sim, settings.dt, rescale)

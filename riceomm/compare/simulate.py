@@ -1,121 +1,114 @@
 """Simulate the observables of the measurements with a chosen model (virtual lab tests).
 
-A *target* is an observable with a method to simulate it (ForceBalance's idea): each entry of
-``TARGETS`` takes the model, the physical scale, the conditions to simulate and replicate seeds,
-and returns long rows ``observable, <conditions>, value, unit, seed`` in the measurement's unit.
+A *target* is an observable with a method to simulate it (ForceBalance's idea): each takes the
+model (``riceomm.effects.Model``: every target simulates all its effects), the physical scale, the
+conditions to simulate and replicate seeds, and returns long rows ``observable, <conditions>,
+value, unit, seed`` in the measurement's unit, and the effects that its runs recorded.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..analysis.curves import cubic_fit_inflection
-from ..engine import EngineSettings
+from ..effects import Model
 from ..model.grain import GrainSpec, build_grain
 from ..physical import PhysicalScale
+from ..protocols.compression import CompressionSpec, RunConfig, run_compression
+from ..protocols.sweep import load_system
+from ..virtual.registry import run_virtual_point
+from ..virtual.single_grain import apparent_modulus, single_grain_compression
 
 
-@dataclass
-class ModelSpec:
-    """The model under test: the paper's parameters plus optional extra effects (plugins)."""
-
-    K: float = 100.0
-    epsilon: float = 1.0
-    cutoff: float = 2.5
-    extra_effects: list = field(default_factory=list)
-
-    def to_dict(self):
-        return {"K": self.K, "epsilon": self.epsilon, "cutoff": self.cutoff, "extra_effects": self.extra_effects}
+def recorded_effects(record: Path) -> list[str]:
+    """Effect names a finished run or test point wrote down (run.json or point.json)."""
+    d = json.loads(Path(record).read_text())
+    if "effects" in d:
+        return list(d["effects"])
+    return Model.from_dict(d["config"]["model"]).names()
 
 
-def simulate_modulus(model: ModelSpec, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log):
+def simulate_modulus(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log):
     """Apparent grain modulus [kPa] per water ratio (quasi-static: deterministic, one replicate)."""
-    from ..virtual.single_grain import apparent_modulus, single_grain_compression
-
     rows = []
     for wr in sorted(conditions["water_ratio"].dropna().unique()):
         grain = build_grain(GrainSpec(water_ratio=float(wr)))
-        e = apparent_modulus(single_grain_compression(grain, model.K, np.linspace(0, 0.1, 6), platform=engine.platform))
+        e = apparent_modulus(single_grain_compression(grain, model, np.linspace(0, 0.1, 6), engine=engine))
         rows.append({"observable": "grain_apparent_modulus", "water_ratio": float(wr),
                      "value": float(scale.stress_kPa(e)), "unit": "kPa", "seed": 0})
-    return rows
+    return rows, model.names()
 
 
-def simulate_ball_inflection(model: ModelSpec, scale, conditions, seeds, out_dir, engine, log, quick=True):
+def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True):
     """Inflection strain of the rice-ball compression curve (the core protocol), per seed."""
-    from ..protocols.compression import CompressionSpec, RunConfig, run_compression
-    from ..protocols.sweep import load_system
-
     grain, packing = load_system("quick8" if quick else "paper27")
     comp = CompressionSpec(compression_rate=0.2, total_steps=3500, output_interval=250, max_strain=0.5) if quick \
         else CompressionSpec(compression_rate=0.005, total_steps=400_000, output_interval=1000, max_strain=0.8)
-    rows, frames = [], []
+    rows, frames, used = [], [], []
     for seed in seeds:
-        cfg = RunConfig(name=f"seed{seed}", K=model.K, epsilon=model.epsilon, cutoff=model.cutoff, seed=seed,
-                        grain=grain, packing=replace(packing, seed=seed), compression=comp, engine=engine,
-                        extra_effects=list(model.extra_effects))
-        df = run_compression(cfg, Path(out_dir) / "ball" / cfg.name, packing_cache=Path(out_dir) / "packings",
-                             log=log, progress=False)
+        cfg = RunConfig(name=f"seed{seed}", model=model, seed=seed, grain=grain, packing=replace(packing, seed=seed),
+                        compression=comp, engine=engine)
+        run_dir = Path(out_dir) / "ball" / f"model-{model.key()}" / cfg.name
+        df = run_compression(cfg, run_dir, packing_cache=Path(out_dir) / "packings", log=log, progress=False)
+        used = recorded_effects(run_dir / "run.json")
         df["stress [kPa]"] = scale.stress_kPa(df["stress_zz [epsilon/sigma^3]"])
         frames.append(df)
         ip = cubic_fit_inflection(df["strain"], df["stress [kPa]"])
         if ip is None:
-            log(f"rice-ball compression seed {seed}: no inflection point in the curve")
+            log(f"rice-ball compression seed {seed}: no inflection point in the curve; this replicate is dropped")
             continue
         rows.append({"observable": "rice_ball_inflection_strain", "value": ip[0], "unit": "1", "seed": seed})
         rows.append({"observable": "rice_ball_inflection_stress", "value": ip[1], "unit": "kPa", "seed": seed})
-    return rows, pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    return rows, pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(), used
 
 
-def simulate_adhesion(model: ModelSpec, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log):
+def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log):
     """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed."""
-    from ..virtual.registry import run_virtual_point
-
-    rows = []
+    rows, used = [], []
     keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
     for _, c in keys.iterrows():
         preload = float(scale.force_reduced(c["preload_mN"] * 1e-3))
         for seed in seeds:
-            params = {"K": model.K, "epsilon": model.epsilon, "cutoff": model.cutoff,
-                      "water_ratio": float(c["water_ratio"]), "preload": preload, "seed": seed}
-            res = run_virtual_point("adhesion", params, Path(out_dir) / "adhesion" /
-                                    f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}" / f"seed{seed}", engine, log=log)
+            params = {"water_ratio": float(c["water_ratio"]), "preload": preload, "seed": seed}
+            point = Path(out_dir) / "adhesion" / f"model-{model.key()}" / \
+                f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}" / f"seed{seed}"
+            res = run_virtual_point("adhesion", params, point, engine, log=log, model=model)
+            used = recorded_effects(point / "point.json")
             f = {r["observable"]: r["value"] for r in res}["pull_off_force"]
             rows.append({"observable": "grain_adhesion_force", "water_ratio": float(c["water_ratio"]),
                          "preload_mN": float(c["preload_mN"]), "value": float(scale.force_N(f)), "unit": "N",
                          "seed": seed})
-    return rows
+    return rows, used
 
 
-def simulate_molding(model: ModelSpec, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
+def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
                      molding_stress_kpa: float = 3.5, quick=True):
     """Void fraction and coordination number after moulding per fill mass [g] and speed [mm/s] (Tables 3-6).
 
     The moulding stops at ``molding_stress_kpa`` (the middle of the paper's 2-5 kPa) through the
     calibrated stress unit; the lid speed maps to a rate through the same tau as the rest.
     """
-    from ..virtual.registry import run_virtual_point
-
-    rows = []
+    rows, used = [], []
     keys = conditions[["water_ratio", "fill_mass_g", "speed_mm_s"]].dropna().drop_duplicates()
     for _, c in keys.iterrows():
         for seed in seeds:
-            params = {"K": model.K, "epsilon": model.epsilon, "cutoff": model.cutoff,
-                      "fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
+            params = {"fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
                       "tau_s": scale.tau_s, "molding_stress": float(scale.stress_reduced(molding_stress_kpa)),
                       "water_ratio": float(c["water_ratio"]), "seed": seed}
-            res = run_virtual_point("molding", params, Path(out_dir) / "molding" /
-                                    f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}" /
-                                    f"seed{seed}", engine, log=log, system="quick8" if quick else "paper27",
-                                    packing_cache=Path(out_dir) / "packings")
+            point = Path(out_dir) / "molding" / f"model-{model.key()}" / \
+                f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}" / f"seed{seed}"
+            res = run_virtual_point("molding", params, point, engine, log=log, model=model,
+                                    system="quick8" if quick else "paper27", packing_cache=Path(out_dir) / "packings")
+            used = recorded_effects(point / "point.json")
             got = {r["observable"]: r["value"] for r in res}
             for obs, name in (("void_fraction", "rice_ball_void_fraction"),
                               ("coordination_number", "rice_ball_coordination_number")):
                 rows.append({"observable": name, "water_ratio": float(c["water_ratio"]),
                              "fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
                              "value": float(got[obs]), "unit": "1", "seed": seed})
-    return rows
+    return rows, used

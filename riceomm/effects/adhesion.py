@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import openmm
 
-from .base import Effect, check_number
+from .base import Effect, Parameter
 
 WCA_CUTOFF = 2.0 ** (1.0 / 6.0)  # sigma: purely repulsive setting
 ATTRACTIVE_CUTOFF = 2.5  # sigma: the paper's "gravitational" (attractive) setting
@@ -29,11 +29,10 @@ def periodic_pair_force(expression: str, name: str, group: int, cutoff: float, m
     return force
 
 
-class _PairEffect(Effect):
+class _PairEffect(Effect, register=False):
     """A CustomNonbondedForce between all non-excluded bead pairs (inter-grain and far intra-grain)."""
 
-    pairwise = True
-    global_name = ""
+    stress_role = "pair"
 
     def expression(self) -> str:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -45,15 +44,15 @@ class _PairEffect(Effect):
     def cutoff(self) -> float:
         return self["cutoff"]
 
+    @property
+    def context_parameters(self):
+        return [self.strength_name, *self.globals()]
+
     def add_to(self, system, model) -> None:
         force = periodic_pair_force(self.expression(), type(self).__name__, self.group, self.cutoff, model,
-                                    {f"{self.global_name}_strength": self.strength, **self.globals()})
+                                    {self.strength_name: self.strength, **self.globals()})
         system.addForce(force)
         self._forces = [force]
-
-    def set_strength(self, context, value: float) -> None:
-        self.strength = check_number(f"{type(self).__name__}.strength", value, low=0.0)
-        context.setParameter(f"{self.global_name}_strength", self.strength)
 
     def pair_energy_force(self, r: np.ndarray, strength: float | None = None):
         """Energy [epsilon] and force magnitude -dU/dr [epsilon/sigma] at distances r [sigma], shape (n,)."""
@@ -84,34 +83,40 @@ class LJAdhesion(_PairEffect):
     """
 
     parameters = {
-        "epsilon": (1.0, "LJ well depth [epsilon]"),
-        "sigma": (1.0, "LJ diameter [sigma]"),
-        "cutoff": (ATTRACTIVE_CUTOFF, "cut-off radius [sigma]"),
+        "epsilon": Parameter(1.0, "epsilon", "LJ well depth (the paper's adhesion, 0.5 ... 2.0)", low=0.0),
+        "sigma": Parameter(1.0, "sigma", "LJ diameter (1 by definition of the unit)", low=0.0, low_open=True),
+        "cutoff": Parameter(ATTRACTIVE_CUTOFF, "sigma", "cut-off radius: 2.5 attractive, 2^(1/6) purely repulsive",
+                            low=WCA_CUTOFF * (1 - 1e-9)),
     }
     group = 2
-    global_name = "adhesion"
+    prefix = "adhesion"
+    physics = "cut-and-shifted 12-6 Lennard-Jones between beads: the paper's stickiness epsilon"
+    moves = {"grain_adhesion_force": "+", "rice_ball_stress": "+", "rice_ball_void_fraction": "-"}
 
     def _validate(self, v):
-        eps = check_number("epsilon", v["epsilon"], low=0.0)
-        sig = check_number("sigma", v["sigma"], low=0.0, low_open=True)
-        rc = check_number("cutoff", v["cutoff"], low=WCA_CUTOFF * sig * (1 - 1e-9))
-        return {"epsilon": eps, "sigma": sig, "cutoff": rc}
+        if v["cutoff"] < WCA_CUTOFF * v["sigma"] * (1 - 1e-9):
+            raise ValueError(f"LJAdhesion.cutoff={v['cutoff']!r} is below 2^(1/6) sigma={WCA_CUTOFF * v['sigma']:.6g}")
+        return v
+
+    @property
+    def epsilon_name(self) -> str:
+        return f"{self.prefix}_epsilon"
 
     def _shift(self) -> float:
         sr6 = (self["sigma"] / self.cutoff) ** 6
         return sr6 * sr6 - sr6
 
     def expression(self) -> str:
-        return (f"adhesion_strength*4*adhesion_epsilon*(sr6*sr6 - sr6 - ({self._shift():.17g}));"
+        return (f"{self.strength_name}*4*{self.epsilon_name}*(sr6*sr6 - sr6 - ({self._shift():.17g}));"
                 f"sr6=({self['sigma']:.17g}/r)^6")
 
     def globals(self):
-        return {"adhesion_epsilon": self["epsilon"]}
+        return {self.epsilon_name: self["epsilon"]}
 
     def set_epsilon(self, context, epsilon: float) -> None:
         """Change epsilon in a live Context [epsilon units]."""
-        self.params["epsilon"] = check_number("epsilon", epsilon, low=0.0)
-        context.setParameter("adhesion_epsilon", self["epsilon"])
+        self.params["epsilon"] = self.parameters["epsilon"].check("LJAdhesion.epsilon", epsilon)
+        context.setParameter(self.epsilon_name, self["epsilon"])
 
     def pair_energy_force(self, r, strength=None):
         s = self.strength if strength is None else strength
@@ -140,17 +145,15 @@ class SoftRepulsion(_PairEffect):
         Range [sigma], > 0 (default 2^(1/6) sigma, the LJ contact distance).
     """
 
-    parameters = {"A": (10.0, "energy at full overlap [epsilon]"),
-                  "cutoff": (WCA_CUTOFF, "range [sigma]")}
+    parameters = {"A": Parameter(10.0, "epsilon", "energy at full overlap", low=0.0),
+                  "cutoff": Parameter(WCA_CUTOFF, "sigma", "range", low=0.0, low_open=True)}
     group = 3
-    global_name = "soft"
-
-    def _validate(self, v):
-        return {"A": check_number("A", v["A"], low=0.0),
-                "cutoff": check_number("cutoff", v["cutoff"], low=0.0, low_open=True)}
+    prefix = "soft"
+    physics = "force-capped soft repulsion that separates overlapping grains while a packing is built"
+    moves = {}
 
     def expression(self) -> str:
-        return f"soft_strength*{self['A']:.17g}*(1 - r/{self.cutoff:.17g})^2"
+        return f"{self.strength_name}*{self['A']:.17g}*(1 - r/{self.cutoff:.17g})^2"
 
     def pair_energy_force(self, r, strength=None):
         s = self.strength if strength is None else strength

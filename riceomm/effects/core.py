@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import openmm
 
-from .base import Effect, check_number
+from .base import Effect, Parameter
 
 
 class GrainCore(Effect):
@@ -30,14 +30,14 @@ class GrainCore(Effect):
         [sigma], in (0, 2^(-1/6)) so that the undeformed grain feels nothing.
     """
 
-    parameters = {"epsilon": (1.0, "[epsilon]"), "sigma": (0.85, "[sigma]")}
+    parameters = {"epsilon": Parameter(1.0, "epsilon", "WCA energy", low=0.0, low_open=True),
+                  "sigma": Parameter(0.85, "sigma", "WCA diameter, below 2^(-1/6) so the undeformed grain feels "
+                                     "nothing", low=0.0, high=2 ** (-1 / 6), low_open=True, high_open=True)}
     group = 6
-    intra_grain = True
-
-    def _validate(self, v):
-        return {"epsilon": check_number("epsilon", v["epsilon"], low=0.0, low_open=True),
-                "sigma": check_number("sigma", v["sigma"], low=0.0, high=2 ** (-1 / 6), low_open=True,
-                                      high_open=True)}
+    prefix = "core"
+    stress_role = "intra"
+    physics = "WCA repulsion of the outer beads of each bonded triplet: a grain cannot fold through itself"
+    moves = {"rice_ball_stress": "+"}
 
     plugin_kind = "cores"
     #: Context parameter of the live strength (the same name in the C++ GrainBondedForce).
@@ -60,11 +60,9 @@ class GrainCore(Effect):
     def add_to(self, system, model) -> None:
         rc = 2 ** (1 / 6) * self["sigma"]
         force = openmm.CustomBondForce(
-            f"core_strength*step({rc:.17g} - r)*4*{self['epsilon']:.17g}*(sr6*sr6 - sr6 + 0.25);"
+            f"{self.strength_name}*step({rc:.17g} - r)*4*{self['epsilon']:.17g}*(sr6*sr6 - sr6 + 0.25);"
             f"sr6=({self['sigma']:.17g}/r)^6")
-        force.setName("GrainCore")
-        force.setForceGroup(self.group)
-        force.addGlobalParameter("core_strength", self.strength)
+        self._own(force)
         # Grains are whole in the Context (bonds and angles are not periodic either); the
         # periodic form gave the same numbers at 2.4x the cost (1.4 vs 0.6 ms/step, 27 grains).
         force.setUsesPeriodicBoundaryConditions(False)
@@ -72,7 +70,3 @@ class GrainCore(Effect):
             force.addBond(i, k, [])
         system.addForce(force)
         self._forces = [force]
-
-    def set_strength(self, context, value: float) -> None:
-        self.strength = check_number("GrainCore.strength", value, low=0.0)
-        context.setParameter("core_strength", self.strength)

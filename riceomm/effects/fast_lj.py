@@ -30,21 +30,27 @@ from __future__ import annotations
 import openmm
 
 from .adhesion import LJAdhesion, periodic_pair_force
-from .base import check_number
 
 #: Force group of the energy-only shift term (left out of integration by ``make_simulation``).
 ENERGY_ONLY_GROUP = 30
 
 
-class FastLJAdhesion(LJAdhesion):
+class FastLJAdhesion(LJAdhesion, register=False):
     """Cut-and-shifted LJ adhesion on ``NonbondedForce`` (same parameters as :class:`LJAdhesion`)."""
 
     energy_only_group = ENERGY_ONLY_GROUP
 
+    @property
+    def epsilon_name(self) -> str:
+        # not LJAdhesion's name: a plain LJAdhesion.set_epsilon on this kernel must fail, not half-work
+        return f"{self.prefix}_fastlj_epsilon"
+
     @classmethod
     def like(cls, lj: LJAdhesion) -> "FastLJAdhesion":
         """The fast twin of an ``LJAdhesion`` (same parameters and strength)."""
-        return cls(strength=lj.strength, **lj.params)
+        twin = cls(strength=lj.strength, **lj.params)
+        twin.prefix, twin.group = lj.prefix, lj.group
+        return twin
 
     def add_to(self, system, model) -> None:
         eps, sig, rc = self["epsilon"], self["sigma"], self.cutoff
@@ -55,29 +61,29 @@ class FastLJAdhesion(LJAdhesion):
         nb.setCutoffDistance(rc)
         nb.setUseDispersionCorrection(False)
         nb.setUseSwitchingFunction(False)
-        nb.addGlobalParameter("adhesion_strength", self.strength)
+        nb.addGlobalParameter(self.strength_name, self.strength)
         for i in range(model.n_particles):
             nb.addParticle(0.0, sig, 0.0)
-            nb.addParticleParameterOffset("adhesion_strength", i, 0.0, 0.0, eps)
+            nb.addParticleParameterOffset(self.strength_name, i, 0.0, 0.0, eps)
         for i, j in model.excluded_pairs():
             nb.addException(int(i), int(j), 0.0, sig, 0.0)
         system.addForce(nb)
 
-        shift = periodic_pair_force(f"-adhesion_strength*4*fastlj_epsilon*({self._shift():.17g})",
+        shift = periodic_pair_force(f"-{self.strength_name}*4*{self.epsilon_name}*({self._shift():.17g})",
                                     "FastLJAdhesionShift", self.energy_only_group, rc, model,
-                                    {"adhesion_strength": self.strength, "fastlj_epsilon": eps})
+                                    {self.strength_name: self.strength, self.epsilon_name: eps})
         system.addForce(shift)
         self._forces = [nb, shift]
 
     def set_epsilon(self, context, epsilon: float) -> None:
         """Change epsilon in a live Context [epsilon units] (rewrites the particle offsets)."""
-        self.params["epsilon"] = check_number("epsilon", epsilon, low=0.0)
+        self.params["epsilon"] = self.parameters["epsilon"].check("LJAdhesion.epsilon", epsilon)
         nb = self._forces[0]
         for n in range(nb.getNumParticleParameterOffsets()):
             param, i, _, _, _ = nb.getParticleParameterOffset(n)
             nb.setParticleParameterOffset(n, param, i, 0.0, 0.0, self["epsilon"])
         nb.updateParametersInContext(context)
-        context.setParameter("fastlj_epsilon", self["epsilon"])
+        context.setParameter(self.epsilon_name, self["epsilon"])
 
 
 #: Force groups an integrator needs (all but the energy-only one), for ``setIntegrationForceGroups``.

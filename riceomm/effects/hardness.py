@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import openmm
 
-from .base import Effect, check_number
+from .base import Effect, Parameter, check_number
 
 
 class GrainHardness(Effect):
@@ -23,16 +23,21 @@ class GrainHardness(Effect):
         Angle stiffness [epsilon / rad^2], >= 0. Paper's Simulation 1: 10 ... 1000.
     """
 
-    parameters = {"K": (100.0, "bond-angle stiffness [epsilon/rad^2]")}
+    parameters = {"K": Parameter(100.0, "epsilon/rad^2", "bond-angle stiffness: the grain's hardness "
+                                 "(paper: 10 ... 1000)", low=0.0)}
     group = 1
-    intra_grain = True
-
-    def _validate(self, v):
-        return {"K": check_number("K", v["K"], low=0.0)}
+    prefix = "hardness"
+    stress_role = "intra"
+    physics = "harmonic bond-angle stiffness K on every bonded triplet: the paper's grain hardness"
+    moves = {"grain_apparent_modulus": "+", "rice_ball_stress": "+", "rice_ball_void_fraction": "+"}
 
     plugin_kind = "angles"
     #: Context parameter of the live strength when the angles run in the C++ GrainBondedForce.
     plugin_parameter = "hardness_strength"
+
+    @property
+    def context_parameters(self):
+        return [self.plugin_parameter] if getattr(self, "_plugin", False) else []
 
     def plugin_rows(self, model):
         """Rows (i, j, k, theta0 [rad], K [epsilon/rad^2]) for the C++ ``GrainBondedForce``; shape (n, 5)."""

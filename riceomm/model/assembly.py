@@ -9,6 +9,7 @@ import openmm
 from openmm import app
 
 from .. import units
+from ..effects import FastLJAdhesion, LJAdhesion
 from .grain import Grain
 
 
@@ -143,9 +144,11 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
         raise ValueError(f"lj={lj!r} must be 'custom', 'nonbonded' or 'plugin'")
     if bonded not in ("native", "plugin"):
         raise ValueError(f"bonded={bonded!r} must be 'native' or 'plugin'")
-    if lj == "nonbonded":
-        from ..effects import FastLJAdhesion, LJAdhesion
-        effects = [FastLJAdhesion.like(e) if type(e) is LJAdhesion else e for e in effects]
+    effects = list(effects)
+    base_lj = next((e for e in effects if type(e) is LJAdhesion and e.prefix == LJAdhesion.prefix), None)
+    if lj == "nonbonded" and base_lj is not None:
+        effects = [FastLJAdhesion.like(e) if e is base_lj else e for e in effects]
+    _check_distinct(effects)
     system = openmm.System()
     for _ in range(assembly.n_particles):
         system.addParticle(units.mass(bead_mass))
@@ -161,22 +164,43 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
             hb.addBond(int(i), int(j), b, bond_k)
         system.addForce(hb)
     set_box(system, assembly.box)
-    plugged = [e for e in effects if bonded == "plugin" and hasattr(e, "plugin_rows")
-               # OpenMM's constraint solver (CCMA) builds its coupling matrix from the System's
-               # HarmonicAngleForce: without it the rigid grain network diverges in one step
-               and not (bonds == "constraints" and e.plugin_kind == "angles")]
-    from ..effects import LJAdhesion
+    plugged = []
+    if bonded == "plugin":  # the model's own hardness and core (one of each kind); further ones stay native
+        kinds = set()
+        for e in effects:
+            kind = getattr(e, "plugin_kind", None)
+            # OpenMM's constraint solver (CCMA) builds its coupling matrix from the System's
+            # HarmonicAngleForce: without it the rigid grain network diverges in one step
+            if kind and kind not in kinds and e.prefix == type(e).prefix and \
+                    not (bonds == "constraints" and kind == "angles"):
+                kinds.add(kind)
+                plugged.append(e)
     for effect in effects:
-        if lj == "plugin" and type(effect) is LJAdhesion:
+        if lj == "plugin" and effect is base_lj:
             _add_grain_pairs(system, assembly, effect)
         elif effect not in plugged:
+            effect._plugin = False
             effect.add_to(system, assembly)
     if bonded == "plugin":
         _add_grain_bonded(system, assembly, plugged, bond_k if bonds == "harmonic" else None)
-    cutoffs = [e.cutoff for e in effects if getattr(e, "pairwise", False)]
+    cutoffs = [e.cutoff for e in effects if getattr(e, "cutoff", None) is not None]
     if cutoffs:
         check_box(assembly.box, max(cutoffs))
     return system
+
+
+def _check_distinct(effects) -> None:
+    """Two effects may not share a force group or a Context parameter (each is counted, and set, alone)."""
+    seen = {}
+    for e in effects:
+        for key in [("force group", e.group), *(("Context parameter", p) for p in e.context_parameters)]:
+            if key in seen and key[0] == "Context parameter":
+                raise ValueError(f"effects {seen[key]} and {type(e).__name__} both own {key[0]} {key[1]!r}; "
+                                 "give one another prefix (a Model does)")
+            if key in seen and key[1] != 0:
+                raise ValueError(f"effects {seen[key]} and {type(e).__name__} share {key[0]} {key[1]}; "
+                                 "a Model gives every extra effect its own")
+            seen[key] = type(e).__name__
 
 
 def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
@@ -190,7 +214,7 @@ def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
     for e in effects:
         kind, r = e.plugin_kind, e.plugin_rows(assembly)
         if rows[kind] is not None:
-            raise ValueError(f"two effects give GrainBondedForce {kind}: {type(e).__name__} and another")
+            raise ValueError(f"two effects give GrainBondedForce {kind}: {type(e).__name__} and another")  # pragma: no cover
         rows[kind] = r
         strengths[e.plugin_parameter] = e.strength
     bonds = None

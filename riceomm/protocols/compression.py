@@ -9,6 +9,7 @@ or when the force on the compression face exceeds ``max_force``.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 from dataclasses import dataclass, field, asdict
@@ -16,17 +17,20 @@ from pathlib import Path
 
 import numpy as np
 import openmm
+import pandas as pd
 
 from .. import __version__, units
 from ..analysis.contacts import coordination_number, grain_contacts
 from ..analysis.stress import grain_stress
-from ..effects import GrainCore, GrainHardness, LJAdhesion, effect_from_dict
+from ..effects import Model
 from ..effects.base import check_number
 from ..engine import EngineSettings, SimulationBlewUpError, make_simulation, read_state
+from ..kernels import plugin
 from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json
 from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system, build_topology
 from ..model.grain import GrainSpec, build_grain
-from ..model.packing import PackingSpec, pack
+from ..model.packing import PackingSpec
+from .packing import pack
 from .progress import Progress
 from .schedule import Periodic, UniaxialTrueStrain
 from .updaters import BoxResize
@@ -39,7 +43,7 @@ COLUMNS = [
     "force_z [epsilon/sigma]", "box_x [sigma]", "box_y [sigma]", "box_z [sigma]",
     "potential_energy [epsilon]", "kinetic_energy [epsilon]", "n_contacts", "coordination_number",
     "K [epsilon/rad^2]", "epsilon [epsilon]", "cutoff [sigma]", "free_volume_target",
-    "compression_rate [1/tau]",
+    "compression_rate [1/tau]", "model_key",
 ]
 
 
@@ -105,12 +109,15 @@ class CompressionSpec:
 
 @dataclass
 class RunConfig:
-    """Everything needed to replay one compression run."""
+    """Everything needed to replay one compression run.
+
+    ``model`` is the physics (base parameters and extra effects); the packing is built with the
+    base model at ``packing_K``/``packing_epsilon`` (and the run's cutoff), shared by a sweep, and the
+    run's own model acts from the relaxation before the compression on.
+    """
 
     name: str = "run"
-    K: float = 100.0
-    epsilon: float = 1.0
-    cutoff: float = 2.5
+    model: Model = field(default_factory=Model)
     seed: int = 1
     grain: GrainSpec = field(default_factory=GrainSpec)
     packing: PackingSpec = field(default_factory=PackingSpec)
@@ -118,29 +125,48 @@ class RunConfig:
     engine: EngineSettings = field(default_factory=EngineSettings)
     packing_K: float = 100.0
     packing_epsilon: float = 1.0
-    extra_effects: list = field(default_factory=list)
 
     def __post_init__(self):
-        self.effects()  # validates K, epsilon, cutoff and extra effects
+        if not isinstance(self.model, Model):
+            raise ValueError(f"RunConfig.model={self.model!r} must be a riceomm Model")
+        self.packing_model()  # validates packing_K, packing_epsilon
+
+    @property
+    def K(self) -> float:
+        return self.model.K
+
+    @property
+    def epsilon(self) -> float:
+        return self.model.epsilon
+
+    @property
+    def cutoff(self) -> float:
+        return self.model.cutoff
 
     def effects(self):
-        return [GrainHardness(K=self.K), GrainCore(), LJAdhesion(epsilon=self.epsilon, cutoff=self.cutoff)] + \
-            [effect_from_dict(d) for d in self.extra_effects]
+        return self.model.effects()
+
+    def packing_model(self) -> Model:
+        return Model(K=self.packing_K, epsilon=self.packing_epsilon, cutoff=self.cutoff, where="packing")
 
     def packing_effects(self):
-        return [GrainHardness(K=self.packing_K), GrainCore(),
-                LJAdhesion(epsilon=self.packing_epsilon, cutoff=self.cutoff)]
+        return self.packing_model().effects()
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "K": self.K, "epsilon": self.epsilon, "cutoff": self.cutoff,
+        return {"name": self.name, "model": self.model.to_dict(), "model_key": self.model.key(),
                 "seed": self.seed, "grain": self.grain.to_dict(), "packing": self.packing.to_dict(),
                 "compression": asdict(self.compression), "engine": self.engine.to_dict(),
-                "packing_K": self.packing_K, "packing_epsilon": self.packing_epsilon,
-                "extra_effects": list(self.extra_effects)}
+                "packing_K": self.packing_K, "packing_epsilon": self.packing_epsilon}
 
     @classmethod
     def from_dict(cls, d: dict) -> "RunConfig":
         d = dict(d)
+        d.pop("model_key", None)
+        if "model" in d:
+            d["model"] = Model.from_dict(d["model"], "run.json model")
+        else:  # run.json of riceomm before the Model object
+            d["model"] = Model(d.pop("K", None), d.pop("epsilon", None), d.pop("cutoff", None),
+                               d.pop("extra_effects", ()), where="run.json")
         d["grain"] = GrainSpec.from_dict(d.get("grain", {}))
         d["packing"] = PackingSpec.from_dict(d.get("packing", {}))
         d["compression"] = CompressionSpec(**d.get("compression", {}))
@@ -174,8 +200,7 @@ def get_packing(config: RunConfig, cache_dir, log=print):
         return GrainAssembly(grain, z["positions"], z["box"]), info
     log(f"packing {config.packing.grid} grains to free volume {config.packing.free_volume} (seed {config.seed})")
     asm, info = pack(grain, config.packing, config.packing_effects(), config.engine, log=log)
-    import io as _io
-    buf = _io.BytesIO()
+    buf = io.BytesIO()
     np.savez(buf, positions=asm.positions, box=asm.box, info=json.dumps(info))
     atomic_write_bytes(path, buf.getvalue())
     return asm, info
@@ -220,8 +245,9 @@ class FrameReporter:
     def __init__(self, interval, config, assembly, schedule, table, traj, start_step=0):
         self.interval, self.config, self.asm = interval, config, assembly
         self.schedule, self.table, self.traj, self.start_step = schedule, table, traj, start_step
-        self.pair_effects = [e for e in config.effects() if e.pairwise]
+        self.effects = config.effects()  # replaced by the Simulation's own (run_compression)
         self.excluded = assembly.excluded_pairs()
+        self.context = None
         self.stop_reason = None
         self.frames = 0
         self.last = None
@@ -249,7 +275,8 @@ class FrameReporter:
         vel32 = vel.astype(np.float32).astype(float)
         box = box.astype(np.float32).astype(float)
         row = frame_row(self.config, self.asm.n_beads, self.asm.n_grains, pos32, vel32, box, step,
-                        self.schedule, self.pair_effects, self.excluded, pe, ke, self.start_step)
+                        self.schedule, self.effects, self.excluded, pe, ke, self.start_step,
+                        context=self.context, context_copies=self.copies)
         self.table.write(row)
         self.traj.write(pos32, vel32, box, row["time [tau]"], pe, ke)
         self.frames += 1
@@ -258,10 +285,11 @@ class FrameReporter:
             self.stop_reason = "max_force"
 
 
-def frame_row(config, n_beads, n_grains, pos, vel, box, step, schedule, pair_effects, excluded, pe, ke,
-              start_step=0) -> dict:
-    """One output row: stress (total and virial), force on the compression face, contacts, parameters."""
-    s = grain_stress(pos, box, n_beads, pair_effects, excluded, vel)
+def frame_row(config, n_beads, n_grains, pos, vel, box, step, schedule, effects, excluded, pe, ke,
+              start_step=0, context=None, context_copies=1) -> dict:
+    """One output row: stress (total and virial, every inter-grain effect of the model), force on the
+    compression face, contacts, parameters."""
+    s = grain_stress(pos, box, n_beads, effects, excluded, vel, context=context, context_copies=context_copies)
     tot, vir = s.total, s.configurational
     contacts = grain_contacts(pos, box, n_beads)
     strain = schedule.engineering_strain(box)
@@ -277,14 +305,12 @@ def frame_row(config, n_beads, n_grains, pos, vel, box, step, schedule, pair_eff
         "n_contacts": len(contacts), "coordination_number": coordination_number(contacts, n_grains),
         "K [epsilon/rad^2]": config.K, "epsilon [epsilon]": config.epsilon, "cutoff [sigma]": config.cutoff,
         "free_volume_target": config.packing.free_volume,
-        "compression_rate [1/tau]": config.compression.compression_rate,
+        "compression_rate [1/tau]": config.compression.compression_rate, "model_key": config.model.key(),
     }
 
 
 def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, progress=True):
     """Run (or resume, or reuse) one compression into ``out_dir``; returns the frame table (DataFrame)."""
-    import pandas as pd
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run_json, csv_path = out / "run.json", out / "frames.csv"
@@ -305,13 +331,14 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
     n_end = min(comp.total_steps, math.ceil(n_end / comp.output_interval) * comp.output_interval)
     final_strain = 1 - math.exp(-comp.compression_rate * n_end * dt)
     auto = comp.replicate_z == "auto"
-    nz = replication_needed(single.box[2], config.cutoff, final_strain) if auto else int(comp.replicate_z)
+    reach = config.model.max_cutoff  # the largest range of any effect sets the box guard and the copies
+    nz = replication_needed(single.box[2], reach, final_strain) if auto else int(comp.replicate_z)
     asm = single.replicated(1, 1, nz)
-    strain_limit = 1 - 2 * config.cutoff / asm.box[2]
+    strain_limit = 1 - 2 * reach / asm.box[2]
     if final_strain > strain_limit:
         raise BoxTooSmallError(
-            f"replicate_z={nz}: the box (Lz0={asm.box[2]:.3f} sigma) falls below twice the cutoff "
-            f"({2 * config.cutoff} sigma) at strain {strain_limit:.3f}, before the protocol's final strain "
+            f"replicate_z={nz}: the box (Lz0={asm.box[2]:.3f} sigma) falls below twice the largest cutoff "
+            f"({2 * reach} sigma) at strain {strain_limit:.3f}, before the protocol's final strain "
             f"{final_strain:.3f}; use replicate_z='auto' or a lower max_strain")
     stack_later = auto and nz > 1 and comp.replicate_when == "needed"
 
@@ -322,6 +349,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
     sim = make_simulation(single.replicated(1, 1, copies), effects, config.engine, config.seed)
     if resume:
         sim.context.loadCheckpoint(ckpt.read_bytes())
+        load_effect_state(effects, out / EFFECT_STATE, sim.context)
         sim.currentStep = meta["step"]
         box0 = np.asarray(meta["box0"])
         log(f"{config.name}: resuming at step {meta['step']} ({meta['frames']} frames kept)")
@@ -333,7 +361,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
         box0 = box0 * np.array([1.0, 1.0, nz // copies])  # the stacked box (what the frames report)
         meta = {"step": 0, "frames": 0, "box0": box0.tolist(), "copies": copies}
     schedule = UniaxialTrueStrain(tuple(box0), comp.compression_rate, comp.poisson_ratio)
-    stack_step = replication_step(box0[2] / nz, config.cutoff, comp.compression_rate, dt,
+    stack_step = replication_step(box0[2] / nz, reach, comp.compression_rate, dt,
                                   comp.output_interval) if stack_later else 0
     info = {"config": config.to_dict(), "status": "running", "riceomm_version": __version__,
             "openmm_version": openmm.__version__, "replicate_z": nz, "n_grains": asm.n_grains,
@@ -345,7 +373,6 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
                      "1 epsilon = 1 kJ/mol, 1 mass = 1 Da, 1 tau = 1 ps"}
     atomic_write_json(run_json, info)
     if info["bonded_kernel"] == "native" and config.engine.bonded == "auto":
-        from ..kernels import plugin
         why = plugin.unavailable_reason() or f"no C++ kernel for platform {config.engine.platform}"
         log(f"{config.name}: bonded terms on OpenMM's native forces ({why.splitlines()[0]})")
     if info["lj_kernel"] != "plugin" and config.engine.lj == "auto":
@@ -355,19 +382,22 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
 
     table = CsvTable(csv_path, COLUMNS, keep_until_step=meta["step"] if resume else None)
     traj = Hdf5Trajectory(out / "trajectory.h5", build_topology(asm), keep_frames=meta["frames"] if resume else None)
-    cutoff = max(e.cutoff for e in effects if e.pairwise)
     frames = FrameReporter(comp.output_interval, config, asm, schedule, table, traj)
     frames.frames = meta["frames"]
     frames.copies = nz // copies
+    frames.effects = effects
 
     def attach(sim, copies):
         sched = UniaxialTrueStrain(tuple(box0 * np.array([1.0, 1.0, copies / nz])), comp.compression_rate,
                                    comp.poisson_ratio)
-        sim.reporters[:] = [BoxResize(Periodic(comp.rescale_interval), sched, dt, asm.n_beads, cutoff), frames]
+        frames.context = sim.context
+        sim.reporters[:] = sim.updaters + [BoxResize(Periodic(comp.rescale_interval), sched, dt, asm.n_beads, reach),
+                                           frames]
 
     if not resume:
+        frames.context = sim.context
         frames.write_frame(0, sim.context.getState(getPositions=True, getVelocities=True, getEnergy=True))
-        _checkpoint(sim, ckpt, ckpt_meta, 0, frames.frames, box0, copies)
+        _checkpoint(sim, ckpt, ckpt_meta, 0, frames.frames, box0, copies, effects)
     attach(sim, copies)
     bar = Progress(n_end, config.name, start_step=sim.currentStep) if progress else None
     reason = "end_of_protocol"
@@ -377,7 +407,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
                 sim = stacked_simulation(sim, single.grain, effects, config, nz // copies)
                 copies, frames.copies = nz, 1
                 attach(sim, copies)
-                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies)
+                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies, effects)
                 atomic_write_bytes(out / "system.xml", openmm.XmlSerializer.serialize(sim.system).encode())
                 log(f"{config.name}: stacked {nz} copies along z at step {sim.currentStep} "
                     f"(box z {box0[2] * math.exp(-comp.compression_rate * sim.currentStep * dt):.3f} sigma)")
@@ -393,7 +423,7 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
                     f"{(frames.last or {}).get('strain', 0):.3f}): {exc}. Frames and the checkpoint up to step "
                     f"{start} are kept; try a smaller dt (dt={dt} tau) or a slower compression_rate.") from None
             if sim.currentStep % comp.output_interval == 0:
-                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies)
+                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies, effects)
             if bar:
                 last = frames.last or {}
                 bar.update(sim.currentStep, f"strain {last.get('strain', 0):.3f}")
@@ -418,6 +448,8 @@ def stacked_simulation(sim, grain, effects, config: RunConfig, copies: int):
     velocities, box and step carry over exactly; the Langevin noise is seeded from the run seed
     and the step, so a resumed run stacks the same way."""
     pos, vel, box = stacked_arrays(sim.context.getState(getPositions=True, getVelocities=True), copies)
+    for e in effects:
+        e.stack_state(copies, box[2] / copies)
     new = make_simulation(GrainAssembly(grain, pos, box), effects, config.engine,
                           config.seed + 7919 * sim.currentStep)  # sets the box and the positions
     new.context.setVelocities(vel)
@@ -425,7 +457,40 @@ def stacked_simulation(sim, grain, effects, config: RunConfig, copies: int):
     return new
 
 
-def _checkpoint(sim, path, meta_path, step, frames, box0, copies=1):
+#: Per-run file with the state of the model's stateful effects (history), written with each checkpoint.
+EFFECT_STATE = "effect_state.npz"
+
+
+def save_effect_state(effects, path) -> None:
+    """Write the state arrays of every stateful effect (``effect<n>.<key>``) atomically to ``path``."""
+
+    arrays = {f"effect{n}.{k}": v for n, e in enumerate(effects) for k, v in e.state_dict().items()}
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_effect_state(effects, path, context) -> None:
+    """Restore what :func:`save_effect_state` wrote into the effects and their forces in ``context``."""
+    stateful = [n for n, e in enumerate(effects) if e.state]
+    if not stateful:
+        return
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"{path} is missing: the run's checkpoint cannot restore the effects' history; "
+                         "delete the checkpoint to start the run again")
+    try:
+        z = dict(np.load(path, allow_pickle=False))
+    except Exception as exc:  # a damaged file is named, not reused
+        raise ValueError(f"{path} is unreadable ({type(exc).__name__}: {exc}); delete the checkpoint to restart")
+    for n in stateful:
+        state = {k.split(".", 1)[1]: v for k, v in z.items() if k.startswith(f"effect{n}.")}
+        effects[n].load_state(state, context)
+
+
+def _checkpoint(sim, path, meta_path, step, frames, box0, copies=1, effects=()):
+    if any(e.state for e in effects):
+        save_effect_state(effects, path.parent / EFFECT_STATE)
     atomic_write_bytes(path, sim.context.createCheckpoint())
     atomic_write_json(meta_path, {"step": step, "frames": frames, "box0": list(map(float, box0)),
                                   "copies": int(copies)})

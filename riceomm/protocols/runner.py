@@ -8,17 +8,20 @@ import pandas as pd
 
 from ..analysis.plots import plot_stress_strain
 from ..engine import EngineSettings
+from ..virtual.registry import run_virtual_protocol
 from .compression import run_compression
 from .sweep import Protocol
 
 
 def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: EngineSettings | None = None,
-                 seed=None, overrides=None, only=None, progress=True, log=print):
-    """Run (or resume) every run of a protocol; returns the combined frame table (DataFrame)."""
+                 seed=None, overrides=None, only=None, progress=True, log=print, extra_effects=()):
+    """Run (or resume) every run of a protocol; returns the combined frame table (DataFrame).
+
+    ``extra_effects`` (effect tables) are appended to the protocol's ``[[effects]]`` in every run."""
     proto = Protocol(name, scale)
+    proto.add_effects(extra_effects, where="--effects")
     engine = engine or EngineSettings()
     if proto.kind != "compression":
-        from ..virtual.registry import run_virtual_protocol
         return run_virtual_protocol(proto, out_root=Path(out_root), engine=engine, seed=seed, overrides=overrides,
                                     only=only, log=log)
     configs = proto.configs(engine, seed, overrides)

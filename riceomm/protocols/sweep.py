@@ -3,6 +3,9 @@
 A protocol file names a system, the parameters of every run (``[run]``), a sweep (``[sweep]``:
 a product of lists, or ``mode = "zip"`` for lists taken together) and reduced scales
 (``[scale.NAME]``: overrides of the system, the run parameters and optionally the sweep).
+Extra effects of the model are an ``[[effects]]`` array of tables (``type = "NAME"`` and the
+effect's parameters); ``plugins = ["my_effects.py"]`` (paths relative to the protocol file) loads
+a user's effect classes first. The base model's K, epsilon and cutoff are run (or swept) parameters.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import tomllib
 from dataclasses import replace
 from pathlib import Path
 
+from ..effects import Model, load_plugins
 from ..engine import EngineSettings
 from ..model.grain import GrainSpec
 from ..model.packing import PackingSpec
@@ -19,7 +23,11 @@ from .compression import CompressionSpec, RunConfig
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
-RUN_KEYS = {"K", "epsilon", "cutoff", "seed", "packing_K", "packing_epsilon"}
+#: The base model's parameters (a Model's), in [run] or [sweep].
+MODEL_KEYS = {"K", "epsilon", "cutoff"}
+RUN_KEYS = MODEL_KEYS | {"seed", "packing_K", "packing_epsilon"}
+#: Top-level keys of a protocol file.
+TOP_KEYS = {"name", "title", "figure", "kind", "system", "description", "run", "sweep", "scale", "effects", "plugins"}
 COMPRESSION_KEYS = set(CompressionSpec.__dataclass_fields__)
 PACKING_KEYS = {"free_volume"}
 #: Time step [tau] the step counts of protocol files are written for (the paper's). A run at another
@@ -79,6 +87,19 @@ class Protocol:
     def __init__(self, name: str, scale: str = "full"):
         self.path = find_file("protocols", name)
         d = _read(self.path)
+        unknown_top = set(d) - TOP_KEYS
+        if unknown_top:
+            raise ProtocolError(f"{self.path}: unknown key(s) or table(s) {sorted(unknown_top)}; known: {sorted(TOP_KEYS)}")
+        plugins = d.get("plugins", [])
+        if not isinstance(plugins, list) or not all(isinstance(x, str) for x in plugins):
+            raise ProtocolError(f"{self.path}: plugins={plugins!r} must be a list of file names")
+        self.plugins = [str((self.path.parent / x).resolve()) for x in plugins]
+        load_plugins(self.plugins)
+        effects = d.get("effects", [])
+        if not isinstance(effects, list):
+            raise ProtocolError(f"{self.path}: effects must be an array of tables ([[effects]])")
+        self.effects = effects
+        Model(effects=effects, where=f"{self.path} [[effects]]")  # validates the effects before any run
         self.name = d.get("name", self.path.stem)
         self.title = d.get("title", self.name)
         self.figure = d.get("figure", "")
@@ -132,10 +153,22 @@ class Protocol:
             pk = replace(packing, free_volume=params.pop("free_volume", packing.free_volume),
                          seed=params.get("seed", packing.seed))
             comp = CompressionSpec(**{k: params[k] for k in COMPRESSION_KEYS if k in params})
-            run = {k: params[k] for k in RUN_KEYS if k in params}
+            run = {k: params[k] for k in RUN_KEYS - MODEL_KEYS if k in params}
             run.setdefault("seed", packing.seed)
-            out.append(RunConfig(name=label, grain=grain, packing=pk, compression=comp, engine=engine, **run))
+            model = self.model({k: params[k] for k in MODEL_KEYS if k in params}, label)
+            out.append(RunConfig(name=label, model=model, grain=grain, packing=pk, compression=comp, engine=engine,
+                                 **run))
         return out
+
+    def add_effects(self, effects, where: str) -> None:
+        """Append effect tables to the protocol's [[effects]] (validated)."""
+        if effects:
+            Model(effects=effects, where=where)
+            self.effects = list(self.effects) + list(effects)
+
+    def model(self, base: dict, label: str = "") -> Model:
+        """The Model of one sweep point: its base parameters and the file's [[effects]]."""
+        return Model(effects=self.effects, where=f"{self.path}" + (f" (point {label})" if label else ""), **base)
 
     def point_params(self, seed=None, overrides=None) -> list[tuple[str, dict]]:
         """(label, parameters) of each sweep point, for protocols that are not compressions."""

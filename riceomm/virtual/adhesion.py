@@ -4,7 +4,8 @@ The experiment: four cooked grains in two rows by two columns on a paper wiper, 
 on top of them; a flat plunger presses the top grain with a precompression load (40, 80,
 120 mN), then moves up at 1 mm/s; the maximum tensile force is the adhesion force.
 
-The model (reduced units, Langevin NVT at the engine's temperature, the run's K, epsilon, cutoff):
+The model (reduced units, Langevin NVT at the engine's temperature, the whole ``Model``: its K,
+epsilon, cutoff and extra effects):
 
 * **Layout.** Five copies of the grain, each lying flat (major axis along x, smallest extent
   along z). Four form a 2 x 2 layer, side by side at the LJ contact distance ``gap`` between
@@ -29,7 +30,8 @@ The model (reduced units, Langevin NVT at the engine's temperature, the run's K,
 Observables (model units):
 
 * ``pull_off_force`` [epsilon/sigma]: the maximum tensile force - the net z-force that the other
-  grains exert on the top grain through the pair potential (LJ), sign such that pulling the grain
+  grains exert on the top grain through every effect of the model (all its force groups; the
+  intra-grain ones sum to zero over a grain), sign such that pulling the grain
   down is positive, averaged over ``smooth_time`` and maximised over the pull; 0 if it is never
   tensile. This is the load-cell force less the top grain's inertia and its Langevin drag
   (N m gamma v, an artefact of the implicit solvent), so a purely repulsive cutoff (2^(1/6))
@@ -56,18 +58,16 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from ..analysis.contacts import CONTACT_DISTANCE
-from ..effects import GrainCore, GrainHardness, LJAdhesion
+from ..effects import Model
 from ..engine import SimulationBlewUpError, make_simulation, read_state
 from ..io import atomic_write_json
 from ..model.assembly import GrainAssembly
 from ..model.grain import GrainSpec, build_grain
+from .params import resolve
 from .single_grain import BEAD_RADIUS
 
 #: name -> (default, unit, meaning); validated by :func:`riceomm.virtual.registry.resolve`.
 PARAMS = {
-    "K": (100.0, "epsilon/rad^2", "bond-angle stiffness (grain hardness)"),
-    "epsilon": (1.0, "epsilon", "LJ well depth (adhesion)"),
-    "cutoff": (2.5, "sigma", "LJ cutoff: 2.5 attractive, 2^(1/6) = 1.1225 purely repulsive"),
     "water_ratio": (1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
     "n_beads": (125, "", "beads per grain (paper: 125)"),
     "preload": (20.0, "epsilon/sigma", "plunger force before the pull (paper: 40, 80, 120 mN)"),
@@ -106,19 +106,6 @@ def five_grain_layout(grain, gap: float, cutoff: float, pull_room: float):
     return pos, box
 
 
-class _Forces:
-    """Duck-typed effect that adds ready-made OpenMM forces to a System (not pairwise, no stress)."""
-
-    pairwise = False
-
-    def __init__(self, *forces):
-        self.forces = forces
-
-    def add_to(self, system, model):
-        for f in self.forces:
-            system.addForce(f)
-
-
 def _moving_average(x, n):
     x = np.asarray(x, dtype=float)
     if n <= 1 or len(x) < 2:
@@ -129,16 +116,17 @@ def _moving_average(x, n):
     return np.concatenate([np.cumsum(x[:n - 1]) / np.arange(1, n), out])  # causal: the start averages less
 
 
-def adhesion_test(params: dict, out_dir, engine, log=print, **_) -> list[dict]:
-    """Run one pull-off test; writes ``trace.csv`` and ``result.json`` in ``out_dir``; returns observable rows."""
-    from .registry import resolve
-
+def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None = None, **_) -> list[dict]:
+    """Run one pull-off test of ``model``; writes ``trace.csv`` and ``result.json`` in ``out_dir``; returns
+    observable rows."""
+    model = model or Model()
+    reach = model.max_cutoff
     p = resolve(PARAMS, params, "adhesion", positive=POSITIVE)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
     nb = grain.n_beads
-    pos, box = five_grain_layout(grain, p["gap"], p["cutoff"], p["max_pull_distance"] + 4.0)
+    pos, box = five_grain_layout(grain, p["gap"], reach, p["max_pull_distance"] + 4.0)
     asm = GrainAssembly(grain, pos, box)
     top = np.arange(4 * nb, 5 * nb)
     bottom = np.arange(4 * nb)
@@ -179,9 +167,9 @@ def adhesion_test(params: dict, out_dir, engine, log=print, **_) -> list[dict]:
         spring.addParticle(int(i), [0.0, 0.0, 0.0])
     spring.setForceGroup(9)
 
-    lj = LJAdhesion(epsilon=p["epsilon"], cutoff=p["cutoff"])
-    effects = [GrainHardness(K=p["K"]), GrainCore(), lj, _Forces(plunger, tether, spring)]
-    sim = make_simulation(asm, effects, engine, p["seed"])
+    effects = model.effects()
+    model_groups = {e.group for e in effects}  # every inter-grain effect counts in the pull-off force
+    sim = make_simulation(asm, effects, engine, p["seed"], apparatus=(plunger, tether, spring))
     ctx = sim.context
     dt = engine.dt
     every = p["sample_interval"]
@@ -199,7 +187,7 @@ def adhesion_test(params: dict, out_dir, engine, log=print, **_) -> list[dict]:
         except openmm.OpenMMException as exc:
             raise SimulationBlewUpError(f"adhesion test blew up in phase {phase!r} at t={t[0]:.3f} tau: {exc}") from None
         t[0] += every * dt
-        st = ctx.getState(getPositions=True, getForces=True, groups={lj.group})
+        st = ctx.getState(getPositions=True, getForces=True, groups=model_groups)
         x = st.getPositions(asNumpy=True)._value
         f = st.getForces(asNumpy=True)._value
         if not np.all(np.isfinite(x)):
@@ -274,7 +262,7 @@ def adhesion_test(params: dict, out_dir, engine, log=print, **_) -> list[dict]:
         ctx.setParameter("pull_dz", dz)
         anchor = centre[2] + dz
         x, _ = sample("pull", anchor)
-        d, _ = cKDTree(x[bottom]).query(x[top], k=1, distance_upper_bound=p["cutoff"])
+        d, _ = cKDTree(x[bottom]).query(x[top], k=1, distance_upper_bound=reach)
         n_detached = n_detached + 1 if np.all(~np.isfinite(d)) else 0
         if n_detached >= n_detached_needed:
             detached = True
@@ -300,10 +288,11 @@ def adhesion_test(params: dict, out_dir, engine, log=print, **_) -> list[dict]:
         {"observable": "contact_pairs_preload", "value": float(contact_pairs), "unit": "1"},
         {"observable": "detached", "value": float(detached), "unit": "1"},
     ]
-    atomic_write_json(out / "result.json", {"test": "adhesion", "params": p, "rows": rows,
+    atomic_write_json(out / "result.json", {"test": "adhesion", "params": p, "model": model.to_dict(),
+                                            "effects": model.names(), "rows": rows,
                                             "drag_tare [epsilon/sigma]": tare,
                                             "n_beads_total": int(asm.n_particles), "box [sigma]": box.tolist()})
-    log(f"adhesion: epsilon {p['epsilon']}, cutoff {p['cutoff']:.4g}, preload {p['preload']} -> pull-off "
+    log(f"adhesion: {model}, preload {p['preload']} -> pull-off "
         f"{pull_off:.3g} epsilon/sigma (spring {pull_off_spring:.3g}), {contact_pairs} contact pairs, "
         f"{'detached' if detached else 'NOT detached'} after {t[0]:.1f} tau")
     return rows

@@ -71,15 +71,17 @@ import pandas as pd
 from ..analysis.contacts import coordination_number, grain_contacts
 from ..analysis.freevolume import free_volume_fraction, void_fraction
 from ..analysis.stress import grain_stress
+from ..effects import Model
 from ..engine import SimulationBlewUpError, make_simulation, read_state
 from ..io import atomic_write_json
 from ..model.assembly import check_box
-from ..protocols.updaters import rescale_grains
-
-# ---- mapping of the paper's moulding conditions (one place) --------------------------------
 # Mould (40 mm x 20 mm) and grain density (0.845 g/cm^3 bulk / (1 - 0.30) void) are the
 # physical-unit module's, so both use the same numbers.
-from ..physical import GRAIN_DENSITY_G_CM3, MOULD_DIAMETER_MM, MOULD_HEIGHT_MM  # noqa: E402,F401
+from ..physical import GRAIN_DENSITY_G_CM3, MOULD_DIAMETER_MM, MOULD_HEIGHT_MM
+from ..protocols.compression import RunConfig, get_packing, replication_needed
+from ..protocols.sweep import load_system
+from ..protocols.updaters import rescale_grains
+from .params import resolve
 
 #: Mapping parameter 1: height of the loose fill in the ring before moulding [mm].
 DEFAULT_FILL_HEIGHT_MM = 30.0
@@ -120,9 +122,6 @@ PARAMS = {
     "release_tolerance": (0.05, "", "release ends when stress_zz < this x molding_stress"),
     "final_relax_time": (1.0, "tau", "relaxation at the released cell before measuring"),
     "max_strain": (0.7, "", "largest engineering strain of the moulding"),
-    "K": (100.0, "epsilon/rad^2", "bond-angle stiffness"),
-    "epsilon": (1.0, "epsilon", "LJ well depth"),
-    "cutoff": (2.5, "sigma", "LJ cutoff"),
     "n_beads": (None, "", "beads per grain (default: the system file's, 125)"),
     "water_ratio": (None, "", "Table 1 grain shape (default: the system file's)"),
     "packing_K": (100.0, "epsilon/rad^2", "K of the packing stage (as the compression runs)"),
@@ -138,12 +137,11 @@ POSITIVE = ("fill_mass_g", "speed_mm_s", "fill_height_mm", "tau_s", "molding_str
             "max_strain", "stress_window", "stress_window_strain", "sample_interval", "rescale_interval")
 
 
-def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, system="quick8", **_) -> list[dict]:
-    """Run one moulding; writes ``trace.csv``, ``final.npz`` and ``result.json``; returns observable rows."""
-    from ..protocols.compression import RunConfig, get_packing, replication_needed
-    from ..protocols.sweep import load_system
-    from .registry import resolve
-
+def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, system="quick8",
+                 model: Model | None = None, **_) -> list[dict]:
+    """Run one moulding of ``model``; writes ``trace.csv``, ``final.npz`` and ``result.json``; returns
+    observable rows."""
+    model = model or Model()
     p = resolve(PARAMS, params, "molding", positive=POSITIVE)
     if not p["max_strain"] < 1:
         raise ValueError(f"molding: max_strain={p['max_strain']} must be < 1")
@@ -157,18 +155,17 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     phi0 = initial_free_volume(p["fill_mass_g"], p["fill_height_mm"])
     rate = compression_rate(p["speed_mm_s"], p["tau_s"])
     release_rate = rate if p["release_rate"] is None else float(p["release_rate"])
-    cfg = RunConfig(name=out.name, K=p["K"], epsilon=p["epsilon"], cutoff=p["cutoff"], seed=p["seed"],
+    cfg = RunConfig(name=out.name, model=model, seed=p["seed"],
                     grain=grain_spec, packing=replace(packing, free_volume=round(phi0, 6), seed=p["seed"]),
                     engine=engine, packing_K=p["packing_K"], packing_epsilon=p["packing_epsilon"])
     asm, pack_info = get_packing(cfg, packing_cache or out / "packings", log=log)
-    nz = replication_needed(asm.box[2], p["cutoff"], p["max_strain"])
+    cutoff = model.max_cutoff
+    nz = replication_needed(asm.box[2], cutoff, p["max_strain"])
     asm = asm.replicated(1, 1, nz)
     nb, ng = asm.n_beads, asm.n_grains
     v0 = void_fraction(asm.positions, asm.box, grain_spec.bond_length)
     effects = cfg.effects()
-    pair_effects = [e for e in effects if e.pairwise]
     excluded = asm.excluded_pairs()
-    cutoff = max(e.cutoff for e in pair_effects)
     sim = make_simulation(asm, effects, engine, p["seed"])
     ctx = sim.context
     dt = engine.dt
@@ -190,7 +187,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
             raise SimulationBlewUpError(f"molding blew up in phase {phase!r} at t={t[0]:.3f} tau; try a smaller dt "
                                         f"(dt={dt} tau) or a lower speed")
-        s = grain_stress(x, box, nb, pair_effects, excluded, v).total[2, 2]
+        s = grain_stress(x, box, nb, effects, excluded, v, context=ctx).total[2, 2]
         recent.append(s)
         del recent[:-n_avg]
         avg = float(np.mean(recent))
@@ -276,7 +273,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         {"observable": "molding_time", "value": molding_time, "unit": "tau"},
     ]
     atomic_write_json(out / "result.json", {
-        "test": "molding", "params": p, "system": system, "grain": grain_spec.to_dict(),
+        "test": "molding", "params": p, "model": model.to_dict(), "effects": model.names(), "system": system, "grain": grain_spec.to_dict(),
         "initial_free_volume_target": phi0, "compression_rate [1/tau]": rate, "release_rate [1/tau]": release_rate,
         "replicate_z": nz, "n_grains": ng, "box0 [sigma]": box0.tolist(), "final_box [sigma]": box.tolist(),
         "packing": pack_info, "rows": rows})

@@ -17,8 +17,10 @@ runs every sweep point once per seed (replicates); ``--seed`` on the command lin
     each test's own files (curves, traces, ``result.json``); a finished point with the same
     parameters is reused when the command is run again.
 
-Each test is ``function(params, out_dir, engine, log, **kw) -> list of {"observable", "value",
-"unit"}`` with a ``PARAMS`` table ``name -> (default, unit, meaning)``.
+Each test is ``function(params, out_dir, engine, log, model=Model, **kw) -> list of {"observable",
+"value", "unit"}`` with a ``PARAMS`` table ``name -> (default, unit, meaning)``. The physics is the
+``model`` (``riceomm.effects.Model``): the protocol's K, epsilon, cutoff (run or swept) and its
+``[[effects]]``; every test builds its System from the whole model and adds its apparatus on top.
 """
 
 from __future__ import annotations
@@ -32,44 +34,20 @@ import openmm
 import pandas as pd
 
 from .. import __version__
-from ..effects.base import check_number
+from ..effects import Model
 from ..io import atomic_write_json
 
+#: The base model's parameters, which a virtual-test protocol may set or sweep, and their units.
+MODEL_KEYS = ("K", "epsilon", "cutoff")
+MODEL_UNITS = {"K": "epsilon/rad^2", "epsilon": "epsilon", "cutoff": "sigma"}
 #: Columns of observables.csv, before the swept parameters.
-BASE_COLUMNS = ["observable", "value", "unit", "seed", "point"]
+BASE_COLUMNS = ["observable", "value", "unit", "seed", "point", "model_key"]
 
 
-def resolve(table: dict, params: dict, kind: str, positive=()) -> dict:
-    """The test's parameters: defaults of ``table`` updated by ``params``, checked.
-
-    Unknown names raise ValueError listing the known ones; numbers must be finite, integers
-    integral (from an int default), names in ``positive`` > 0.
-    """
-    unknown = sorted(set(params) - set(table))
-    if unknown:
-        raise ValueError(f"virtual test {kind!r}: unknown parameter(s) {unknown}; known: {sorted(table)}")
-    out = {}
-    for name, (default, unit, _doc) in table.items():
-        v = params.get(name, default)
-        u = f" {unit}" if unit else ""
-        if isinstance(default, bool):
-            if not isinstance(v, bool):
-                raise ValueError(f"{kind}: {name}={v!r} must be true or false")
-        elif isinstance(default, int):
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or int(v) != v:
-                raise ValueError(f"{kind}: {name}={v!r}{u} must be an integer")
-            v = int(v)
-        elif isinstance(default, float) or (default is None and v is not None):
-            v = check_number(f"{kind}: {name}", v)
-        if name in positive and v is not None and not v > 0:
-            raise ValueError(f"{kind}: {name}={v!r}{u} must be > 0")
-        out[name] = v
-    return out
-
-
-from .adhesion import PARAMS as _ADHESION_PARAMS, adhesion_test  # noqa: E402  (they import resolve lazily)
-from .molding import PARAMS as _MOLDING_PARAMS, molding_test  # noqa: E402
-from .single_grain import PARAMS as _SINGLE_GRAIN_PARAMS, single_grain_test  # noqa: E402
+from .adhesion import PARAMS as _ADHESION_PARAMS, adhesion_test
+from .molding import PARAMS as _MOLDING_PARAMS, molding_test
+from .params import resolve
+from .single_grain import PARAMS as _SINGLE_GRAIN_PARAMS, single_grain_test
 
 #: kind -> function(params, out_dir, engine, log, **kw) -> list of observable rows.
 VIRTUAL_TESTS = {"single_grain": single_grain_test, "adhesion": adhesion_test, "molding": molding_test}
@@ -89,6 +67,11 @@ def column_name(name: str, unit: str) -> str:
     return f"{name} [{unit}]" if unit and not name.endswith("_" + unit.replace("/", "_")) else name
 
 
+def _swept_column(k, table) -> str:
+    unit = table[k][1] if k in table else MODEL_UNITS[k]
+    return column_name(k, unit)
+
+
 def _json_clean(x):
     if isinstance(x, dict):
         return {k: _json_clean(v) for k, v in x.items()}
@@ -101,20 +84,29 @@ def _json_clean(x):
     return x
 
 
-def run_virtual_point(kind: str, params: dict, out_dir, engine, log=print, **kw) -> list[dict]:
-    """Run (or reuse) one test point into ``out_dir``; returns its observable rows."""
+def run_virtual_point(kind: str, params: dict, out_dir, engine, log=print, model: Model | None = None,
+                      **kw) -> list[dict]:
+    """Run (or reuse) one test point of ``model`` into ``out_dir``; returns its observable rows.
+
+    A finished point is reused only when its parameters, engine settings and model (hash and
+    effects) are the same; a folder of another model is an error, not a silent rerun."""
     fn = VIRTUAL_TESTS[kind]
+    model = model or Model()
     out = Path(out_dir)
     done = out / "point.json"
     clean = _json_clean(params)
     if done.exists():
         old = json.loads(done.read_text())
+        if old.get("model_key", Model().key()) != model.key():
+            raise ValueError(f"{out} holds a {kind} point of another model ({old.get('model')}); "
+                             "choose another output folder")
         if old.get("params") == clean and old.get("engine") == engine.to_dict() and old.get("status") == "done":
             log(f"{out}: already done, reusing")
             return [{**r, "value": np.nan if r["value"] is None else r["value"]} for r in old["rows"]]
     out.mkdir(parents=True, exist_ok=True)
-    rows = fn(dict(params), out, engine, log, **kw)
-    atomic_write_json(done, {"kind": kind, "params": clean, "engine": engine.to_dict(), "status": "done",
+    rows = fn(dict(params), out, engine, log, model=model, **kw)
+    atomic_write_json(done, {"kind": kind, "params": clean, "engine": engine.to_dict(), "model": model.to_dict(),
+                             "model_key": model.key(), "effects": model.names(), "status": "done",
                              "rows": _json_clean(rows)})
     return rows
 
@@ -123,6 +115,7 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
     """Run every sweep point (and replicate seed) of a virtual-test protocol; returns observables (DataFrame)."""
     kind = proto.kind
     table = param_table(kind)
+    model_keys = set(MODEL_KEYS)
     points = proto.point_params(None, overrides)
     if only:
         for k in only:
@@ -136,7 +129,7 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
     out.mkdir(parents=True, exist_ok=True)
     swept = [k for k in proto.sweep]
     for k in swept:
-        if k not in table and k != "seeds":
+        if k not in table and k != "seeds" and k not in model_keys:
             raise ValueError(f"{proto.path}: swept parameter {k!r} is not a parameter of the {kind!r} test; "
                              f"known: {sorted(table)}")
     runs = []
@@ -149,29 +142,33 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
             seeds = [params.get("seed", table.get("seed", (1,))[0])]
         if isinstance(seeds, (int, float)):
             seeds = [seeds]
+        model = proto.model({k: params.pop(k) for k in model_keys & set(params)}, label)
         for s in seeds:
             p = {**params, "seed": int(s)}
-            resolve(table, {k: v for k, v in p.items()}, kind)  # fail early, before any run
-            runs.append((label, int(s), p))
+            resolve(table, p, kind)  # fail early, before any run
+            runs.append((label, int(s), p, model))
     atomic_write_json(out / "run.json", _json_clean({
         "protocol": proto.name, "kind": kind, "title": proto.title, "scale": proto.scale, "path": str(proto.path),
         "sweep": {**proto.sweep, "mode": proto.mode}, "engine": engine.to_dict(), "riceomm_version": __version__,
         "openmm_version": openmm.__version__,
-        "parameters": {f"{lab}/seed{s}": resolve(table, p, kind) for lab, s, p in runs},
+        "parameters": {f"{lab}/seed{s}": resolve(table, p, kind) for lab, s, p, _m in runs},
+        "models": {f"{lab}/seed{s}": {"key": m.key(), **m.to_dict()} for lab, s, _p, m in runs},
+        "plugins": proto.plugins,
         "units": {name: unit for name, (_d, unit, _m) in table.items()},
         "reduced_units": "sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, 1 epsilon = 1 kJ/mol, "
                          "1 mass = 1 Da, 1 tau = 1 ps"}))
     log(f"{proto.title}, scale {proto.scale}: {len(runs)} run(s) of virtual test {kind!r} -> {out}")
     rows = []
-    for label, s, p in runs:
-        got = run_virtual_point(kind, p, out / label / f"seed{s}", engine, log,
+    for label, s, p, model in runs:
+        got = run_virtual_point(kind, p, out / label / f"seed{s}", engine, log, model=model,
                                 packing_cache=Path(out_root) / "packings", system=proto.system)
         for r in got:
-            row = {"observable": r["observable"], "value": r["value"], "unit": r["unit"], "seed": s, "point": label}
+            row = {"observable": r["observable"], "value": r["value"], "unit": r["unit"], "seed": s, "point": label,
+                   "model_key": model.key()}
             for k in swept:
-                row[column_name(k, table[k][1])] = p[k]
+                row[_swept_column(k, table)] = getattr(model, k) if k in model_keys else p[k]
             rows.append(row)
-    cols = BASE_COLUMNS + [column_name(k, table[k][1]) for k in swept]
+    cols = BASE_COLUMNS + [_swept_column(k, table) for k in swept]
     df = pd.DataFrame(rows, columns=cols)
     df.to_csv(out / "observables.csv", index=False)
     log(f"wrote {out / 'observables.csv'} ({len(df)} rows)")

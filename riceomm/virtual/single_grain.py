@@ -13,46 +13,50 @@ the wall forces. Stress = force / projected area of the grain on the plate, the 
 apparent modulus convention (area of the plunger ~ area of the grain).
 
 Quasi-static: the paper compresses at 1 mm/s; here each strain is an energy minimum, i.e. the
-limit of a slow compression (no rate, no temperature). ``effects`` adds the grain's other
-terms of the full model (``GrainCore``, the intra-grain ``LJAdhesion`` between far pairs) so a
-grain squeezed to large strain cannot fold through itself; without them (the default) only
-the bond-angle stiffness K acts, which is all the small-strain modulus needs.
+limit of a slow compression (no rate, no temperature). The grain's System is the whole model
+(every effect: hardness, core, the LJ between its far bead pairs, extra effects) built by the
+one System builder with the engine's bonds and kernels; the plates are the test's apparatus on
+top. Stateful effects keep their initial state (a quasi-static test runs no dynamics).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import openmm
 import pandas as pd
 
-from ..effects import GrainHardness
-from ..model.assembly import GrainAssembly, set_box
-from ..model.grain import Grain
+from ..effects import Model
+from ..engine import EngineSettings
+from ..model.assembly import GrainAssembly, build_system
+from ..model.grain import Grain, GrainSpec, build_grain
 from ..platforms import make_context
+from .inflection import inflection_point
+from .params import resolve
 
 BEAD_RADIUS = 0.5  # sigma
 #: Edge of the (large) periodic box of a single grain when pair effects are added [sigma].
 ISOLATED_BOX = 100.0
 
 
-def single_grain_compression(grain: Grain, K: float, strains=np.linspace(0, 0.2, 11), wall_k: float = 2000.0,
-                             platform: str = "Reference", *, effects=(), tolerance: float = 1e-6,
-                             max_iterations: int = 5000, threads: int | None = None,
-                             on_failure: str = "raise") -> pd.DataFrame:
+def single_grain_compression(grain: Grain, model: Model, strains=np.linspace(0, 0.2, 11), wall_k: float = 2000.0,
+                             engine: EngineSettings | None = None, *, tolerance: float = 1e-6,
+                             max_iterations: int = 5000, on_failure: str = "raise") -> pd.DataFrame:
     """Plate force and stress vs engineering strain of one grain.
 
     Parameters
     ----------
     grain : Grain
-    K : float
-        Bond-angle stiffness [epsilon/rad^2].
+    model : Model
+        The physics: every effect acts (pair effects see a periodic box of edge ``ISOLATED_BOX``
+        sigma, an isolated grain).
     strains : array
         Engineering strains in [0, 1), in the order they are applied (increasing: a loading path).
     wall_k : float
         Plate stiffness [epsilon/sigma^2].
-    effects : iterable of Effect
-        Further terms of the grain (e.g. ``GrainCore()``, ``LJAdhesion()``); pair effects see a
-        periodic box of edge ``ISOLATED_BOX`` sigma (an isolated grain).
+    engine : EngineSettings
+        Bonds, kernels, platform and threads (default: ``EngineSettings()``).
     tolerance : float
         Minimiser tolerance [epsilon/sigma] (OpenMM's force criterion).
     max_iterations : int
@@ -74,17 +78,10 @@ def single_grain_compression(grain: Grain, K: float, strains=np.linspace(0, 0.2,
     zc = 0.5 * (x0[:, 2].max() + x0[:, 2].min())
     area = projected_area(x0)
 
-    effects = list(effects)
+    engine = engine or EngineSettings()
     asm = GrainAssembly(grain, x0, np.full(3, ISOLATED_BOX))
-    system = openmm.System()
-    for _ in range(grain.n_beads):
-        system.addParticle(1.0)
-    for i, j in grain.bonds:
-        system.addConstraint(int(i), int(j), grain.spec.bond_length)
-    set_box(system, asm.box)
-    GrainHardness(K=K).add_to(system, asm)
-    for e in effects:
-        e.add_to(system, asm)
+    system = build_system(asm, model.effects(), bonds=engine.bonds, bond_k=engine.bond_k, lj=engine.lj_kernel(),
+                          bonded=engine.bonded_kernel())
     wall = openmm.CustomExternalForce(
         "wall_k*(max(0, z - z_top + rb)^2 + max(0, z_bot + rb - z)^2)")
     for name, v in (("wall_k", wall_k), ("z_top", zc + h0 / 2), ("z_bot", zc - h0 / 2), ("rb", BEAD_RADIUS)):
@@ -93,7 +90,7 @@ def single_grain_compression(grain: Grain, K: float, strains=np.linspace(0, 0.2,
         wall.addParticle(i, [])
     wall.setForceGroup(5)
     system.addForce(wall)
-    ctx = make_context(system, openmm.VerletIntegrator(0.001), platform, threads)
+    ctx = make_context(system, openmm.VerletIntegrator(0.001), engine.platform, engine.threads)
     ctx.setPositions(x0)
     rows = []
     for s in strains:
@@ -135,12 +132,8 @@ def apparent_modulus(curve: pd.DataFrame, max_strain: float = 0.1) -> float:
 
 #: Parameters of the ``single_grain`` virtual test: name -> (default, unit, meaning).
 PARAMS = {
-    "K": (100.0, "epsilon/rad^2", "bond-angle stiffness (grain hardness)"),
     "water_ratio": (1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
     "n_beads": (125, "", "beads per grain (paper: 125)"),
-    "epsilon": (1.0, "epsilon", "LJ well depth between the grain's far bead pairs (as in the packings)"),
-    "cutoff": (2.5, "sigma", "LJ cutoff"),
-    "core": (False, "", "add GrainCore (1-3 repulsion); see single_grain_test"),
     "max_strain": (0.8, "", "final engineering strain (paper: 0.8)"),
     "strain_step": (0.02, "", "engineering strain between two minimised states"),
     "modulus_max_strain": (0.1, "", "apparent modulus: linear fit through the curve up to this strain"),
@@ -152,15 +145,13 @@ PARAMS = {
 }
 
 
-def single_grain_test(params: dict, out_dir, engine, log=print, **_) -> list[dict]:
+def single_grain_test(params: dict, out_dir, engine, log=print, model: Model | None = None, **_) -> list[dict]:
     r"""The ``single_grain`` virtual test (Fig. 2): plate compression of one grain to ``max_strain``.
 
     Quasi-static (an energy minimum at every strain, no rate or temperature: the limit of the
-    paper's slow 1 mm/s test). The grain is the model's grain with its hardness K and the LJ
-    between its far bead pairs (``epsilon``, ``cutoff``). ``core = true`` adds ``GrainCore``; the
-    squeezed grain with the 1-3 repulsion makes both OpenMM's minimiser and Langevin dynamics
-    fail near strain 0.4-0.5 (positions become NaN), so it is off by default; a failure stops the
-    curve and ``max_strain_reached`` says where.
+    paper's slow 1 mm/s test). The grain carries the whole ``model``. Where the minimiser fails
+    (the squeezed grain's 1-3 core near strain 0.4-0.5) the curve stops and
+    ``max_strain_reached`` says where.
 
     Beyond the strain ``1 - 2 r_b / h0`` (``monolayer_strain``: the gap is one bead diameter) the
     plates press into the beads themselves and the stress rises with ``wall_k``: the model's
@@ -174,27 +165,19 @@ def single_grain_test(params: dict, out_dir, engine, log=print, **_) -> list[dic
     monolayer strain: the grain's yield peak), ``grain_monolayer_strain`` [1],
     ``max_strain_reached`` [1]. Writes ``curve.csv``.
     """
-    from pathlib import Path
-
-    from ..effects import GrainCore, LJAdhesion
-    from ..model.grain import GrainSpec, build_grain
-    from .inflection import inflection_point
-    from .registry import resolve
-
+    model = model or Model()
     p = resolve(PARAMS, params, "single_grain", positive=("max_strain", "strain_step", "modulus_max_strain",
                                                            "wall_k", "tolerance", "max_iterations"))
     if not p["max_strain"] < 1:
         raise ValueError(f"single_grain: max_strain={p['max_strain']} must be < 1")
     grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
-    effects = [LJAdhesion(epsilon=p["epsilon"], cutoff=p["cutoff"])] + ([GrainCore()] if p["core"] else [])
     n = int(round(p["max_strain"] / p["strain_step"]))
     strains = np.linspace(0.0, p["max_strain"], n + 1)
-    curve = single_grain_compression(grain, p["K"], strains, p["wall_k"], engine.platform, effects=effects,
-                                     tolerance=p["tolerance"], max_iterations=p["max_iterations"],
-                                     threads=engine.threads, on_failure="stop")
+    curve = single_grain_compression(grain, model, strains, p["wall_k"], engine, tolerance=p["tolerance"],
+                                     max_iterations=p["max_iterations"], on_failure="stop")
     done = curve["strain"].values
     if len(curve) < len(strains):
-        log(f"single_grain: K {p['K']}: minimisation failed beyond strain {done[-1]:.3f}; the curve stops there")
+        log(f"single_grain: {model}: minimisation failed beyond strain {done[-1]:.3f}; the curve stops there")
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     curve.to_csv(Path(out_dir) / "curve.csv", index=False)
     x = curve["strain"].values
@@ -216,6 +199,6 @@ def single_grain_test(params: dict, out_dir, engine, log=print, **_) -> list[dic
         {"observable": "grain_monolayer_strain", "value": mono, "unit": "1"},
         {"observable": "max_strain_reached", "value": float(done[-1]), "unit": "1"},
     ]
-    log(f"single_grain: K {p['K']}, water ratio {p['water_ratio']}: modulus {modulus:.4g} epsilon/sigma^3, "
+    log(f"single_grain: {model}, water ratio {p['water_ratio']}: modulus {modulus:.4g} epsilon/sigma^3, "
         f"inflection strain {infl.strain:.3f}")
     return rows

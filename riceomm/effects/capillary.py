@@ -1,0 +1,85 @@
+"""Liquid bridges between grains (Willett's capillary force): form at contact, break at a rupture distance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .adhesion import WCA_CUTOFF
+from .base import Effect, Parameter
+from .intergrain import EveryNSteps, inter_grain_force, inter_grain_pairs, set_per_particle, state_arrays
+
+A_WILLETT, B_WILLETT = 1.05, 2.5
+Q_WILLETT = math.sqrt(4 * B_WILLETT - A_WILLETT ** 2)
+
+
+def _g(x):
+    """Antiderivative of 1/(1 + a x + b x^2) (Willett's separation law)."""
+    return 2.0 / Q_WILLETT * np.arctan((2 * B_WILLETT * x + A_WILLETT) / Q_WILLETT)
+
+
+class CapillaryBridge(Effect):
+    r"""Willett's liquid-bridge force between wetted beads of different grains, with hysteresis.
+
+    .. math::
+
+        F(s) = \frac{F_0}{1 + 1.05\,\hat S + 2.5\,\hat S^2}, \quad \hat S = \frac{s}{L},\quad s = r - r_0,
+
+    attractive for r_0 < r < r_0 + s_c (the bridge; F_0 = 2 pi R gamma cos(theta), L = sqrt(V/R)),
+    F_0 below contact. A bead is *wet* (per-bead state, updated every ``interval`` steps) once it has
+    touched a bead of another grain (r < r_0) and until no such bead is within r_0 + s_c: bridges
+    form at contact and break only at rupture (MercuryDPM ``LiquidBridgeWilletInteraction``).
+    Energy: U = -s F_0 [L (G(S_c) - G(S)) + (r_0 - r)_+], G the antiderivative of the law.
+    """
+
+    parameters = {
+        "F0": Parameter(1.0, "epsilon/sigma", "bridge force at contact, 2 pi R gamma cos(theta)", low=0.0),
+        "L": Parameter(0.2, "sigma", "length scale sqrt(V/R) of the bridge volume", low=0.0, low_open=True),
+        "rupture": Parameter(0.5, "sigma", "separation s_c where the bridge breaks", low=0.0, high=1.3,
+                             low_open=True),
+        "interval": Parameter(20, "steps", "steps between updates of the wet state", low=1, high=100000),
+    }
+    prefix = "bridge"
+    stress_role = "general"
+    physics = "liquid bridges: Willett's capillary force, formed at contact, broken at a rupture distance"
+    moves = {"grain_adhesion_force": "+", "rice_ball_void_fraction": "-", "pull_off_displacement": "+"}
+
+    @property
+    def cutoff(self) -> float:
+        return WCA_CUTOFF + self["rupture"]
+
+    def add_to(self, system, assembly) -> None:
+        r0, L = WCA_CUTOFF, self["L"]
+        gc = float(_g(self["rupture"] / L))
+        expr = (f"-{self.strength_name}*{self['F0']:.17g}*wet1*wet2*({L:.17g}*({gc:.17g} - g) + max(0, {r0:.17g} - r));"
+                f"g = 2/{Q_WILLETT:.17g}*atan((2*{B_WILLETT}*S + {A_WILLETT})/{Q_WILLETT:.17g});"
+                f"S = max(0, r - {r0:.17g})/{L:.17g}")
+        n = assembly.n_particles
+        if "wet" not in self.state or len(self.state["wet"]) != n:
+            self.state = {"wet": np.zeros(n)}
+        f = inter_grain_force(self, expr, self.cutoff, assembly, per_particle=["wet"],
+                              values=self.state["wet"].reshape(-1, 1))
+        self._grain = assembly.grain_index
+        system.addForce(f)
+        self._forces = [f]
+
+    def updaters(self, simulation, assembly):
+        return [EveryNSteps(self, assembly, self["interval"])]
+
+    def update(self, context, assembly) -> None:
+        x, box, _ = state_arrays(context)
+        i, j, rij = inter_grain_pairs(x, box, self.cutoff, assembly.n_beads)
+        r = np.linalg.norm(rij, axis=1)
+        touch = np.zeros(len(x), bool)
+        near = np.zeros(len(x), bool)
+        c = r < WCA_CUTOFF
+        touch[i[c]] = touch[j[c]] = True
+        near[i] = near[j] = True
+        wet = np.where(touch, 1.0, np.where(near, self.state["wet"], 0.0))
+        if np.any(wet != self.state["wet"]):
+            self.state["wet"] = wet
+            self.push_state(context)
+
+    def push_state(self, context) -> None:
+        set_per_particle(self._forces[0], context, self._grain, self.state["wet"].reshape(-1, 1))

@@ -1,0 +1,76 @@
+"""Adhesion that grows with the load a contact has carried (Luding's adhesive elasto-plastic contact)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .adhesion import WCA_CUTOFF
+from .base import Effect, Parameter
+from .intergrain import EveryNSteps, inter_grain_force, inter_grain_pairs, set_per_particle, state_arrays
+
+
+class LoadHistoryAdhesion(Effect):
+    r"""Cohesion between grains proportional to the largest overlap the beads have carried.
+
+    Each bead keeps :math:`h_i = \max_t \max_j (r_0 - r_{ij})_+` over beads j of other grains
+    (r_0 = 2^(1/6) sigma, the LJ contact), updated every ``interval`` steps. Between beads of
+    different grains:
+
+    .. math::
+
+        U(r) = -s\,k_c\,\tfrac12 (h_i + h_j)\, w(r),\quad
+        w = \begin{cases} 1 & r \le r_0 \\ \left[1 - \left(\frac{r - r_0}{r_c - r_0}\right)^2\right]^2 & r_0 < r < r_c \end{cases}
+
+    As in Luding's contact (MercuryDPM ``LinearPlasticViscoelasticInteraction``), a harder press
+    leaves a stickier contact: the pull-off force rises with the preload, and a moulded ball keeps
+    more of its compression. History is per bead, not per pair: a bead pressed by one neighbour is
+    sticky to all (the cheap form OpenMM's per-particle parameters allow).
+    """
+
+    parameters = {
+        "k_c": Parameter(20.0, "epsilon/sigma", "cohesion per unit of carried overlap", low=0.0),
+        "range": Parameter(1.5, "sigma", "r_c: where the cohesion ends", low=WCA_CUTOFF, high=2.5, low_open=True),
+        "interval": Parameter(50, "steps", "steps between history updates", low=1, high=100000),
+    }
+    prefix = "history"
+    stress_role = "general"
+    physics = "contacts get stickier with the largest overlap they carried (load-history cohesion)"
+    moves = {"grain_adhesion_force": "+", "grain_adhesion_force slope in preload": "+", "spring_back": "-",
+             "rice_ball_void_fraction": "-"}
+
+    @property
+    def cutoff(self) -> float:
+        return self["range"]
+
+    def _values(self, n):
+        h = self.state.get("h")
+        return np.zeros((n, 1)) if h is None or len(h) != n else h.reshape(-1, 1)
+
+    def add_to(self, system, assembly) -> None:
+        r0, rc = WCA_CUTOFF, self["range"]
+        expr = (f"-{self.strength_name}*{self['k_c']:.17g}*0.5*(h1 + h2)*w;"
+                f"w = select(step(r - {r0:.17g}), (1 - x^2)^2, 1); x = (r - {r0:.17g})/{rc - r0:.17g}")
+        f = inter_grain_force(self, expr, rc, assembly, per_particle=["h"], values=self._values(assembly.n_particles))
+        if "h" not in self.state or len(self.state["h"]) != assembly.n_particles:
+            self.state = {"h": np.zeros(assembly.n_particles)}
+        self._grain = assembly.grain_index
+        system.addForce(f)
+        self._forces = [f]
+
+    def updaters(self, simulation, assembly):
+        return [EveryNSteps(self, assembly, self["interval"])]
+
+    def update(self, context, assembly) -> None:
+        x, box, _ = state_arrays(context)
+        i, j, rij = inter_grain_pairs(x, box, WCA_CUTOFF, assembly.n_beads)
+        delta = WCA_CUTOFF - np.linalg.norm(rij, axis=1)
+        now = np.zeros(len(x))
+        np.maximum.at(now, i, delta)
+        np.maximum.at(now, j, delta)
+        h = np.maximum(self.state["h"], now)
+        if np.any(h != self.state["h"]):
+            self.state["h"] = h
+            self.push_state(context)
+
+    def push_state(self, context) -> None:
+        set_per_particle(self._forces[0], context, self._grain, self.state["h"].reshape(-1, 1))

@@ -1,0 +1,68 @@
+"""Helpers of the inter-grain effects: a pair force that acts between beads of different grains only,
+the inter-grain bead pairs of a configuration, and an updater that calls an effect every N steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm
+
+from ..analysis.pairs import interacting_pairs
+from .. import units
+
+
+def inter_grain_force(effect, expression: str, cutoff: float, assembly, per_particle=(), values=None, **globals_):
+    """A periodic CustomNonbondedForce (cut-off [sigma]) of ``expression`` between beads of different
+    grains (``grain1 != grain2``); the exclusions are the model's (all non-bonded forces share them).
+    ``per_particle`` names further per-bead parameters, ``values`` their (n, k) array."""
+    force = openmm.CustomNonbondedForce(f"(1 - delta(grain1 - grain2))*({expression})")
+    effect._own(force, **globals_)
+    force.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffPeriodic)
+    force.setCutoffDistance(cutoff)
+    force.setUseLongRangeCorrection(False)
+    force.addPerParticleParameter("grain")
+    for name in per_particle:
+        force.addPerParticleParameter(name)
+    grain = assembly.grain_index if hasattr(assembly, "grain_index") else np.arange(assembly.n_particles)
+    vals = np.zeros((assembly.n_particles, len(per_particle))) if values is None else np.asarray(values, float)
+    for i in range(assembly.n_particles):
+        force.addParticle([float(grain[i]), *map(float, vals[i])])
+    for i, j in assembly.excluded_pairs():
+        force.addExclusion(int(i), int(j))
+    return force
+
+
+def set_per_particle(force, context, grain, values) -> None:
+    """Write per-bead parameters ``values`` (n, k) after the grain index into ``force`` in ``context``."""
+    for i, row in enumerate(np.asarray(values, dtype=float)):
+        force.setParticleParameters(i, [float(grain[i]), *map(float, row)])
+    force.updateParametersInContext(context)
+
+
+def inter_grain_pairs(positions, box, cutoff: float, n_beads: int):
+    """Bead pairs of different grains closer than ``cutoff`` [sigma]: i, j (n_pairs,), rij (n_pairs, 3) [sigma]."""
+    i, j, rij = interacting_pairs(positions, box, cutoff)
+    keep = (i // n_beads) != (j // n_beads)
+    return i[keep], j[keep], rij[keep]
+
+
+def state_arrays(context, velocities: bool = False):
+    """Positions [sigma] (n, 3), box edges [sigma] (3,) and optionally velocities [sigma/tau] of a Context."""
+    st = context.getState(getPositions=True, getVelocities=velocities)
+    x = st.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
+    box = np.diag(st.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH)).copy()
+    v = st.getVelocities(asNumpy=True).value_in_unit(units.LENGTH / units.TIME) if velocities else None
+    return x, box, v
+
+
+class EveryNSteps:
+    """Reporter-shaped updater: calls ``effect.update(context, assembly)`` every ``interval`` steps."""
+
+    def __init__(self, effect, assembly, interval: int):
+        self.effect, self.assembly, self.interval = effect, assembly, int(interval)
+
+    def describeNextReport(self, simulation):
+        r = simulation.currentStep % self.interval
+        return {"steps": self.interval - r, "periodic": False, "include": []}
+
+    def report(self, simulation, state):
+        self.effect.update(simulation.context, self.assembly)

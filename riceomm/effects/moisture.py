@@ -1,0 +1,49 @@
+"""Moisture-dependent hardness: a drier grain is harder (Fig. 2's grain moduli fall with the water ratio)."""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm
+
+from .base import Effect, Parameter
+
+
+class MoistureHardness(Effect):
+    r"""Extra bond-angle stiffness that follows the grain's water ratio w (its Table 1 shape).
+
+    .. math::
+
+        U = s \sum_{(i,j,k)} \tfrac12\,\Delta K\,(\theta_{ijk} - \theta^0_{ijk})^2, \qquad
+        \Delta K = K_\mathrm{ref}\left[\left(w_\mathrm{ref}/w\right)^{n} - 1\right]
+
+    Zero at the reference water ratio (the calibration anchor), positive for drier rice, negative
+    for wetter (``K + Delta K >= 0`` is required). The paper's moduli 100.4, 70.0, 60.8 kPa at
+    w = 1.2, 1.4, 1.6 against a model whose modulus does not depend on w point to n of about 2.3.
+    """
+
+    parameters = {
+        "K_ref": Parameter(100.0, "epsilon/rad^2", "stiffness the moisture law multiplies (the model's K)", low=0.0),
+        "n": Parameter(2.3, "1", "exponent of the water-ratio law", low=0.0, high=20.0),
+        "w_ref": Parameter(1.4, "1", "water ratio where the term vanishes", low=0.5, high=3.0),
+    }
+    prefix = "moisture"
+    stress_role = "intra"
+    physics = "grain hardness K rises as the water ratio falls: K (w_ref/w)^n"
+    moves = {"grain_apparent_modulus at water_ratio < w_ref": "+",
+             "grain_apparent_modulus at water_ratio > w_ref": "-", "rice_ball_stress at water_ratio < w_ref": "+"}
+
+    def delta_K(self, water_ratio: float) -> float:
+        """Extra stiffness [epsilon/rad^2] at ``water_ratio``."""
+        return self["K_ref"] * ((self["w_ref"] / water_ratio) ** self["n"] - 1.0)
+
+    def add_to(self, system, assembly) -> None:
+        dk = self.delta_K(assembly.grain.spec.water_ratio)
+        if self["K_ref"] + dk < 0:  # pragma: no cover - (w_ref/w)^n > 0 always
+            raise ValueError(f"MoistureHardness: K_ref + Delta K = {self['K_ref'] + dk:g} < 0")
+        force = self._own(openmm.CustomAngleForce(f"{self.strength_name}*0.5*{dk:.17g}*(theta - theta0)^2"))
+        force.addPerAngleParameter("theta0")
+        idx, th = assembly.angle_table()
+        for (i, j, k), t in zip(np.asarray(idx).tolist(), np.asarray(th).tolist()):
+            force.addAngle(i, j, k, [t])
+        system.addForce(force)
+        self._forces = [force]
