@@ -197,6 +197,38 @@ def test_copies_are_stacked_when_needed_and_resume_across_it(tmp_path, cache, mo
                                rtol=1e-6, atol=1e-8)
 
 
+@pytest.mark.parametrize("effect", [{"type": "LoadHistoryAdhesion", "interval": 20},
+                                    {"type": "PlasticCreep", "interval": 20, "tau_p": 0.5},
+                                    {"type": "ContactDamping"}])
+def test_effect_history_survives_stacking_and_resume(tmp_path, cache, monkeypatch, effect):
+    """A stateful effect's state (per bead, per angle, held forces) is checkpointed, tiled when the
+    copies are stacked and restored on resume: the resumed run is the same run."""
+    cfg = small_config(compression_rate=1.0, total_steps=600, max_strain=0.45)
+    cfg = C.RunConfig(**{**cfg.__dict__, "model": Model(effects=[effect])})
+    ref = C.run_compression(cfg, tmp_path / "a", packing_cache=cache, log=lambda *a: None, progress=False)
+    state = np.load(tmp_path / "a" / C.EFFECT_STATE)
+    assert any(np.abs(v).max() > 0 for v in state.values())  # the history really built up
+    k = json.loads((tmp_path / "a" / "run.json").read_text())["replicated_at_step"]
+    original = C.FrameReporter.write_frame
+    for crash_at in (k, k + 200):
+        def crash(self, step, state, crash_at=crash_at):
+            if step == crash_at:
+                raise KeyboardInterrupt
+            return original(self, step, state)
+
+        monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
+        with pytest.raises(KeyboardInterrupt):
+            C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
+    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
+    done = C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
+    np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], ref["stress_zz [epsilon/sigma^3]"],
+                               rtol=1e-6, atol=1e-8)
+    (tmp_path / "b" / C.EFFECT_STATE).write_bytes(b"garbage")
+    (tmp_path / "b" / "run.json").write_text((tmp_path / "b" / "run.json").read_text().replace('"done"', '"running"'))
+    with pytest.raises(ValueError, match="effect_state.npz is unreadable"):
+        C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
+
+
 def test_protocol_step_counts_follow_the_time_step():
     """Protocol files count steps at dt = 0.001 tau; at another dt the same simulated times come out."""
     from riceomm.protocols.sweep import Protocol

@@ -43,8 +43,9 @@ class GrainStress:
         return (self.kinetic + self.virial) / self.volume
 
 
-#: Strain step of the central difference in :func:`affine_virial` (error ~1e-6 relative in double precision).
-AFFINE_STEP = 5e-4
+#: Strain step of the central difference in :func:`affine_virial`: measured error <= 1e-4 relative in double
+#: precision where pairs cross a C1 cut-off inside the step, ~1e-6 where the energy is smooth.
+AFFINE_STEP = 1e-4
 
 
 def affine_virial(context, n_beads: int, groups, h: float = AFFINE_STEP) -> np.ndarray:

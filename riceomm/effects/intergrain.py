@@ -14,7 +14,8 @@ def inter_grain_force(effect, expression: str, cutoff: float, assembly, per_part
     """A periodic CustomNonbondedForce (cut-off [sigma]) of ``expression`` between beads of different
     grains (``grain1 != grain2``); the exclusions are the model's (all non-bonded forces share them).
     ``per_particle`` names further per-bead parameters, ``values`` their (n, k) array."""
-    force = openmm.CustomNonbondedForce(f"(1 - delta(grain1 - grain2))*({expression})")
+    main, _, defs = expression.partition(";")
+    force = openmm.CustomNonbondedForce(f"(1 - delta(grain1 - grain2))*({main})" + (f";{defs}" if defs else ""))
     effect._own(force, **globals_)
     force.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffPeriodic)
     force.setCutoffDistance(cutoff)
