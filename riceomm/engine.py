@@ -11,6 +11,7 @@ from openmm import app
 from . import units
 from .effects.base import check_number
 from .effects.fast_lj import ENERGY_ONLY_GROUP, INTEGRATION_GROUPS
+from .kernels import plugin
 from .model.assembly import GrainAssembly, build_system, build_topology
 from .platforms import get_platform
 
@@ -97,7 +98,6 @@ class EngineSettings:
         for name, value, native in (("bonded", self.bonded, "native"), ("lj", self.lj, "nonbonded"),
                                     ("integrator", self.integrator, "native")):
             if value == "plugin":
-                from .kernels import plugin
                 if not plugin.supports(self.platform):
                     raise ValueError(f"{name}='plugin' runs on {' and '.join(plugin.PLATFORMS)} only, not "
                                      f"platform={self.platform!r}; use {name}='{native}' or 'auto'")
@@ -107,7 +107,6 @@ class EngineSettings:
         """``value``, or for "auto": "plugin" where riceomm's plugin serves this platform, else ``fallback``."""
         if value != "auto":
             return value
-        from .kernels import plugin
         return "plugin" if plugin.usable(self.platform) else fallback
 
     def bonded_kernel(self) -> str:
@@ -139,7 +138,6 @@ def make_integrator(settings: EngineSettings, friction: float, seed: int) -> ope
     or riceomm's GrainLangevinIntegrator (the same step, threaded random numbers)."""
     T, gamma, dt = units.temperature(settings.temperature), units.friction(friction), units.time(settings.dt)
     if settings.integrator_kernel() == "plugin":
-        from .kernels import plugin
         return plugin.grain_langevin_integrator(T, gamma, dt, int(seed) % 2**31, settings.constraint_tolerance)
     integrator = openmm.LangevinMiddleIntegrator(T, gamma, dt)
     integrator.setRandomNumberSeed(int(seed) % 2**31)

@@ -16,6 +16,8 @@ from riceomm.engine import EngineSettings, make_simulation
 from riceomm.model.assembly import GrainAssembly
 from riceomm.model.grain import GrainSpec, build_grain
 
+from conftest import PLATFORMS
+
 PLUGIN = Path(__file__).parent / "plugins" / "starch_glue.py"
 load_plugin(PLUGIN)
 REF = EngineSettings(platform="Reference", lj="custom", bonded="native", integrator="native", temperature=0.0)
@@ -189,3 +191,22 @@ def test_every_effect_describes_itself():
             assert p["unit"] and p["bounds"] and p["doc"]
     assert available()["StarchGlue"].describe()["source"] == f"file {PLUGIN.resolve()}"
     assert available()["LJAdhesion"].describe()["source"] == "built-in"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_cpu_platform_agrees_with_reference(name):
+    """Each effect runs on the CPU platform too (single-precision custom forces: 1e-4 relative)."""
+    if "CPU" not in PLATFORMS:
+        pytest.skip("no CPU platform")
+    asm = two_grains()
+    sim, eff, _ = prepared(name, asm)
+    state = eff.state_dict()
+    ref = energy_forces(sim.context, {eff.group})
+    effects = Model(effects=[{"type": name}]).effects()
+    cpu = make_simulation(asm, effects, EngineSettings(platform="CPU", temperature=0.0), seed=1)
+    if state:
+        effects[-1].load_state(state, cpu.context)
+    got = energy_forces(cpu.context, {effects[-1].group})
+    scale = max(1.0, np.abs(ref[1]).max())
+    assert got[0] == pytest.approx(ref[0], rel=1e-4, abs=1e-4)
+    np.testing.assert_allclose(got[1], ref[1], rtol=1e-4, atol=1e-4 * scale)

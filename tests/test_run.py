@@ -10,7 +10,7 @@ import openmm
 import pandas as pd
 import pytest
 
-from riceomm.analysis.trajectory import recompute_frames
+from riceomm.protocols.trajectory import recompute_frames
 from riceomm.engine import EngineSettings
 from riceomm.model.grain import GrainSpec
 from riceomm.effects import Model

@@ -37,6 +37,8 @@ def register(subparsers) -> None:
                         "(minutes each; e.g. fast,lammps - lammps: the same run in LAMMPS, needs --lammps)")
     p.add_argument("--paper-run-out", default=None, metavar="DIR", help="where the real paper runs write "
                                                                          "(default: a temporary folder)")
+    p.add_argument("--effects-cost", action="store_true",
+                   help="also time each library effect added to the base model (ms/step, side by side)")
     p.add_argument("--cache", default=None, help="packing cache folder (default $TMPDIR/bench-packings)")
     p.add_argument("--out", default=None, metavar="FILE.json", help="also write the JSON to this file")
     p.set_defaults(func=_run)
@@ -71,7 +73,8 @@ def _run(args) -> int:
 
     result = run_bench(quick=args.quick, sizes=sizes, platform=args.platform, threads=args.threads,
                        lammps=args.lammps, cache_dir=Path(args.cache) if args.cache else DEFAULT_CACHE,
-                       reps=reps, log=log, paper_run_reps=paper, paper_run_out=args.paper_run_out)
+                       reps=reps, log=log, paper_run_reps=paper, paper_run_out=args.paper_run_out,
+                       effects_cost=args.effects_cost)
     text = json.dumps(result, indent=2, default=_jsonable)
     print(text)
     if args.out:

@@ -43,10 +43,19 @@ import numpy as np
 import openmm
 
 from .. import __version__, units
-from ..effects import GrainCore, GrainHardness, LJAdhesion, Model
+from ..analysis.contacts import coordination_number, grain_contacts
+from ..analysis.stress import grain_stress
+from ..effects import LIBRARY, FastLJAdhesion, GrainCore, GrainHardness, LJAdhesion, Model
+from ..effects.fast_lj import INTEGRATION_GROUPS
 from ..engine import EngineSettings, make_integrator, make_simulation
-from ..model.assembly import GrainAssembly, build_system
+from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes
+from ..kernels import plugin
+from ..model.assembly import GrainAssembly, _add_grain_bonded, _add_grain_pairs, build_system, set_box
 from ..platforms import get_platform
+from ..protocols.compression import RunConfig, get_packing, replication_step, run_compression
+from ..protocols.schedule import Periodic, UniaxialTrueStrain
+from ..protocols.sweep import Protocol, load_system
+from ..protocols.updaters import BoxResize
 
 DEFAULT_CACHE = Path(os.environ.get("RICEOMM_BENCH_CACHE", Path(tempfile.gettempdir()) / "bench-packings"))
 
@@ -84,8 +93,6 @@ def model_effects(K: float = 100.0, epsilon: float = 1.0, cutoff: float = 2.5, e
 
 def load_packing(system: str = "paper27", cache_dir=DEFAULT_CACHE, log=print) -> GrainAssembly:
     """The system's default packing (30 % free volume, seed 1), built once and cached."""
-    from ..protocols.compression import RunConfig, get_packing
-    from ..protocols.sweep import load_system
 
     grain, packing = load_system(system)
     asm, _ = get_packing(RunConfig(grain=grain, packing=packing, engine=EngineSettings(platform="CPU")),
@@ -174,8 +181,6 @@ class Timed:
 
 def make_timed(name: str, asm: GrainAssembly, settings: EngineSettings, effects=None, seed: int = 1,
                rescale_interval: int | None = None, compression_rate: float = 0.005) -> Timed:
-    from ..protocols.schedule import Periodic, UniaxialTrueStrain
-    from ..protocols.updaters import BoxResize
 
     effects = model_effects() if effects is None else effects
     sim = make_simulation(asm, effects, settings, seed)
@@ -190,8 +195,9 @@ def make_timed(name: str, asm: GrainAssembly, settings: EngineSettings, effects=
 
 
 def _run_steps(t: Timed, n: int, with_rescale: bool) -> float:
-    if with_rescale and t.rescale is not None:
-        t.sim.reporters[:] = [t.rescale]
+    updaters = getattr(t.sim, "updaters", [])  # stateful effects' updaters are part of a step
+    if (with_rescale and t.rescale is not None) or updaters:
+        t.sim.reporters[:] = updaters + ([t.rescale] if with_rescale and t.rescale is not None else [])
         t0 = time.perf_counter()
         t.sim.step(n)
         return time.perf_counter() - t0
@@ -232,12 +238,27 @@ def time_steps(items, n_steps: int, repeats: int, with_rescale: bool = False, wa
                       "rounds_steps_per_s": [round(x, 1) for x in all_rounds[t.name]]}) for t in items}
 
 
+def effect_costs(asm: GrainAssembly, settings: EngineSettings, n_steps: int, repeats: int, log=print) -> dict:
+    """Cost per step [ms] of each library effect added to the base model, with the run's box rescale and
+    the effect's updaters, measured side by side with the base model (interleaved rounds)."""
+
+    timed = [make_timed("base", asm, settings, rescale_interval=10)]
+    timed += [make_timed(name, asm, settings, effects=model_effects(effects=[{"type": name}]), rescale_interval=10)
+              for name in LIBRARY]
+    got = time_steps(timed, n_steps, repeats, with_rescale=True)
+    base_ms = 1e3 / got["base"]["steps_per_s"]
+    out = {"base": {"steps_per_s": got["base"]["steps_per_s"], "ms_per_step": base_ms}}
+    for name in LIBRARY:
+        ms = 1e3 / got[name]["steps_per_s"]
+        out[name] = {"steps_per_s": got[name]["steps_per_s"], "ms_per_step": ms, "extra_ms_per_step": ms - base_ms}
+        log(f"  {name:20s} {ms:7.3f} ms/step ({ms - base_ms:+.3f} vs the base model's {base_ms:.3f})")
+    return out
+
+
 # --------------------------------------------------------------------------- profile
 
 def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0) -> openmm.System:
     """A System with the particles, the box, and one part of the model only."""
-    from ..effects import FastLJAdhesion
-    from ..model.assembly import set_box
 
     s = openmm.System()
     for _ in range(asm.n_particles):
@@ -254,7 +275,6 @@ def _component_system(asm: GrainAssembly, component: str, K=100.0, bond_k=5000.0
     if component in ("integrator", "integrator_plugin"):
         return s
     if component in ("grain_bonded_plugin", "lj_plugin"):  # bonds + angles + GrainCore in the C++ kernel
-        from ..model.assembly import _add_grain_bonded, _add_grain_pairs
         _add_grain_bonded(s, asm, [GrainHardness(K=K), GrainCore()], bond_k)
         if component == "lj_plugin":  # on whole grains: without angles they crumple, and the list rebuilds every step
             _add_grain_pairs(s, asm, LJAdhesion())
@@ -301,8 +321,6 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
     and its Verlet list would be rebuilt every few steps). Both are left out when the plugin is not
     available or the platform is not Reference/CPU.
     """
-    from ..effects.fast_lj import INTEGRATION_GROUPS
-    from ..kernels import plugin
 
     items = []
     comps = [c for c in PROFILE_COMPONENTS if c not in PLUGIN_COMPONENTS or plugin.usable(platform)]
@@ -344,9 +362,6 @@ def profile_run_overheads(asm: GrainAssembly, settings: EngineSettings, n_steps=
     """Costs outside the force/constraint kernels, per step [ms]: box rescale (every
     ``rescale_interval`` steps, as in a compression run), stress + contacts analysis and
     output (CSV row, HDF5 frame, checkpoint) each ``output_interval`` steps."""
-    from ..analysis.contacts import coordination_number, grain_contacts
-    from ..analysis.stress import grain_stress
-    from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes
 
     effects = model_effects()
     t = make_timed("run", asm, settings, effects, rescale_interval=rescale_interval)
@@ -413,7 +428,6 @@ def time_to_solution(steps_per_s_27: float, steps_per_s_54: float, dt: float, se
                      overhead_ms_per_step: float = 0.0, box_z: float = None) -> dict:
     """Wall time [s] of the paper run: steps on the 27-grain packing until run_compression stacks
     it (box ``box_z`` [sigma] reaching twice the cut-off), the rest on 54 grains."""
-    from ..protocols.compression import replication_step
 
     p = PAPER_RUN
     n = paper_run_steps(dt)
@@ -427,15 +441,12 @@ def measured_paper_run(rep: str, out_dir, platform: str = "CPU", threads: int | 
                        cache_dir=DEFAULT_CACHE, log=print) -> dict:
     """Run Simulation 1 at K = 100 for real (``python -m riceomm protocol sim1 --only K=100`` with the
     representation's settings) and time it; the packing is built or loaded first and not timed."""
-    from ..protocols.compression import get_packing, run_compression
-    from ..protocols.sweep import Protocol
 
     # Protocol.configs converts the file's step counts to the representation's dt (frames every
     # 1 tau, rescales every 0.01 tau); the run ends at strain 0.8, step paper_run_steps(dt)
     cfg = [c for c in Protocol("sim1").configs(engine_settings(rep, platform, threads)) if c.K == PAPER_RUN["K"]][0]
     get_packing(cfg, cache_dir, log=log)
     out = Path(out_dir) / f"paper-run-{rep}"
-    from ..kernels import plugin
     counted = cfg.engine.lj_kernel() == "plugin"
     builds0 = plugin.pair_list_builds() if counted else 0
     t0 = time.perf_counter()
@@ -468,11 +479,10 @@ def environment(platform: str, threads: int | None) -> dict:
 
 def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: int | None = None,
               lammps: bool = True, cache_dir=DEFAULT_CACHE, reps=None, log=print, paper_run_reps=(),
-              paper_run_out=None) -> dict:
+              paper_run_out=None, effects_cost: bool = False) -> dict:
     """The whole benchmark as one JSON-able dict (see ``benchmarks/README.md`` for the fields)."""
     t_start = time.perf_counter()
     reps = list(reps or REPRESENTATIONS)
-    from ..kernels import plugin
     if not plugin.usable(platform):
         dropped = [r for r in reps if "plugin" in (REPRESENTATIONS[r].get(k) for k in ("bonded", "lj", "integrator"))]
         if dropped:
@@ -507,6 +517,11 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
         log(f"  {r:13s} {md[r]['steps_per_s']:7.1f} steps/s ({md_r[r]['steps_per_s']:.1f} with rescale), "
             f"{md_r[r]['tau_per_wall_hour']:.0f} tau/h")
     del timed
+
+    if effects_cost:
+        log("cost per step of each library effect (27 grains, default representation, with rescale and updaters)")
+        result["effect_costs_27"] = effect_costs(main, engine_settings("default", platform, threads), n_steps,
+                                                 repeats, log)
 
     # profile: where a step goes (27 grains)
     log("profile (27 grains): per-step cost of each part, separate Contexts")

@@ -48,9 +48,22 @@ class Parameter:
     low_open: bool = False
     high_open: bool = False
 
-    def check(self, name: str, value) -> float:
-        return check_number(name, value, low=self.low, high=self.high, low_open=self.low_open,
-                            high_open=self.high_open)
+    def check(self, name: str, value):
+        """``value`` checked against the type of the default (bool, int, float; None: optional) and the bounds."""
+        u = f" [{self.unit}]" if self.unit and self.unit != "1" else ""
+        if isinstance(self.default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}={value!r} must be true or false")
+            return value
+        if value is None and self.default is None:
+            return None
+        x = check_number(name, value, low=self.low, high=self.high, low_open=self.low_open,
+                         high_open=self.high_open)
+        if isinstance(self.default, int):
+            if int(x) != x:
+                raise ValueError(f"{name}={value!r}{u} must be an integer")
+            return int(x)
+        return x
 
     def describe(self) -> dict:
         return {"default": self.default, "unit": self.unit or "1", "bounds": interval(self.low, self.high,

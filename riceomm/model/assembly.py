@@ -10,6 +10,7 @@ from openmm import app
 
 from .. import units
 from ..effects import FastLJAdhesion, LJAdhesion
+from ..kernels import plugin
 from .grain import Grain
 
 
@@ -207,8 +208,6 @@ def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
     """One C++ GrainBondedForce (group 4) for the stiff bonds (``bond_k`` [epsilon/sigma^2], None: the
     bonds are constraints) and the ``plugin_rows`` of ``effects``; each effect's live strength becomes
     the force's Context parameter."""
-    from ..kernels import plugin
-
     rows = {"angles": None, "cores": None}
     strengths = {}
     for e in effects:
@@ -230,8 +229,6 @@ def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
 def _add_grain_pairs(system, assembly, lj) -> None:
     """``lj`` (a plain LJAdhesion) as one C++ GrainPairForce in its force group, with the same Context
     parameters (``adhesion_strength``, ``adhesion_epsilon``), so its ``set_strength``/``set_epsilon`` work."""
-    from ..kernels import plugin
-
     force = plugin.grain_pair_force(assembly.n_particles, assembly.excluded_pairs(), epsilon=lj["epsilon"],
                                     sigma=lj["sigma"], cutoff=lj.cutoff, strength=lj.strength, group=lj.group,
                                     name="LJAdhesion")

@@ -58,7 +58,7 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from ..analysis.contacts import CONTACT_DISTANCE
-from ..effects import Model
+from ..effects import Model, Parameter
 from ..engine import SimulationBlewUpError, make_simulation, read_state
 from ..io import atomic_write_json
 from ..model.assembly import GrainAssembly
@@ -66,29 +66,27 @@ from ..model.grain import GrainSpec, build_grain
 from .params import resolve
 from .single_grain import BEAD_RADIUS
 
-#: name -> (default, unit, meaning); validated by :func:`riceomm.virtual.registry.resolve`.
+#: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 PARAMS = {
-    "water_ratio": (1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
-    "n_beads": (125, "", "beads per grain (paper: 125)"),
-    "preload": (20.0, "epsilon/sigma", "plunger force before the pull (paper: 40, 80, 120 mN)"),
-    "approach_speed": (0.2, "sigma/tau", "plunger speed down to the preload"),
-    "hold_time": (2.0, "tau", "time at the preload (force-controlled)"),
-    "pull_speed": (0.1, "sigma/tau", "speed of the pulling anchor (paper: 1 mm/s)"),
-    "pull_k": (2000.0, "epsilon/sigma^2", "stiffness of the glue between plunger and top grain (the load cell)"),
-    "max_pull_distance": (8.0, "sigma", "plunger travel past its unloaded position after which the pull stops"),
-    "detached_time": (1.0, "tau", "time without any contact within the cutoff that ends the pull"),
-    "gap": (2 ** (1 / 6), "sigma", "bead-centre distance between neighbouring grains at set-up"),
-    "wall_k": (2000.0, "epsilon/sigma^2", "plunger wall stiffness"),
-    "tether_k": (1000.0, "epsilon/sigma^2", "substrate tether of the bottom grains' lowest beads"),
-    "servo_k": (200.0, "epsilon/sigma^2", "force-controlled plunger: height step per sample = "
-                "0.2 x (5-sample mean force - preload) / servo_k"),
-    "relax_time": (1.0, "tau", "Langevin relaxation of the set-up before the preload"),
-    "sample_interval": (20, "steps", "steps between force samples"),
-    "smooth_time": (0.5, "tau", "moving-average window of the force signals"),
-    "seed": (1, "", "seed of the Langevin noise"),
+    "water_ratio": Parameter(1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
+    "n_beads": Parameter(125, "", "beads per grain (paper: 125)", low=2),
+    "preload": Parameter(20.0, "epsilon/sigma", "plunger force before the pull (paper: 40, 80, 120 mN)", low=0.0, low_open=True),
+    "approach_speed": Parameter(0.2, "sigma/tau", "plunger speed down to the preload", low=0.0, low_open=True),
+    "hold_time": Parameter(2.0, "tau", "time at the preload (force-controlled)", low=0.0),
+    "pull_speed": Parameter(0.1, "sigma/tau", "speed of the pulling anchor (paper: 1 mm/s)", low=0.0, low_open=True),
+    "pull_k": Parameter(2000.0, "epsilon/sigma^2", "stiffness of the glue between plunger and top grain (the load cell)", low=0.0, low_open=True),
+    "max_pull_distance": Parameter(8.0, "sigma", "plunger travel past its unloaded position after which the pull stops", low=0.0, low_open=True),
+    "detached_time": Parameter(1.0, "tau", "time without any contact within the cutoff that ends the pull", low=0.0),
+    "gap": Parameter(2 ** (1 / 6), "sigma", "bead-centre distance between neighbouring grains at set-up", low=0.0, low_open=True),
+    "wall_k": Parameter(2000.0, "epsilon/sigma^2", "plunger wall stiffness", low=0.0, low_open=True),
+    "tether_k": Parameter(1000.0, "epsilon/sigma^2", "substrate tether of the bottom grains' lowest beads", low=0.0, low_open=True),
+    "servo_k": Parameter(200.0, "epsilon/sigma^2", "force-controlled plunger: height step per sample = "
+                "0.2 x (5-sample mean force - preload) / servo_k", low=0.0, low_open=True),
+    "relax_time": Parameter(1.0, "tau", "Langevin relaxation of the set-up before the preload", low=0.0),
+    "sample_interval": Parameter(20, "steps", "steps between force samples", low=0.0, low_open=True),
+    "smooth_time": Parameter(0.5, "tau", "moving-average window of the force signals", low=0.0),
+    "seed": Parameter(1, "", "seed of the Langevin noise"),
 }
-POSITIVE = ("preload", "approach_speed", "pull_speed", "pull_k", "max_pull_distance", "wall_k", "tether_k",
-            "servo_k", "sample_interval")
 
 
 def five_grain_layout(grain, gap: float, cutoff: float, pull_room: float):
@@ -121,7 +119,7 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     observable rows."""
     model = model or Model()
     reach = model.max_cutoff
-    p = resolve(PARAMS, params, "adhesion", positive=POSITIVE)
+    p = resolve(PARAMS, params, "adhesion")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))

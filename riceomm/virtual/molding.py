@@ -71,7 +71,7 @@ import pandas as pd
 from ..analysis.contacts import coordination_number, grain_contacts
 from ..analysis.freevolume import free_volume_fraction, void_fraction
 from ..analysis.stress import grain_stress
-from ..effects import Model
+from ..effects import Model, Parameter
 from ..engine import SimulationBlewUpError, make_simulation, read_state
 from ..io import atomic_write_json
 from ..model.assembly import check_box
@@ -109,32 +109,33 @@ def compression_rate(speed_mm_s: float, tau_s: float = DEFAULT_TAU_S) -> float:
     return speed_mm_s * tau_s / MOULD_HEIGHT_MM
 
 
-#: name -> (default, unit, meaning); validated by :func:`riceomm.virtual.registry.resolve`.
+#: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 PARAMS = {
-    "fill_mass_g": (24.0, "g", "cooked rice filled into the 40 mm ring (paper: 20-28 g)"),
-    "speed_mm_s": (1.0, "mm/s", "moulding (lid) speed (paper: 0.1-10 mm/s)"),
-    "fill_height_mm": (DEFAULT_FILL_HEIGHT_MM, "mm", "mapping: loose fill height in the ring"),
-    "tau_s": (DEFAULT_TAU_S, "s", "mapping: duration of one tau"),
-    "molding_stress": (2.0, "epsilon/sigma^3", "stress_zz at which the lid stops (paper: 2-5 kPa)"),
-    "hold_time": (2.0, "tau", "time at the moulded height (paper: 5 min)"),
-    "release_rate": (None, "1/tau", "largest cell growth rate during the release (default: the moulding rate)"),
-    "release_time": (10.0, "tau", "longest release"),
-    "release_tolerance": (0.05, "", "release ends when stress_zz < this x molding_stress"),
-    "final_relax_time": (1.0, "tau", "relaxation at the released cell before measuring"),
-    "max_strain": (0.7, "", "largest engineering strain of the moulding"),
-    "n_beads": (None, "", "beads per grain (default: the system file's, 125)"),
-    "water_ratio": (None, "", "Table 1 grain shape (default: the system file's)"),
-    "packing_K": (100.0, "epsilon/rad^2", "K of the packing stage (as the compression runs)"),
-    "packing_epsilon": (1.0, "epsilon", "epsilon of the packing stage"),
-    "relax_time": (1.0, "tau", "relaxation with the run's parameters before moulding"),
-    "stress_window": (0.5, "tau", "moving average of stress_zz for the stop and release criteria"),
-    "stress_window_strain": (0.05, "", "... but at most this much moulding strain (fast moulding)"),
-    "sample_interval": (50, "steps", "steps between stress samples"),
-    "rescale_interval": (10, "steps", "steps between box rescales"),
-    "seed": (1, "", "seed of the packing orientations and Langevin noise"),
+    "fill_mass_g": Parameter(24.0, "g", "cooked rice filled into the 40 mm ring (paper: 20-28 g)", low=0.0, low_open=True),
+    "speed_mm_s": Parameter(1.0, "mm/s", "moulding (lid) speed (paper: 0.1-10 mm/s)", low=0.0, low_open=True),
+    "fill_height_mm": Parameter(DEFAULT_FILL_HEIGHT_MM, "mm", "mapping: loose fill height in the ring", low=0.0, low_open=True),
+    "tau_s": Parameter(DEFAULT_TAU_S, "s", "mapping: duration of one tau", low=0.0, low_open=True),
+    "molding_stress": Parameter(2.0, "epsilon/sigma^3", "stress_zz at which the lid stops (paper: 2-5 kPa)", low=0.0, low_open=True),
+    "hold_time": Parameter(2.0, "tau", "time at the moulded height (paper: 5 min)", low=0.0),
+    "release_rate": Parameter(None, "1/tau", "largest cell growth rate during the release (default: the moulding rate)",
+                              low=0.0, low_open=True),
+    "release_time": Parameter(10.0, "tau", "longest release", low=0.0, low_open=True),
+    "release_tolerance": Parameter(0.05, "", "release ends when stress_zz < this x molding_stress", low=0.0, high=1.0),
+    "final_relax_time": Parameter(1.0, "tau", "relaxation at the released cell before measuring", low=0.0),
+    "max_strain": Parameter(0.7, "", "largest engineering strain of the moulding", low=0.0, high=1.0,
+                            low_open=True, high_open=True),
+    "n_beads": Parameter(None, "", "beads per grain (default: the system file's, 125)", low=2),
+    "water_ratio": Parameter(None, "", "Table 1 grain shape (default: the system file's)"),
+    "packing_K": Parameter(RunConfig.packing_K, "epsilon/rad^2", "K of the packing stage (as the compression runs)",
+                           low=0.0),
+    "packing_epsilon": Parameter(RunConfig.packing_epsilon, "epsilon", "epsilon of the packing stage", low=0.0),
+    "relax_time": Parameter(1.0, "tau", "relaxation with the run's parameters before moulding", low=0.0),
+    "stress_window": Parameter(0.5, "tau", "moving average of stress_zz for the stop and release criteria", low=0.0, low_open=True),
+    "stress_window_strain": Parameter(0.05, "", "... but at most this much moulding strain (fast moulding)", low=0.0, low_open=True),
+    "sample_interval": Parameter(50, "steps", "steps between stress samples", low=0.0, low_open=True),
+    "rescale_interval": Parameter(10, "steps", "steps between box rescales", low=0.0, low_open=True),
+    "seed": Parameter(1, "", "seed of the packing orientations and Langevin noise"),
 }
-POSITIVE = ("fill_mass_g", "speed_mm_s", "fill_height_mm", "tau_s", "molding_stress", "release_time",
-            "max_strain", "stress_window", "stress_window_strain", "sample_interval", "rescale_interval")
 
 
 def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, system="quick8",
@@ -142,9 +143,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     """Run one moulding of ``model``; writes ``trace.csv``, ``final.npz`` and ``result.json``; returns
     observable rows."""
     model = model or Model()
-    p = resolve(PARAMS, params, "molding", positive=POSITIVE)
-    if not p["max_strain"] < 1:
-        raise ValueError(f"molding: max_strain={p['max_strain']} must be < 1")
+    p = resolve(PARAMS, params, "molding")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grain_spec, packing = load_system(system)

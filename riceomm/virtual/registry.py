@@ -18,7 +18,7 @@ runs every sweep point once per seed (replicates); ``--seed`` on the command lin
     parameters is reused when the command is run again.
 
 Each test is ``function(params, out_dir, engine, log, model=Model, **kw) -> list of {"observable",
-"value", "unit"}`` with a ``PARAMS`` table ``name -> (default, unit, meaning)``. The physics is the
+"value", "unit"}`` with a ``PARAMS`` table ``name -> Parameter`` (default, unit, meaning, bounds). The physics is the
 ``model`` (``riceomm.effects.Model``): the protocol's K, epsilon, cutoff (run or swept) and its
 ``[[effects]]``; every test builds its System from the whole model and adds its apparatus on top.
 """
@@ -56,7 +56,7 @@ PARAM_TABLES = {"single_grain": _SINGLE_GRAIN_PARAMS, "adhesion": _ADHESION_PARA
 
 
 def param_table(kind: str) -> dict:
-    """``PARAMS`` of a test: name -> (default, unit, meaning)."""
+    """``PARAMS`` of a test: name -> Parameter."""
     if kind not in PARAM_TABLES:
         raise ValueError(f"kind={kind!r} is not a virtual test; known: compression, {', '.join(sorted(PARAM_TABLES))}")
     return PARAM_TABLES[kind]
@@ -68,7 +68,7 @@ def column_name(name: str, unit: str) -> str:
 
 
 def _swept_column(k, table) -> str:
-    unit = table[k][1] if k in table else MODEL_UNITS[k]
+    unit = table[k].unit if k in table else MODEL_UNITS[k]
     return column_name(k, unit)
 
 
@@ -139,7 +139,7 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
         if seed is not None:
             seeds = [seed]
         elif seeds is None:
-            seeds = [params.get("seed", table.get("seed", (1,))[0])]
+            seeds = [params.get("seed", table["seed"].default if "seed" in table else 1)]
         if isinstance(seeds, (int, float)):
             seeds = [seeds]
         model = proto.model({k: params.pop(k) for k in model_keys & set(params)}, label)
@@ -154,7 +154,7 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
         "parameters": {f"{lab}/seed{s}": resolve(table, p, kind) for lab, s, p, _m in runs},
         "models": {f"{lab}/seed{s}": {"key": m.key(), **m.to_dict()} for lab, s, _p, m in runs},
         "plugins": proto.plugins,
-        "units": {name: unit for name, (_d, unit, _m) in table.items()},
+        "units": {name: par.unit for name, par in table.items()},
         "reduced_units": "sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, 1 epsilon = 1 kJ/mol, "
                          "1 mass = 1 Da, 1 tau = 1 ps"}))
     log(f"{proto.title}, scale {proto.scale}: {len(runs)} run(s) of virtual test {kind!r} -> {out}")

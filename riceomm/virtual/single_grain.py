@@ -27,7 +27,7 @@ import numpy as np
 import openmm
 import pandas as pd
 
-from ..effects import Model
+from ..effects import Model, Parameter
 from ..engine import EngineSettings
 from ..model.assembly import GrainAssembly, build_system
 from ..model.grain import Grain, GrainSpec, build_grain
@@ -130,18 +130,20 @@ def apparent_modulus(curve: pd.DataFrame, max_strain: float = 0.1) -> float:
     return float(np.polyfit(d["strain"], d["stress [epsilon/sigma^3]"], 1)[0])
 
 
-#: Parameters of the ``single_grain`` virtual test: name -> (default, unit, meaning).
+#: Parameters of the ``single_grain`` virtual test: name -> Parameter (default, unit, meaning, bounds).
 PARAMS = {
-    "water_ratio": (1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
-    "n_beads": (125, "", "beads per grain (paper: 125)"),
-    "max_strain": (0.8, "", "final engineering strain (paper: 0.8)"),
-    "strain_step": (0.02, "", "engineering strain between two minimised states"),
-    "modulus_max_strain": (0.1, "", "apparent modulus: linear fit through the curve up to this strain"),
-    "inflection_window": (0.2, "", "smoothing window of the inflection search (strain)"),
-    "wall_k": (2000.0, "epsilon/sigma^2", "plate stiffness"),
-    "tolerance": (1.0, "epsilon/sigma", "minimiser tolerance"),
-    "max_iterations": (1000, "", "minimiser iterations per strain"),
-    "seed": (1, "", "unused (deterministic); kept so replicate seeds are uniform across tests"),
+    "water_ratio": Parameter(1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
+    "n_beads": Parameter(125, "", "beads per grain (paper: 125)", low=2),
+    "max_strain": Parameter(0.8, "", "final engineering strain (paper: 0.8)", low=0.0, high=1.0, low_open=True,
+                            high_open=True),
+    "strain_step": Parameter(0.02, "", "engineering strain between two minimised states", low=0.0, low_open=True),
+    "modulus_max_strain": Parameter(0.1, "", "apparent modulus: linear fit through the curve up to this strain", low=0.0, low_open=True),
+    "inflection_window": Parameter(0.2, "", "smoothing window of the inflection search (strain)", low=0.0,
+                                   low_open=True),
+    "wall_k": Parameter(2000.0, "epsilon/sigma^2", "plate stiffness", low=0.0, low_open=True),
+    "tolerance": Parameter(1.0, "epsilon/sigma", "minimiser tolerance", low=0.0, low_open=True),
+    "max_iterations": Parameter(1000, "", "minimiser iterations per strain", low=0.0, low_open=True),
+    "seed": Parameter(1, "", "unused (deterministic); kept so replicate seeds are uniform across tests"),
 }
 
 
@@ -166,10 +168,7 @@ def single_grain_test(params: dict, out_dir, engine, log=print, model: Model | N
     ``max_strain_reached`` [1]. Writes ``curve.csv``.
     """
     model = model or Model()
-    p = resolve(PARAMS, params, "single_grain", positive=("max_strain", "strain_step", "modulus_max_strain",
-                                                           "wall_k", "tolerance", "max_iterations"))
-    if not p["max_strain"] < 1:
-        raise ValueError(f"single_grain: max_strain={p['max_strain']} must be < 1")
+    p = resolve(PARAMS, params, "single_grain")
     grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
     n = int(round(p["max_strain"] / p["strain_step"]))
     strains = np.linspace(0.0, p["max_strain"], n + 1)

@@ -14,13 +14,15 @@ import mdtraj as md
 import numpy as np
 import pandas as pd
 
+from .compression import RunConfig, frame_row
+from .schedule import UniaxialTrueStrain
+
 
 def load_run(run_dir):
     """Return ``(config, trajectory, velocities, info)`` of a run folder.
 
     velocities : ndarray, shape (n_frames, n_atoms, 3) [sigma/tau].
     """
-    from ..protocols.compression import RunConfig
 
     run_dir = Path(run_dir)
     info = json.loads((run_dir / "run.json").read_text())
@@ -38,8 +40,6 @@ def grains_of(traj: md.Trajectory) -> np.ndarray:
 
 def recompute_frames(run_dir) -> pd.DataFrame:
     """The run's frame table recomputed from its trajectory (same columns as ``frames.csv``)."""
-    from ..protocols.compression import frame_row
-    from ..protocols.schedule import UniaxialTrueStrain
 
     config, traj, vel, info = load_run(run_dir)
     grains = grains_of(traj)
