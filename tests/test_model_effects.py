@@ -78,7 +78,9 @@ def test_an_extra_pair_term_in_another_group_counts_in_the_pull_off_force(tmp_pa
 
 def test_an_extra_hardness_term_leaves_a_looser_moulded_ball(tmp_path):
     """A second angle term (K 100 + 900) in the moulding test: hard grains reach the moulding stress at a
-    smaller strain and leave more void (measured: strain 0.10 vs 0.21, void fraction 0.56 vs 0.51)."""
+    smaller strain and stay looser (measured, 1 thread: strain 0.10 vs 0.21; void fraction at the end of
+    the hold 0.56 vs 0.51). After the release the 8-grain ball's void fraction moves by +-0.03 from run
+    to run, so the test reads the moulded state."""
     toml = tmp_path / "mould.toml"
     text = """kind = "molding"
 system = "quick8"
@@ -94,11 +96,12 @@ final_relax_time = 0.3
 """
     toml.write_text(text)
     (tmp_path / "hard.toml").write_text(text + '[[effects]]\ntype = "GrainHardness"\nK = 900.0\n')
-    base, hard = (run_virtual_protocol(Protocol(str(tmp_path / f)), tmp_path / "runs" / f, CPU, **QUIET)
+    one_thread = EngineSettings(platform="CPU", threads=1)  # reproducible (issue 12: threads reorder sums)
+    base, hard = (run_virtual_protocol(Protocol(str(tmp_path / f)), tmp_path / "runs" / f, one_thread, **QUIET)
                   for f in ("mould.toml", "hard.toml"))
     got = [d.set_index("observable")["value"] for d in (base, hard)]
     assert got[1]["molding_strain"] < 0.8 * got[0]["molding_strain"]
-    assert got[1]["void_fraction"] > got[0]["void_fraction"] + 0.01
+    assert got[1]["void_fraction_molded"] > got[0]["void_fraction_molded"] + 0.02
     assert base["model_key"].iloc[0] != hard["model_key"].iloc[0]
 
 
