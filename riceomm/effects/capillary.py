@@ -77,9 +77,10 @@ class CapillaryBridge(Effect):
         touch[i[c]] = touch[j[c]] = True
         near[i] = near[j] = True
         wet = np.where(touch, 1.0, np.where(near, self.state["wet"], 0.0))
-        if np.any(wet != self.state["wet"]):
+        changed = np.nonzero(wet != self.state["wet"])[0]
+        if len(changed):
             self.state["wet"] = wet
-            self.push_state(context)
+            self.push_state(context, changed)
 
-    def push_state(self, context) -> None:
-        set_per_particle(self._forces[0], context, self._grain, self.state["wet"].reshape(-1, 1))
+    def push_state(self, context, indices=None) -> None:
+        set_per_particle(self._forces[0], context, self._grain, self.state["wet"].reshape(-1, 1), indices)

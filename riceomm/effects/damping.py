@@ -90,11 +90,17 @@ class ContactDamping(Effect):
 
     def update(self, context, assembly) -> None:
         x, box, v = state_arrays(context, velocities=True)
-        self.state = {"force": self.bead_forces(x, v, box, assembly.n_beads), "x0": x}
-        self.push_state(context)
+        old = self.state["force"]
+        new = self.bead_forces(x, v, box, assembly.n_beads)
+        # beads without damping force before and now keep their (unused) reference positions
+        changed = np.nonzero(np.any(new != 0, axis=1) | np.any(old != 0, axis=1))[0]
+        x0 = self.state["x0"].copy()
+        x0[changed] = x[changed]
+        self.state = {"force": new, "x0": x0}
+        self.push_state(context, changed)
 
-    def push_state(self, context) -> None:
+    def push_state(self, context, indices=None) -> None:
         (f,) = self._forces
-        for i in range(f.getNumParticles()):
+        for i in (range(f.getNumParticles()) if indices is None else indices.tolist()):
             f.setParticleParameters(i, i, [*map(float, self.state["force"][i]), *map(float, self.state["x0"][i])])
         f.updateParametersInContext(context)

@@ -68,9 +68,10 @@ class LoadHistoryAdhesion(Effect):
         np.maximum.at(now, i, delta)
         np.maximum.at(now, j, delta)
         h = np.maximum(self.state["h"], now)
-        if np.any(h != self.state["h"]):
+        changed = np.nonzero(h != self.state["h"])[0]
+        if len(changed):
             self.state["h"] = h
-            self.push_state(context)
+            self.push_state(context, changed)
 
-    def push_state(self, context) -> None:
-        set_per_particle(self._forces[0], context, self._grain, self.state["h"].reshape(-1, 1))
+    def push_state(self, context, indices=None) -> None:
+        set_per_particle(self._forces[0], context, self._grain, self.state["h"].reshape(-1, 1), indices)

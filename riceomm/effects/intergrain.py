@@ -32,10 +32,12 @@ def inter_grain_force(effect, expression: str, cutoff: float, assembly, per_part
     return force
 
 
-def set_per_particle(force, context, grain, values) -> None:
-    """Write per-bead parameters ``values`` (n, k) after the grain index into ``force`` in ``context``."""
-    for i, row in enumerate(np.asarray(values, dtype=float)):
-        force.setParticleParameters(i, [float(grain[i]), *map(float, row)])
+def set_per_particle(force, context, grain, values, indices=None) -> None:
+    """Write per-bead parameters ``values`` (n, k) after the grain index into ``force`` in ``context``
+    (only the beads ``indices`` when given: the ones whose state changed)."""
+    values = np.asarray(values, dtype=float)
+    for i in (range(len(values)) if indices is None else np.asarray(indices).tolist()):
+        force.setParticleParameters(i, [float(grain[i]), *map(float, values[i])])
     force.updateParametersInContext(context)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import openmm
 
-from .base import Effect, Parameter
+from .base import Effect, Parameter, check_number
 
 
 class MoistureHardness(Effect):
@@ -36,14 +36,25 @@ class MoistureHardness(Effect):
         """Extra stiffness [epsilon/rad^2] at ``water_ratio``."""
         return self["K_ref"] * ((self["w_ref"] / water_ratio) ** self["n"] - 1.0)
 
+    @property
+    def context_parameters(self):
+        return []  # the strength is in the angles' k (OpenMM's HarmonicAngleForce: 2x cheaper than a custom one)
+
     def add_to(self, system, assembly) -> None:
-        dk = self.delta_K(assembly.grain.spec.water_ratio)
-        if self["K_ref"] + dk < 0:  # pragma: no cover - (w_ref/w)^n > 0 always
-            raise ValueError(f"MoistureHardness: K_ref + Delta K = {self['K_ref'] + dk:g} < 0")
-        force = self._own(openmm.CustomAngleForce(f"{self.strength_name}*0.5*{dk:.17g}*(theta - theta0)^2"))
-        force.addPerAngleParameter("theta0")
+        self._dk = self.delta_K(assembly.grain.spec.water_ratio)
+        force = openmm.HarmonicAngleForce()
+        force.setName("MoistureHardness")
+        force.setForceGroup(self.group)
         idx, th = assembly.angle_table()
         for (i, j, k), t in zip(np.asarray(idx).tolist(), np.asarray(th).tolist()):
-            force.addAngle(i, j, k, [t])
+            force.addAngle(i, j, k, t, self._dk * self.strength)
         system.addForce(force)
         self._forces = [force]
+
+    def set_strength(self, context, value: float) -> None:
+        self.strength = check_number("MoistureHardness.strength", value, low=0.0)
+        (force,) = self._forces
+        for n in range(force.getNumAngles()):
+            i, j, k, th, _ = force.getAngleParameters(n)
+            force.setAngleParameters(n, i, j, k, th, self._dk * self.strength)
+        force.updateParametersInContext(context)

@@ -70,10 +70,11 @@ class PlasticCreep(Effect):
         rate = np.sign(e) * np.clip(over, 0.0, None) / self["tau_p"]
         step = np.clip(rate * self._dt * self["interval"], -np.abs(e), np.abs(e))  # never past the current angle
         self.state["p"] = self.state["p"] + np.where(over > 0, step, 0.0)
-        self.push_state(context)
+        self.push_state(context, np.nonzero(over > 0)[0])
 
-    def push_state(self, context) -> None:
+    def push_state(self, context, indices=None) -> None:
         (f,) = self._forces
-        for n, ((i, j, k), t, p) in enumerate(zip(self._idx.tolist(), self._theta0.tolist(), self.state["p"].tolist())):
-            f.setAngleParameters(n, i, j, k, [t, p])
+        for n in (range(len(self._idx)) if indices is None else indices.tolist()):
+            i, j, k = self._idx[n].tolist()
+            f.setAngleParameters(n, i, j, k, [float(self._theta0[n]), float(self.state["p"][n])])
         f.updateParametersInContext(context)
