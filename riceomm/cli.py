@@ -69,7 +69,7 @@ def _add_protocol(sub):
 def _run_protocol(args) -> int:
     import json
 
-    from .effects import load_plugins
+    from .effects import Model, load_plugins
     from .engine import EngineSettings
     from .protocols.runner import run_protocol
     from .protocols.sweep import available
@@ -103,6 +103,7 @@ def _run_protocol(args) -> int:
             raise ValueError(f"--effects {args.effects}: {exc}") from None
         if not isinstance(extra, list):
             raise ValueError(f"--effects {args.effects}: must hold a JSON list of effect tables")
+        Model(effects=extra, where=f"--effects {args.effects}")  # named errors before any run
     run_protocol(args.name, scale=args.scale, out_root=Path(args.out), engine=engine, seed=args.seed,
                  overrides=overrides, only=only, progress=not args.no_progress, extra_effects=extra)
     return 0

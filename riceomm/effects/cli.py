@@ -39,7 +39,7 @@ def model_from_args(args) -> Model:
     else:
         model = Model()
     over = {k: getattr(args, k) for k in ("K", "epsilon", "cutoff") if getattr(args, k) is not None}
-    return model.replace(**over) if over else model
+    return model.replace(where="command line (--K/--epsilon/--cutoff)", **over) if over else model
 
 
 def register(sub):

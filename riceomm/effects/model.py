@@ -93,13 +93,13 @@ class Model:
         """Stable hash of the model (12 hex digits): equal models, equal keys."""
         return hashlib.sha1(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
 
-    def replace(self, **kw) -> "Model":
+    def replace(self, where: str = "model", **kw) -> "Model":
         d = self.to_dict()
         unknown = set(kw) - KEYS
         if unknown:
-            raise ValueError(f"model: unknown key(s) {sorted(unknown)}; known: {sorted(KEYS)}")
+            raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(KEYS)}")
         d.update(kw)
-        return Model.from_dict(d)
+        return Model.from_dict(d, where=where)
 
     def with_effects(self, *effects) -> "Model":
         """This model with more extra effects appended."""
