@@ -160,6 +160,22 @@ def test_stacked_copies_are_an_exact_periodic_image(cache):
     np.testing.assert_allclose(s2, s1, rtol=1e-9, atol=1e-12)
 
 
+def crash_twice_and_resume(cfg, out, cache, monkeypatch, crash_steps):
+    """Interrupt ``cfg``'s run in ``out`` at each of ``crash_steps`` (frames), then let it finish."""
+    original = C.FrameReporter.write_frame
+    for crash_at in crash_steps:
+        def crash(self, step, state, crash_at=crash_at):
+            if step == crash_at:
+                raise KeyboardInterrupt
+            return original(self, step, state)
+
+        monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
+        with pytest.raises(KeyboardInterrupt):
+            C.run_compression(cfg, out, packing_cache=cache, log=lambda *a: None, progress=False)
+    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
+    return C.run_compression(cfg, out, packing_cache=cache, log=lambda *a: None, progress=False)
+
+
 def test_copies_are_stacked_when_needed_and_resume_across_it(tmp_path, cache, monkeypatch):
     """replicate_when='needed': one packing while its box allows, then two exact images; resumable."""
     kw = dict(compression_rate=1.0, total_steps=600, max_strain=0.45)
@@ -180,18 +196,7 @@ def test_copies_are_stacked_when_needed_and_resume_across_it(tmp_path, cache, mo
     assert gap[steps > k].min() > 1e-4    # after it the copies evolve on their own
     assert (np.diff(ref["box_z [sigma]"]) < 0).all()
 
-    original = C.FrameReporter.write_frame
-    for crash_at in (k, k + 200):  # resume from before the stacking, then from after it
-        def crash(self, step, state, crash_at=crash_at):
-            if step == crash_at:
-                raise KeyboardInterrupt
-            return original(self, step, state)
-
-        monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
-        with pytest.raises(KeyboardInterrupt):
-            C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
-    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
-    done = C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
+    done = crash_twice_and_resume(cfg, tmp_path / "b", cache, monkeypatch, (k, k + 200))  # before, after stacking
     assert done["step"].tolist() == ref["step"].tolist()
     np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], ref["stress_zz [epsilon/sigma^3]"],
                                rtol=1e-6, atol=1e-8)
@@ -209,18 +214,7 @@ def test_effect_history_survives_stacking_and_resume(tmp_path, cache, monkeypatc
     state = np.load(tmp_path / "a" / C.EFFECT_STATE)
     assert any(np.abs(v).max() > 0 for v in state.values())  # the history really built up
     k = json.loads((tmp_path / "a" / "run.json").read_text())["replicated_at_step"]
-    original = C.FrameReporter.write_frame
-    for crash_at in (k, k + 200):
-        def crash(self, step, state, crash_at=crash_at):
-            if step == crash_at:
-                raise KeyboardInterrupt
-            return original(self, step, state)
-
-        monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
-        with pytest.raises(KeyboardInterrupt):
-            C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
-    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
-    done = C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
+    done = crash_twice_and_resume(cfg, tmp_path / "b", cache, monkeypatch, (k, k + 200))  # before, after stacking
     np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], ref["stress_zz [epsilon/sigma^3]"],
                                rtol=1e-6, atol=1e-8)
     (tmp_path / "b" / C.EFFECT_STATE).write_bytes(b"garbage")

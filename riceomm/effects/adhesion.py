@@ -156,9 +156,12 @@ class SoftRepulsion(_PairEffect):
         return f"{self.strength_name}*{self['A']:.17g}*(1 - r/{self.cutoff:.17g})^2"
 
     def pair_energy_force(self, r, strength=None):
-        s = self.strength if strength is None else strength
-        r = np.asarray(r, dtype=float)
-        x = 1 - r / self.cutoff
-        inside = r < self.cutoff
-        return (np.where(inside, s * self["A"] * x * x, 0.0),
-                np.where(inside, 2 * s * self["A"] * x / self.cutoff, 0.0))
+        return soft_pair(r, self["A"], self.cutoff, self.strength if strength is None else strength)
+
+
+def soft_pair(r, A: float, cutoff: float, s: float = 1.0):
+    """Energy [epsilon] and -dU/dr [epsilon/sigma] of U = s A (1 - r/cutoff)^2 (r < cutoff) at r [sigma] (n,)."""
+    r = np.asarray(r, dtype=float)
+    x = 1 - r / cutoff
+    inside = r < cutoff
+    return np.where(inside, s * A * x * x, 0.0), np.where(inside, 2 * s * A * x / cutoff, 0.0)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 
 from .adhesion import WCA_CUTOFF
-from .base import Effect, Parameter
-from .intergrain import EveryNSteps, inter_grain_force, inter_grain_pairs, set_per_particle, state_arrays
+from .base import Parameter
+from .intergrain import BeadStateEffect, inter_grain_pairs
 
 A_WILLETT, B_WILLETT = 1.05, 2.5
 Q_WILLETT = math.sqrt(4 * B_WILLETT - A_WILLETT ** 2)
@@ -19,7 +19,7 @@ def _g(x):
     return 2.0 / Q_WILLETT * np.arctan((2 * B_WILLETT * x + A_WILLETT) / Q_WILLETT)
 
 
-class CapillaryBridge(Effect):
+class CapillaryBridge(BeadStateEffect):
     r"""Willett's liquid-bridge force between wetted beads of different grains, with hysteresis.
 
     .. math::
@@ -41,7 +41,7 @@ class CapillaryBridge(Effect):
         "interval": Parameter(20, "steps", "steps between updates of the wet state", low=1, high=100000),
     }
     prefix = "bridge"
-    stress_role = "general"
+    state_key = "wet"
     physics = "liquid bridges: Willett's capillary force, formed at contact, broken at a rupture distance"
     moves = {"grain_adhesion_force": "+", "rice_ball_void_fraction": "-", "pull_off_displacement": "+"}
 
@@ -49,38 +49,19 @@ class CapillaryBridge(Effect):
     def cutoff(self) -> float:
         return WCA_CUTOFF + self["rupture"]
 
-    def add_to(self, system, assembly) -> None:
+    def expression(self) -> str:
         r0, L = WCA_CUTOFF, self["L"]
         gc = float(_g(self["rupture"] / L))
-        expr = (f"-{self.strength_name}*{self['F0']:.17g}*wet1*wet2*({L:.17g}*({gc:.17g} - g) + max(0, {r0:.17g} - r));"
+        return (f"-{self.strength_name}*{self['F0']:.17g}*wet1*wet2*({L:.17g}*({gc:.17g} - g) + max(0, {r0:.17g} - r));"
                 f"g = 2/{Q_WILLETT:.17g}*atan((2*{B_WILLETT}*S + {A_WILLETT})/{Q_WILLETT:.17g});"
                 f"S = max(0, r - {r0:.17g})/{L:.17g}")
-        n = assembly.n_particles
-        if "wet" not in self.state or len(self.state["wet"]) != n:
-            self.state = {"wet": np.zeros(n)}
-        f = inter_grain_force(self, expr, self.cutoff, assembly, per_particle=["wet"],
-                              values=self.state["wet"].reshape(-1, 1))
-        self._grain = assembly.grain_index
-        system.addForce(f)
-        self._forces = [f]
 
-    def updaters(self, simulation, assembly):
-        return [EveryNSteps(self, assembly, self["interval"])]
-
-    def update(self, context, assembly) -> None:
-        x, box, _ = state_arrays(context)
-        i, j, rij = inter_grain_pairs(x, box, self.cutoff, assembly.n_beads)
+    def next_state(self, positions, box, n_beads, old) -> np.ndarray:
+        i, j, rij = inter_grain_pairs(positions, box, self.cutoff, n_beads)
         r = np.linalg.norm(rij, axis=1)
-        touch = np.zeros(len(x), bool)
-        near = np.zeros(len(x), bool)
+        touch = np.zeros(len(positions), bool)
+        near = np.zeros(len(positions), bool)
         c = r < WCA_CUTOFF
         touch[i[c]] = touch[j[c]] = True
         near[i] = near[j] = True
-        wet = np.where(touch, 1.0, np.where(near, self.state["wet"], 0.0))
-        changed = np.nonzero(wet != self.state["wet"])[0]
-        if len(changed):
-            self.state["wet"] = wet
-            self.push_state(context, changed)
-
-    def push_state(self, context, indices=None) -> None:
-        set_per_particle(self._forces[0], context, self._grain, self.state["wet"].reshape(-1, 1), indices)
+        return np.where(touch, 1.0, np.where(near, old, 0.0))

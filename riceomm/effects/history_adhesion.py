@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from .adhesion import WCA_CUTOFF
-from .base import Effect, Parameter
-from .intergrain import EveryNSteps, inter_grain_force, inter_grain_pairs, set_per_particle, state_arrays
+from .base import Parameter
+from .intergrain import BeadStateEffect, inter_grain_pairs
 
 
-class LoadHistoryAdhesion(Effect):
+class LoadHistoryAdhesion(BeadStateEffect):
     r"""Cohesion between grains proportional to the largest overlap the beads have carried.
 
     Each bead keeps :math:`h_i = \max_t \max_j (r_0 - r_{ij})_+` over beads j of other grains
@@ -33,7 +33,7 @@ class LoadHistoryAdhesion(Effect):
         "interval": Parameter(50, "steps", "steps between history updates", low=1, high=100000),
     }
     prefix = "history"
-    stress_role = "general"
+    state_key = "h"
     physics = "contacts get stickier with the largest overlap they carried (load-history cohesion)"
     moves = {"grain_adhesion_force": "+", "grain_adhesion_force slope in preload": "+", "spring_back": "-",
              "rice_ball_void_fraction": "-"}
@@ -42,36 +42,15 @@ class LoadHistoryAdhesion(Effect):
     def cutoff(self) -> float:
         return self["range"]
 
-    def _values(self, n):
-        h = self.state.get("h")
-        return np.zeros((n, 1)) if h is None or len(h) != n else h.reshape(-1, 1)
-
-    def add_to(self, system, assembly) -> None:
+    def expression(self) -> str:
         r0, rc = WCA_CUTOFF, self["range"]
-        expr = (f"-{self.strength_name}*{self['k_c']:.17g}*0.5*(h1 + h2)*w;"
+        return (f"-{self.strength_name}*{self['k_c']:.17g}*0.5*(h1 + h2)*w;"
                 f"w = select(step(r - {r0:.17g}), (1 - x^2)^2, 1); x = (r - {r0:.17g})/{rc - r0:.17g}")
-        f = inter_grain_force(self, expr, rc, assembly, per_particle=["h"], values=self._values(assembly.n_particles))
-        if "h" not in self.state or len(self.state["h"]) != assembly.n_particles:
-            self.state = {"h": np.zeros(assembly.n_particles)}
-        self._grain = assembly.grain_index
-        system.addForce(f)
-        self._forces = [f]
 
-    def updaters(self, simulation, assembly):
-        return [EveryNSteps(self, assembly, self["interval"])]
-
-    def update(self, context, assembly) -> None:
-        x, box, _ = state_arrays(context)
-        i, j, rij = inter_grain_pairs(x, box, WCA_CUTOFF, assembly.n_beads)
+    def next_state(self, positions, box, n_beads, old) -> np.ndarray:
+        i, j, rij = inter_grain_pairs(positions, box, WCA_CUTOFF, n_beads)
         delta = WCA_CUTOFF - np.linalg.norm(rij, axis=1)
-        now = np.zeros(len(x))
+        now = np.zeros(len(positions))
         np.maximum.at(now, i, delta)
         np.maximum.at(now, j, delta)
-        h = np.maximum(self.state["h"], now)
-        changed = np.nonzero(h != self.state["h"])[0]
-        if len(changed):
-            self.state["h"] = h
-            self.push_state(context, changed)
-
-    def push_state(self, context, indices=None) -> None:
-        set_per_particle(self._forces[0], context, self._grain, self.state["h"].reshape(-1, 1), indices)
+        return np.maximum(old, now)

@@ -1,5 +1,6 @@
 """Helpers of the inter-grain effects: a pair force that acts between beads of different grains only,
-the inter-grain bead pairs of a configuration, and an updater that calls an effect every N steps."""
+the inter-grain bead pairs of a configuration, an updater that calls an effect every N steps, and
+the base of pair effects that carry one state value per bead."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import openmm
 
 from ..analysis.pairs import interacting_pairs
 from .. import units
+from .base import Effect
 
 
 def inter_grain_force(effect, expression: str, cutoff: float, assembly, per_particle=(), values=None, **globals_):
@@ -69,3 +71,44 @@ class EveryNSteps:
 
     def report(self, simulation, state):
         self.effect.update(simulation.context, self.assembly)
+
+
+class BeadStateEffect(Effect, register=False):
+    """An inter-grain pair force whose expression reads one per-bead state value (``<state_key>1``,
+    ``<state_key>2``), updated every ``interval`` steps by :meth:`next_state`; only changed beads are
+    written to the Context. Subclasses give ``state_key``, ``cutoff``, :meth:`expression` and :meth:`next_state`."""
+
+    state_key = "h"
+    stress_role = "general"
+
+    def expression(self) -> str:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def next_state(self, positions, box, n_beads, old) -> np.ndarray:  # pragma: no cover - abstract
+        """New per-bead state (n,) from positions [sigma], box [sigma] and the old state."""
+        raise NotImplementedError
+
+    def add_to(self, system, assembly) -> None:
+        n, key = assembly.n_particles, self.state_key
+        if key not in self.state or len(self.state[key]) != n:
+            self.state = {key: np.zeros(n)}
+        f = inter_grain_force(self, self.expression(), self.cutoff, assembly, per_particle=[key],
+                              values=self.state[key].reshape(-1, 1))
+        self._grain = assembly.grain_index
+        system.addForce(f)
+        self._forces = [f]
+
+    def updaters(self, simulation, assembly):
+        return [EveryNSteps(self, assembly, self["interval"])]
+
+    def update(self, context, assembly) -> None:
+        x, box, _ = state_arrays(context)
+        old = self.state[self.state_key]
+        new = self.next_state(x, box, assembly.n_beads, old)
+        changed = np.nonzero(new != old)[0]
+        if len(changed):
+            self.state[self.state_key] = new
+            self.push_state(context, changed)
+
+    def push_state(self, context, indices=None) -> None:
+        set_per_particle(self._forces[0], context, self._grain, self.state[self.state_key].reshape(-1, 1), indices)

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import numpy as np
-
-from .adhesion import WCA_CUTOFF
+from .adhesion import WCA_CUTOFF, soft_pair
 from .base import Effect, Parameter
 from .intergrain import inter_grain_force
 
@@ -44,9 +42,4 @@ class SoftSurfaceLayer(Effect):
     def pair_energy_force(self, r, strength=None):
         """Energy [epsilon] and -dU/dr [epsilon/sigma] at r [sigma] (n,). Intra-grain pairs carry it here
         too; in the grain-level stress they cancel (R = 0), as in the force they are absent."""
-        s = self.strength if strength is None else strength
-        r = np.asarray(r, dtype=float)
-        x = 1 - r / self.cutoff
-        inside = r < self.cutoff
-        return (np.where(inside, s * self["A"] * x * x, 0.0),
-                np.where(inside, 2 * s * self["A"] * x / self.cutoff, 0.0))
+        return soft_pair(r, self["A"], self.cutoff, self.strength if strength is None else strength)
