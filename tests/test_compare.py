@@ -92,3 +92,26 @@ def test_compare_cli_writes_the_report(tmp_path, capsys):
     assert summary["dof"] == 2 and "grain_apparent_modulus" in summary["per_observable"]
     assert (tmp_path / "report.md").read_text().startswith("# riceomm: model vs measurements")
     assert (tmp_path / "sim_vs_measured.png").exists()
+
+
+def test_a_dropped_replicate_is_reported(tmp_path, monkeypatch):
+    """A ball replicate without an inflection point is left out of the statistics and listed as dropped
+    (the compression run itself is replaced by a straight, inflection-free curve)."""
+    import json
+
+    import riceomm.compare.simulate as S
+    from riceomm.cli import main
+
+    def straight_run(cfg, run_dir, **kw):
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "run.json").write_text(json.dumps({"config": cfg.to_dict()}))
+        x = np.linspace(0, 0.5, 21)
+        return pd.DataFrame({"run": cfg.name, "strain": x, "stress_zz [epsilon/sigma^3]": 2 * x})
+
+    monkeypatch.setattr(S, "run_compression", straight_run)
+    assert main(["compare", "--targets", "modulus,ball", "--seeds", "2", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [(d["observable"], d["seed"]) for d in summary["dropped_replicates"]] == \
+        [("rice_ball_inflection_strain", 1), ("rice_ball_inflection_strain", 2)]
+    assert "Dropped replicates" in (tmp_path / "report.md").read_text()
+    assert summary["effects_simulated"]["ball"] == ["GrainHardness", "GrainCore", "LJAdhesion"]

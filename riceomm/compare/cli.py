@@ -89,6 +89,10 @@ def run(args) -> int:
         raise ValueError("no simulated observable: check --targets")
     sim = pd.DataFrame(rows)
     sim.to_csv(out / "simulated.csv", index=False)
+    dropped = sim[sim["dropped"].notna()] if "dropped" in sim else sim.iloc[:0]
+    for _, d in dropped.iterrows():
+        log(f"dropped replicate: {d['observable']} seed {d['seed']}: {d['dropped']}")
+    sim = sim[sim["dropped"].isna()].drop(columns="dropped") if "dropped" in sim else sim
     res = compare(meas, sim)
     # the calibration anchor is a fit, not a test: kept in the table, left out of the figure of merit
     anchor = (res["observable"] == "grain_apparent_modulus") & (res["water_ratio"] == 1.4)
@@ -96,6 +100,8 @@ def run(args) -> int:
     summary = summarize(res[res["role"] == "test"])
     summary["model"] = {"key": model.key(), **model.to_dict()}
     summary["effects_simulated"] = simulated
+    summary["dropped_replicates"] = [{"observable": d["observable"], "seed": int(d["seed"]), "why": d["dropped"]}
+                                     for _, d in dropped.iterrows()]
     figs = {"Simulated vs measured": plot_sim_vs_measured(res, out / "sim_vs_measured.png"),
             "Residual map: void fraction (Table 3 grid)": plot_residual_map(res, "rice_ball_void_fraction",
                                                                             out / "residual_map_void.png")}

@@ -28,6 +28,9 @@ def write_report(out_dir, residuals: pd.DataFrame, summary: dict, figures: dict,
             old = previous.get("per_observable", {}).get(obs, {}).get("chi2_per_dof")
             row += f" {p['chi2_per_dof'] - old:+.3g} |" if old is not None else " new |"
         lines.append(row)
+    if summary.get("dropped_replicates"):
+        lines += ["", "Dropped replicates (not in the statistics): " + "; ".join(
+            f"{d['observable']} seed {d['seed']} ({d['why']})" for d in summary["dropped_replicates"])]
     lines += ["", "## Where it fails (|z| > 2)", ""]
     bad = residuals[residuals["flag"]].sort_values("z", key=abs, ascending=False)
     if bad.empty:

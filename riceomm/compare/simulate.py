@@ -61,6 +61,8 @@ def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, en
         ip = cubic_fit_inflection(df["strain"], df["stress [kPa]"])
         if ip is None:
             log(f"rice-ball compression seed {seed}: no inflection point in the curve; this replicate is dropped")
+            rows.append({"observable": "rice_ball_inflection_strain", "value": float("nan"), "unit": "1", "seed": seed,
+                         "dropped": "no inflection point in the curve"})
             continue
         rows.append({"observable": "rice_ball_inflection_strain", "value": ip[0], "unit": "1", "seed": seed})
         rows.append({"observable": "rice_ball_inflection_stress", "value": ip[1], "unit": "kPa", "seed": seed})
