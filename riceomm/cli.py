@@ -121,6 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
     register_compare(sub)
     from .effects.cli import register as register_effects
     register_effects(sub)
+    from .diagnose.cli import register as register_diagnose
+    register_diagnose(sub)
     from .bench.cli import register as register_bench
     register_bench(sub)
     return parser

@@ -1,0 +1,82 @@
+"""One model against the measurements: calibrate its physical scale, simulate every chosen target
+with replicate seeds (common random numbers: seed n is seed n for every model), score the residuals."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from ..effects import Model
+from ..physical import PhysicalScale
+from .calibration import calibrate
+from .core import compare, summarize
+from .simulate import simulate_adhesion, simulate_ball_inflection, simulate_modulus, simulate_molding
+
+TARGETS = ("modulus", "ball", "adhesion", "molding")
+
+
+@dataclass
+class Evaluation:
+    """What :func:`evaluate` returns: residuals (one row per observable and condition, ``role`` =
+    calibration or test), the simulated replicates, the summary (chi^2/dof, effects simulated per
+    target, dropped replicates), the ball curves and the physical scale."""
+
+    model: Model
+    residuals: pd.DataFrame
+    simulated: pd.DataFrame
+    summary: dict
+    scale: PhysicalScale
+    seeds: list
+    ball: pd.DataFrame = field(default_factory=pd.DataFrame)
+
+
+def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, quick: bool = True,
+             tau_s: float = 0.1, log=print) -> Evaluation:
+    """Simulate ``targets`` (names of :data:`TARGETS`) for ``model`` into ``out_dir`` and score them."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scale = calibrate(model, tau_s=tau_s, engine=engine)
+    log(f"model {model} (key {model.key()}); physical scale: {scale}")
+    rows, ball, simulated = [], pd.DataFrame(), {"calibration": model.names()}
+    if "modulus" in targets:
+        got, simulated["modulus"] = simulate_modulus(model, scale, meas[meas["observable"] == "grain_apparent_modulus"],
+                                                     seeds, out, engine, log)
+        rows += got
+    if "ball" in targets:
+        got, ball, simulated["ball"] = simulate_ball_inflection(model, scale, None, seeds, out, engine, log, quick=quick)
+        rows += got
+    if "adhesion" in targets:
+        cond = meas[meas["observable"] == "grain_adhesion_force"]
+        if quick:  # the reference grain shape only
+            cond = cond[cond["water_ratio"] == 1.4]
+        got, simulated["adhesion"] = simulate_adhesion(model, scale, cond, seeds, out, engine, log)
+        rows += got
+    if "molding" in targets:
+        cond = meas[meas["observable"] == "rice_ball_void_fraction"]
+        if quick:  # the fast moulding speed only: 0.1 mm/s is 10^6 steps even for 8 grains
+            cond = cond[(cond["speed_mm_s"] == 10.0) & (cond["water_ratio"] == 1.4)]
+        got, simulated["molding"] = simulate_molding(model, scale, cond, seeds, out, engine, log, quick=quick)
+        rows += got
+    mismatch = {t: names for t, names in simulated.items() if names != model.names()}
+    if mismatch:  # every target must have simulated the whole model
+        raise RuntimeError(f"targets simulated other effects than the model's {model.names()}: {mismatch}")
+    if not rows:
+        raise ValueError("no simulated observable: check --targets")
+    sim = pd.DataFrame(rows)
+    sim.to_csv(out / "simulated.csv", index=False)
+    dropped = sim[sim["dropped"].notna()] if "dropped" in sim else sim.iloc[:0]
+    for _, d in dropped.iterrows():
+        log(f"dropped replicate: {d['observable']} seed {d['seed']}: {d['dropped']}")
+    sim = sim[sim["dropped"].isna()].drop(columns="dropped") if "dropped" in sim else sim
+    res = compare(meas, sim)
+    # the calibration anchor is a fit, not a test: kept in the table, left out of the figure of merit
+    anchor = (res["observable"] == "grain_apparent_modulus") & (res["water_ratio"] == 1.4)
+    res["role"] = ["calibration" if a else "test" for a in anchor]
+    summary = summarize(res[res["role"] == "test"])
+    summary["model"] = {"key": model.key(), **model.to_dict()}
+    summary["effects_simulated"] = simulated
+    summary["dropped_replicates"] = [{"observable": d["observable"], "seed": int(d["seed"]), "why": d["dropped"]}
+                                     for _, d in dropped.iterrows()]
+    return Evaluation(model, res, sim, summary, scale, list(seeds), ball)
