@@ -183,3 +183,19 @@ def test_adding_the_missing_effect_lowers_the_modulus_error(tmp_path):
         assert main(["compare", "--targets", "modulus", "--effects", str(f), "--out", str(tmp_path / name)]) == 0
         chi2.append(json.loads((tmp_path / name / "summary.json").read_text())["chi2_per_dof"])
     assert chi2[1] < 0.5 * chi2[0]
+
+
+def test_an_installed_package_adds_effects_through_its_entry_points(tmp_path, monkeypatch):
+    from riceomm.effects import available, registry
+
+    dist = tmp_path / "ricefake-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: ricefake\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[riceomm.effects]\nfake = ricefake_effects\n")
+    (tmp_path / "ricefake_effects.py").write_text(
+        "from riceomm.effects import Effect\n\n\nclass FakePackageEffect(Effect):\n    physics = 'a test'\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(registry, "_ENTRY_POINTS_LOADED", False)
+    got = available()
+    assert "FakePackageEffect" in got
+    assert got["FakePackageEffect"].describe()["source"] == "package ricefake (entry point fake)"
