@@ -6,6 +6,7 @@ is checked on a linear toy."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -14,7 +15,7 @@ import pytest
 from riceomm.cli import main
 from riceomm.compare.evaluate import evaluate
 from riceomm.diagnose import candidate_scores, held_out_check, sensitivity_rows
-from riceomm.effects import Model
+from riceomm.effects import Model, load_plugin
 from riceomm.engine import EngineSettings
 from riceomm.measurements import load_paper_measurements
 
@@ -46,6 +47,7 @@ def test_hidden_moisture_effect_is_found_refitted_and_the_error_falls(tmp_path, 
     assert all(r["LM"] < 1e-6 for r in d["ranking"][1:])  # they do not move the grain's modulus
     assert d["refit"]["strength"] == pytest.approx(0.6, abs=0.1)
     assert d["refit"]["chi2_per_dof_after"] < 0.05 * d["refit"]["chi2_per_dof_before"]
+    assert d["verdict"].startswith("MoistureHardness explains it")
 
 
 def test_no_alarm_on_the_models_own_data(tmp_path):
@@ -54,6 +56,7 @@ def test_no_alarm_on_the_models_own_data(tmp_path):
                  "--candidates", "MoistureHardness", "--out", str(tmp_path / "d"), "--format", "json"]) == 0
     d = json.loads((tmp_path / "d" / "diagnosis.json").read_text())
     assert not d["alarm"]["alarm"] and d["ranking"][0]["p_value"] > 0.05
+    assert d["verdict"].startswith("no missing effect is needed")
 
 
 def test_score_test_on_a_linear_toy():
@@ -73,6 +76,25 @@ def test_score_test_on_a_linear_toy():
     assert t.loc["good", "strength_hat"] == pytest.approx(3.0)
     assert t.loc["good", "LM"] == pytest.approx(chi2)
     assert t.loc["good", "chi2_after_predicted"] == pytest.approx(0.0, abs=1e-6)
-    assert t.loc["wrong", "LM"] == 0.0 and t.loc["wrong", "p_value"] == 1.0
+    assert t.loc["wrong", "LM"] == 0.0 and t.loc["wrong", "p_value"] == 1.0 and t.loc["wrong", "sign"] == "-"
+    assert t.loc["good", "fraction_of_misfit_explained"] == pytest.approx(1.0)
+    assert t.loc["good", "p_value_corrected"] == pytest.approx(min(1.0, 2 * t.loc["good", "p_value"]))
     held = held_out_check(sensitivity_rows(base, good, 0.5))
     assert (held["chi2_after"] < 1e-6 * held["chi2_before"]).all()
+
+
+def test_an_effect_outside_the_candidates_is_not_claimed(tmp_path):
+    """Data made with a plugin effect the candidates do not contain (wetter grains harder): the alarm
+    rings, MoistureHardness would need a negative strength (unphysical, LM 0), and the verdict says a
+    misfit remains."""
+    plugin = str(Path(__file__).parent / "plugins" / "wet_stiffening.py")
+    load_plugin(plugin)
+    data = synthetic_moduli(Model(effects=[{"type": "WetStiffening"}]), tmp_path)
+    assert main(["diagnose", "--no-paper", "--file", data, "--targets", "modulus", "--seeds", "1",
+                 "--candidates", "MoistureHardness,SoftSurfaceLayer", "--out", str(tmp_path / "d"),
+                 "--format", "json"]) == 0
+    d = json.loads((tmp_path / "d" / "diagnosis.json").read_text())
+    assert d["alarm"]["alarm"]
+    moist = next(r for r in d["ranking"] if r["candidate"] == "MoistureHardness")
+    assert moist["sign"] == "-" and moist["LM"] == 0.0
+    assert d["verdict"].startswith("something outside the candidate list remains")

@@ -20,6 +20,7 @@ from conftest import PLATFORMS
 
 PLUGIN = Path(__file__).parent / "plugins" / "starch_glue.py"
 load_plugin(PLUGIN)
+load_plugin(Path(__file__).parent / "plugins" / "wet_stiffening.py")  # a second user file: an angle term
 REF = EngineSettings(platform="Reference", lj="custom", bonded="native", integrator="native", temperature=0.0)
 NAMES = [n for n in available() if n != "SoftRepulsion"] + ["SoftRepulsion"]
 

@@ -54,6 +54,24 @@ def _candidates(text: str, model) -> list[str]:
     return names
 
 
+#: Significance of the alarm's and the ranking's tests (after the Bonferroni correction).
+ALPHA = 0.01
+
+
+def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
+    """One of: no missing effect is needed; EFFECT explains it (strength s); something outside the
+    candidate list remains (which the refitted model still misses)."""
+    if not alarm["alarm"]:
+        return "no missing effect is needed: the misfit is consistent with noise"
+    best = ranking.iloc[0]
+    if best["p_value_corrected"] >= ALPHA:
+        return "something outside the candidate list remains: no candidate is significant"
+    if refit is not None and refit["chi2_per_dof_after"] <= chi2_99:
+        return f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
+    after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
+    return f"something outside the candidate list remains: {best['candidate']} helps but leaves a misfit{after}"
+
+
 def run(args) -> int:
     targets = parse_targets(args.targets)
     if args.seeds < 1:
@@ -96,6 +114,7 @@ def run(args) -> int:
                            "chi2_per_dof_after": after.summary["chi2_per_dof"],
                            "chi2_per_dof_after_predicted": float(best["chi2_after_predicted"]) / max(1, s0["dof"]),
                            "held_out": held_out_check(rows).to_dict(orient="records")}
+    result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi)
     out.mkdir(parents=True, exist_ok=True)
     ranking.to_csv(out / "ranking.csv", index=False)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
@@ -104,12 +123,13 @@ def run(args) -> int:
         return 0
     print(f"alarm: chi^2/dof {alarm['chi2_per_dof']:.3g} over {alarm['dof']} (99 % range if the model is right: "
           f"{lo:.2f}-{hi:.2f}) -> {'MISFIT BEYOND NOISE' if alarm['alarm'] else 'within noise'}")
-    print(pd.DataFrame(result["ranking"])[["candidate", "LM", "p_value", "strength_hat", "chi2_after_predicted",
-                                           "moves_most"]].to_string(index=False))
+    print(pd.DataFrame(result["ranking"])[["candidate", "LM", "p_value_corrected", "fraction_of_misfit_explained",
+                                           "strength_hat", "sign", "moves_most"]].to_string(index=False))
     if "refit" in result:
         r = result["refit"]
         print(f"refit {r['candidate']} at strength {r['strength']:.3g}: chi^2/dof {r['chi2_per_dof_before']:.3g} -> "
               f"{r['chi2_per_dof_after']:.3g} (predicted {r['chi2_per_dof_after_predicted']:.3g})")
         print(pd.DataFrame(r["held_out"]).to_string(index=False))
+    print(f"verdict: {result['verdict']}")
     print(f"wrote {out / 'diagnosis.json'} and {out / 'ranking.csv'}")
     return 0

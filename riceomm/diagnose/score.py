@@ -9,8 +9,9 @@ random numbers), the linearised misfit along the candidate is
 :math:`g = \sum_k J_k r_k / v_k`, its curvature the information :math:`H = \sum_k J_k^2 / v_k`;
 the Lagrange-multiplier statistic :math:`LM = g^2 / H` is the drop of chi^2 the candidate can give,
 chi^2 with 1 degree of freedom under "the candidate is not needed". A strength cannot be negative,
-so the test is one-sided: a candidate whose score points to s < 0 gets LM = 0. The best strength
-is :math:`\hat s = -g/H`.
+so the test is one-sided: a candidate whose score points to s < 0 (``sign`` "-", unphysical) gets
+LM = 0. The best strength is :math:`\hat s = -g/H`; p-values are also given Bonferroni-corrected
+for the number of candidates.
 
 Units: residuals, variances and sensitivities are in each observable's measurement unit; the
 statistic is dimensionless.
@@ -57,8 +58,11 @@ def candidate_scores(base: pd.DataFrame, moved: dict, steps: dict) -> pd.DataFra
         lm = g * g / h if h > 0 and g < 0 else 0.0
         s_hat = -g / h if h > 0 and g < 0 else 0.0
         contrib = (w * j["J"] ** 2).groupby(j["observable"]).sum()
-        out.append({"candidate": name, "score": g, "information": h, "LM": lm,
-                    "p_value": float(0.5 * stats.chi2.sf(lm, 1)) if lm > 0 else 1.0,
+        p = float(0.5 * stats.chi2.sf(lm, 1)) if lm > 0 else 1.0
+        out.append({"candidate": name, "score": g, "information": h, "LM": lm, "p_value": p,
+                    "p_value_corrected": min(1.0, p * len(moved)),  # Bonferroni over the candidates
+                    "fraction_of_misfit_explained": lm / chi2_0 if chi2_0 > 0 else 0.0,
+                    "sign": "+" if g < 0 else ("-" if g > 0 else "0"),  # "-": needs a negative strength
                     "strength_hat": s_hat, "chi2_before": chi2_0, "chi2_after_predicted": chi2_0 - lm,
                     "n_rows": int(len(j)),
                     "moves_most": str(contrib.idxmax()) if len(contrib) and contrib.max() > 0 else ""})
