@@ -121,8 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
     register_compare(sub)
     from .effects.cli import register as register_effects
     register_effects(sub)
-    from .diagnose.cli import register as register_diagnose
+    from .diagnose.cli import register as register_diagnose, register_blind, register_synth
     register_diagnose(sub)
+    register_synth(sub)
+    register_blind(sub)
     from .bench.cli import register as register_bench
     register_bench(sub)
     return parser

@@ -1,7 +1,7 @@
-"""The diagnosis on data with a hidden effect: synthetic grain moduli made by a truth model with an effect
-the tested model lacks. The alarm rings, the hidden effect ranks first, its refitted strength is near
-the truth's and the misfit falls; on data of the model itself nothing rings. The score test's algebra
-is checked on a linear toy."""
+"""The diagnosis on data with a hidden effect, blind: `synth` writes grain moduli of a truth model (a
+hidden library effect, none, or a plugin effect outside the candidates) with the truth kept apart;
+`blind` diagnoses each set from its measurements alone and then scores it against the truth. The score
+test's algebra is checked on a linear toy."""
 
 from __future__ import annotations
 
@@ -13,50 +13,40 @@ import pandas as pd
 import pytest
 
 from riceomm.cli import main
-from riceomm.compare.evaluate import evaluate
 from riceomm.diagnose import candidate_scores, held_out_check, sensitivity_rows
-from riceomm.effects import Model, load_plugin
-from riceomm.engine import EngineSettings
-from riceomm.measurements import load_paper_measurements
 
-SD_KPA = 2.0
+PLUGIN = str(Path(__file__).parent / "plugins" / "wet_stiffening.py")  # wetter grains harder: not a candidate
 
 
-def synthetic_moduli(truth: Model, tmp_path) -> str:
-    """The truth model's grain moduli at the paper's three water ratios, sd 2 kPa, n = 5, as a measurement file."""
-    meas = load_paper_measurements()
-    ev = evaluate(truth, meas, ["modulus"], [1], tmp_path / "truth", EngineSettings(platform="CPU"), log=lambda *a: None)
-    sim = ev.simulated
-    rows = [{"observable": "grain_apparent_modulus", "table": "", "water_ratio": r["water_ratio"], "fill_mass_g": "",
-             "speed_mm_s": "", "preload_mN": "", "mean": r["value"], "sd": SD_KPA, "n": 5, "unit": "kPa"}
-            for _, r in sim.iterrows()]
-    path = tmp_path / "synthetic.csv"
-    pd.DataFrame(rows).to_csv(path, index=False)
-    return str(path)
+def test_blind_on_a_hidden_effect_a_null_set_and_an_effect_outside_the_library(tmp_path, capsys):
+    sets = {"hidden": ["--effect", "MoistureHardness", "--strength", "0.6"], "null": ["--effect", "none"],
+            "outside": ["--plugin", PLUGIN, "--effect", "WetStiffening"]}
+    for name, how in sets.items():
+        assert main(["synth", *how, "--targets", "modulus", "--seeds", "1", "--sd-scale", "0.2",
+                     "--out", str(tmp_path / name)]) == 0
+        truth = json.loads((tmp_path / name / "truth.json").read_text())
+        meas = pd.read_csv(tmp_path / name / "measurements.csv")
+        assert len(meas) == 3 and "strength" not in " ".join(meas.columns)  # the truth is not in the data
+        assert (truth["hidden"] == []) == (name == "null")
+    assert main(["blind", *(str(tmp_path / n) for n in sets), "--plugin", PLUGIN,
+                 "--candidates", "MoistureHardness,SoftSurfaceLayer", "--out", str(tmp_path / "blind")]) == 0
+    s = json.loads((tmp_path / "blind" / "blind.json").read_text())
+    cases = {Path(c["dataset"]).name: c for c in s["cases"]}
+    hidden = cases["hidden"]
+    assert hidden["named"] == "MoistureHardness" and hidden["alarm"]
+    assert hidden["strength_recovered"] == pytest.approx(0.6, abs=0.1)
+    assert hidden["chi2_per_dof_after"] < 0.05 * hidden["chi2_per_dof_before"]
+    assert not cases["null"]["alarm"] and cases["null"]["named"] is None
+    assert cases["outside"]["alarm"] and cases["outside"]["named"] is None
+    assert cases["outside"]["verdict"].startswith("something outside the candidate list remains")
+    assert s["identification_accuracy"] == 1.0 and s["false_alarm_rate"] == 0.0 and s["outside_library_flagged"] == 1.0
 
 
-def test_hidden_moisture_effect_is_found_refitted_and_the_error_falls(tmp_path, capsys):
-    truth = Model(effects=[{"type": "MoistureHardness", "strength": 0.6}])
-    data = synthetic_moduli(truth, tmp_path)
-    assert main(["diagnose", "--no-paper", "--file", data, "--targets", "modulus", "--seeds", "1",
-                 "--candidates", "MoistureHardness,SoftSurfaceLayer,PlasticCreep", "--out", str(tmp_path / "d"),
-                 "--format", "json"]) == 0
-    d = json.loads((tmp_path / "d" / "diagnosis.json").read_text())
-    assert d["alarm"]["alarm"]
-    assert d["ranking"][0]["candidate"] == "MoistureHardness" and d["ranking"][0]["p_value"] < 1e-3
-    assert all(r["LM"] < 1e-6 for r in d["ranking"][1:])  # they do not move the grain's modulus
-    assert d["refit"]["strength"] == pytest.approx(0.6, abs=0.1)
-    assert d["refit"]["chi2_per_dof_after"] < 0.05 * d["refit"]["chi2_per_dof_before"]
-    assert d["verdict"].startswith("MoistureHardness explains it")
-
-
-def test_no_alarm_on_the_models_own_data(tmp_path):
-    data = synthetic_moduli(Model(), tmp_path)
-    assert main(["diagnose", "--no-paper", "--file", data, "--targets", "modulus", "--seeds", "1",
-                 "--candidates", "MoistureHardness", "--out", str(tmp_path / "d"), "--format", "json"]) == 0
-    d = json.loads((tmp_path / "d" / "diagnosis.json").read_text())
-    assert not d["alarm"]["alarm"] and d["ranking"][0]["p_value"] > 0.05
-    assert d["verdict"].startswith("no missing effect is needed")
+def test_bad_inputs_of_the_loop_commands(tmp_path):
+    assert main(["synth", "--effect", "Nosuch", "--out", str(tmp_path / "x")]) == 2
+    assert main(["blind", str(tmp_path), "--out", str(tmp_path / "b")]) == 2          # not a synth folder
+    assert main(["diagnose", "--candidates", "Nosuch", "--targets", "modulus"]) == 2
+    assert main(["diagnose", "--step", "0", "--targets", "modulus"]) == 2
 
 
 def test_score_test_on_a_linear_toy():
@@ -81,20 +71,3 @@ def test_score_test_on_a_linear_toy():
     assert t.loc["good", "p_value_corrected"] == pytest.approx(min(1.0, 2 * t.loc["good", "p_value"]))
     held = held_out_check(sensitivity_rows(base, good, 0.5))
     assert (held["chi2_after"] < 1e-6 * held["chi2_before"]).all()
-
-
-def test_an_effect_outside_the_candidates_is_not_claimed(tmp_path):
-    """Data made with a plugin effect the candidates do not contain (wetter grains harder): the alarm
-    rings, MoistureHardness would need a negative strength (unphysical, LM 0), and the verdict says a
-    misfit remains."""
-    plugin = str(Path(__file__).parent / "plugins" / "wet_stiffening.py")
-    load_plugin(plugin)
-    data = synthetic_moduli(Model(effects=[{"type": "WetStiffening"}]), tmp_path)
-    assert main(["diagnose", "--no-paper", "--file", data, "--targets", "modulus", "--seeds", "1",
-                 "--candidates", "MoistureHardness,SoftSurfaceLayer", "--out", str(tmp_path / "d"),
-                 "--format", "json"]) == 0
-    d = json.loads((tmp_path / "d" / "diagnosis.json").read_text())
-    assert d["alarm"]["alarm"]
-    moist = next(r for r in d["ranking"] if r["candidate"] == "MoistureHardness")
-    assert moist["sign"] == "-" and moist["LM"] == 0.0
-    assert d["verdict"].startswith("something outside the candidate list remains")

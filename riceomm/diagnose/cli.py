@@ -7,18 +7,14 @@ import json
 from pathlib import Path
 
 import pandas as pd
-from scipy import stats
 
 from ..compare.cli import load_measurement_frames, parse_targets
-from ..compare.evaluate import evaluate
-from ..effects import BASE_EFFECTS, available
 from ..effects.cli import add_model_arguments, model_from_args
 from ..engine import EngineSettings
 from ..platforms import PLATFORM_NAMES
-from .score import candidate_scores, held_out_check, sensitivity_rows
-
-#: Effects that are never candidates: the base model's own and the packing helper.
-NOT_CANDIDATES = set(BASE_EFFECTS) | {"SoftRepulsion"}
+from ..effects import load_plugins
+from .loop import candidate_names, diagnose
+from .synth import blind, synth
 
 
 def register(sub):
@@ -44,34 +40,6 @@ def register(sub):
     return p
 
 
-def _candidates(text: str, model) -> list[str]:
-    names = [n for n in available() if n not in NOT_CANDIDATES] if text == "all" else \
-        [n.strip() for n in text.split(",") if n.strip()]
-    known = available()
-    bad = [n for n in names if n not in known]
-    if bad or not names:
-        raise ValueError(f"--candidates: unknown {bad or names}; known: {', '.join(known)}")
-    return names
-
-
-#: Significance of the alarm's and the ranking's tests (after the Bonferroni correction).
-ALPHA = 0.01
-
-
-def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
-    """One of: no missing effect is needed; EFFECT explains it (strength s); something outside the
-    candidate list remains (which the refitted model still misses)."""
-    if not alarm["alarm"]:
-        return "no missing effect is needed: the misfit is consistent with noise"
-    best = ranking.iloc[0]
-    if best["p_value_corrected"] >= ALPHA:
-        return "something outside the candidate list remains: no candidate is significant"
-    if refit is not None and refit["chi2_per_dof_after"] <= chi2_99:
-        return f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
-    after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
-    return f"something outside the candidate list remains: {best['candidate']} helps but leaves a misfit{after}"
-
-
 def run(args) -> int:
     targets = parse_targets(args.targets)
     if args.seeds < 1:
@@ -79,42 +47,15 @@ def run(args) -> int:
     if not args.step > 0:
         raise ValueError(f"--step {args.step}: the trial strength must be > 0")
     model = model_from_args(args)
-    names = _candidates(args.candidates, model)
+    names = candidate_names(args.candidates)
     meas = load_measurement_frames(args.file, args.no_paper)
-    engine = EngineSettings(platform=args.platform)
     out = Path(args.out)
-    seeds = list(range(1, args.seeds + 1))
-    quick = args.scale == "quick"
     log = print if args.format == "text" else (lambda *a: None)
-
-    def ev(m, folder):
-        return evaluate(m, meas, targets, seeds, out / folder, engine, quick=quick, tau_s=args.tau_s, log=log)
-
-    base = ev(model, "base")
-    s0 = base.summary
-    lo, hi = s0["chi2_per_dof_99pct_range"]
-    alarm = {"chi2_per_dof": s0["chi2_per_dof"], "dof": s0["dof"], "range_99pct_if_model_is_right": [lo, hi],
-             "p_value": float(stats.chi2.sf(s0["chi2_per_dof"] * s0["dof"], s0["dof"])) if s0["dof"] else 1.0,
-             "alarm": bool(s0["chi2_per_dof"] > hi),
-             "null": "chi^2 with dof degrees of freedom (z-scores from compare); not yet calibrated by simulation"}
-    moved = {}
-    for name in names:
-        trial = model.with_effects({"type": name, "strength": args.step})
-        moved[name] = ev(trial, f"candidate-{name}").residuals
-    ranking = candidate_scores(base.residuals, moved, {n: args.step for n in names})
-    result = {"model": {"key": model.key(), **model.to_dict()}, "targets": targets, "seeds": seeds,
-              "alarm": alarm, "ranking": ranking.to_dict(orient="records")}
-    best = ranking.iloc[0]
-    if not args.no_refit and best["LM"] > 0:
-        rows = sensitivity_rows(base.residuals, moved[best["candidate"]], args.step)
-        fitted = model.with_effects({"type": best["candidate"], "strength": float(best["strength_hat"]) * args.step})
-        after = ev(fitted, f"refit-{best['candidate']}")
-        result["refit"] = {"candidate": best["candidate"], "strength": float(best["strength_hat"]) * args.step,
-                           "model": fitted.to_dict(), "chi2_per_dof_before": s0["chi2_per_dof"],
-                           "chi2_per_dof_after": after.summary["chi2_per_dof"],
-                           "chi2_per_dof_after_predicted": float(best["chi2_after_predicted"]) / max(1, s0["dof"]),
-                           "held_out": held_out_check(rows).to_dict(orient="records")}
-    result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi)
+    result = diagnose(model, meas, names, targets, list(range(1, args.seeds + 1)), out,
+                      EngineSettings(platform=args.platform), quick=args.scale == "quick", tau_s=args.tau_s,
+                      step=args.step, refit=not args.no_refit, log=log)
+    alarm, ranking = result["alarm"], pd.DataFrame(result["ranking"])
+    lo, hi = alarm["range_99pct_if_model_is_right"]
     out.mkdir(parents=True, exist_ok=True)
     ranking.to_csv(out / "ranking.csv", index=False)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
@@ -123,8 +64,8 @@ def run(args) -> int:
         return 0
     print(f"alarm: chi^2/dof {alarm['chi2_per_dof']:.3g} over {alarm['dof']} (99 % range if the model is right: "
           f"{lo:.2f}-{hi:.2f}) -> {'MISFIT BEYOND NOISE' if alarm['alarm'] else 'within noise'}")
-    print(pd.DataFrame(result["ranking"])[["candidate", "LM", "p_value_corrected", "fraction_of_misfit_explained",
-                                           "strength_hat", "sign", "moves_most"]].to_string(index=False))
+    print(ranking[["candidate", "LM", "p_value_corrected", "fraction_of_misfit_explained", "strength_hat", "sign",
+                   "moves_most"]].to_string(index=False))
     if "refit" in result:
         r = result["refit"]
         print(f"refit {r['candidate']} at strength {r['strength']:.3g}: chi^2/dof {r['chi2_per_dof_before']:.3g} -> "
@@ -132,4 +73,58 @@ def run(args) -> int:
         print(pd.DataFrame(r["held_out"]).to_string(index=False))
     print(f"verdict: {result['verdict']}")
     print(f"wrote {out / 'diagnosis.json'} and {out / 'ranking.csv'}")
+    return 0
+
+
+def register_synth(sub):
+    p = sub.add_parser("synth", help="synthetic measurements from the model with a hidden effect (truth kept apart)")
+    add_model_arguments(p)
+    p.add_argument("--effect", required=True, help="hidden effect NAME, or 'none' for a null set")
+    p.add_argument("--strength", type=float, default=1.0, help="its strength (its defaults x strength)")
+    p.add_argument("--targets", default="modulus", help="compare targets to simulate")
+    p.add_argument("--seeds", type=int, default=3, help="replicate seeds of the truth simulation")
+    p.add_argument("--sd-scale", type=float, default=1.0, help="measurement sd as a multiple of the paper's relative sd")
+    p.add_argument("--data-seed", type=int, default=1, help="seed of the measurement noise")
+    p.add_argument("--scale", default="quick", choices=["quick", "full"])
+    p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
+    p.add_argument("--out", required=True, help="folder for measurements.csv and truth.json")
+    p.set_defaults(func=run_synth)
+
+
+def run_synth(args) -> int:
+    if args.seeds < 1 or not args.sd_scale >= 0:
+        raise ValueError(f"--seeds {args.seeds} must be >= 1 and --sd-scale {args.sd_scale} >= 0")
+    model = model_from_args(args)
+    truth = model if args.effect == "none" else model.with_effects({"type": args.effect, "strength": args.strength})
+    rows = synth(truth, parse_targets(args.targets), list(range(1, args.seeds + 1)), Path(args.out),
+                 EngineSettings(platform=args.platform), quick=args.scale == "quick", sd_scale=args.sd_scale,
+                 data_seed=args.data_seed)
+    print(f"wrote {len(rows)} synthetic measurements to {Path(args.out) / 'measurements.csv'} (truth: truth.json)")
+    return 0
+
+
+def register_blind(sub):
+    p = sub.add_parser("blind", help="run the diagnosis blind on synthetic datasets and score it against their truth")
+    p.add_argument("datasets", nargs="+", help="folders written by `synth`")
+    p.add_argument("--plugin", action="append", default=[], metavar="FILE.py", help="load a user's effects file")
+    p.add_argument("--candidates", default="all")
+    p.add_argument("--targets", default="modulus")
+    p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--scale", default="quick", choices=["quick", "full"])
+    p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=run_blind)
+
+
+def run_blind(args) -> int:
+    load_plugins(args.plugin)
+    for d in args.datasets:
+        if not (Path(d) / "measurements.csv").is_file() or not (Path(d) / "truth.json").is_file():
+            raise ValueError(f"{d}: not a synth folder (measurements.csv and truth.json)")
+    s = blind(args.datasets, candidate_names(args.candidates), parse_targets(args.targets),
+              list(range(1, args.seeds + 1)), Path(args.out), EngineSettings(platform=args.platform),
+              quick=args.scale == "quick")
+    print(pd.DataFrame(s["cases"])[["kind", "hidden", "verdict", "correct"]].to_string(index=False))
+    print(f"identification accuracy {s['identification_accuracy']}, false-alarm rate {s['false_alarm_rate']}, "
+          f"outside-library flagged {s['outside_library_flagged']}; wrote {Path(args.out) / 'blind.json'}")
     return 0
