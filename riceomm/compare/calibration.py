@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ..effects import Model
@@ -11,13 +13,24 @@ from ..physical import REFERENCE_MODULUS_KPA, PhysicalScale, bead_mass_g_for, si
 from ..virtual.single_grain import apparent_modulus, single_grain_compression
 
 
+@lru_cache(maxsize=256)
+def grain_modulus(model: Model, water_ratio: float, engine: EngineSettings) -> float:
+    """Apparent modulus [epsilon/sigma^3] of the model's grain at ``water_ratio`` (quasi-static, deterministic:
+    cached per model key, water ratio and engine, so the calibration and the modulus target share it)."""
+    grain = build_grain(GrainSpec(water_ratio=float(water_ratio)))
+    return apparent_modulus(single_grain_compression(grain, model, np.linspace(0, 0.1, 6), engine=engine))
+
+
 def calibrate(model: Model | None = None, spec: GrainSpec = GrainSpec(), tau_s: float = 0.1,
               engine: EngineSettings | None = None, modulus_kpa: float | None = None) -> PhysicalScale:
     """The scale whose stress unit [kPa] makes the simulated single-grain modulus of ``model`` (every
     effect) at ``spec``'s water ratio equal the measured one (``modulus_kpa``, default the paper's)."""
     model = model or Model()
-    e_sim = apparent_modulus(single_grain_compression(build_grain(spec), model, np.linspace(0, 0.1, 6),
-                                                      engine=engine or EngineSettings()))
+    if spec != GrainSpec(water_ratio=spec.water_ratio):  # not the standard grain: no cache
+        e_sim = apparent_modulus(single_grain_compression(build_grain(spec), model, np.linspace(0, 0.1, 6),
+                                                          engine=engine or EngineSettings()))
+    else:
+        e_sim = grain_modulus(model, spec.water_ratio, engine or EngineSettings())
     if not e_sim > 0:
         raise ValueError(f"calibration: the model's grain modulus is {e_sim:.4g} epsilon/sigma^3 (not > 0); "
                          f"no stress unit can be fitted ({model})")

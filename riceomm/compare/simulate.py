@@ -12,17 +12,15 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from ..analysis.curves import cubic_fit_inflection
 from ..effects import Model
-from ..model.grain import GrainSpec, build_grain
 from ..physical import PhysicalScale
 from ..protocols.compression import CompressionSpec, RunConfig, run_compression
 from ..protocols.sweep import load_system
 from ..virtual.registry import run_virtual_point
-from ..virtual.single_grain import apparent_modulus, single_grain_compression
+from .calibration import grain_modulus
 
 
 def recorded_effects(record: Path) -> list[str]:
@@ -37,8 +35,7 @@ def simulate_modulus(model: Model, scale: PhysicalScale, conditions: pd.DataFram
     """Apparent grain modulus [kPa] per water ratio (quasi-static: deterministic, one replicate)."""
     rows = []
     for wr in sorted(conditions["water_ratio"].dropna().unique()):
-        grain = build_grain(GrainSpec(water_ratio=float(wr)))
-        e = apparent_modulus(single_grain_compression(grain, model, np.linspace(0, 0.1, 6), engine=engine))
+        e = grain_modulus(model, float(wr), engine)
         rows.append({"observable": "grain_apparent_modulus", "water_ratio": float(wr),
                      "value": float(scale.stress_kPa(e)), "unit": "kPa", "seed": 0})
     return rows, model.names()
