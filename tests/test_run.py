@@ -223,6 +223,23 @@ def test_effect_history_survives_stacking_and_resume(tmp_path, cache, monkeypatc
         C.run_compression(cfg, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
 
 
+def test_an_extra_pair_term_acts_in_the_run_and_its_stress(tmp_path, cache):
+    """A compression run with a second LJ term (epsilon 1, force group 10) is the run at epsilon 2: LJ
+    is linear in epsilon, so dynamics and reported stress agree. Not to rounding: the minimiser before
+    the run follows forces summed in another order (C++ pair kernel + custom force vs one kernel) and
+    lands 3e-4 apart; the base model's run (epsilon 1) is 100 times further."""
+    cfg = small_config()
+    two = C.RunConfig(**{**cfg.__dict__, "model": Model(epsilon=1.0, effects=[{"type": "LJAdhesion", "epsilon": 1.0}])})
+    one = C.RunConfig(**{**cfg.__dict__, "model": Model(epsilon=2.0)})
+    a, b = (C.run_compression(c, tmp_path / n, packing_cache=cache, log=lambda *a: None, progress=False)
+            for c, n in ((two, "two"), (one, "one")))
+    base = C.run_compression(cfg, tmp_path / "base", packing_cache=cache, log=lambda *a: None, progress=False)
+    col = "stress_zz [epsilon/sigma^3]"
+    np.testing.assert_allclose(a[col], b[col], rtol=2e-3, atol=1e-3)
+    assert np.abs(a[col] - base[col]).max() > 0.1  # and it is not the base model's run
+    assert a["model_key"].iloc[0] != b["model_key"].iloc[0]
+
+
 def test_protocol_step_counts_follow_the_time_step():
     """Protocol files count steps at dt = 0.001 tau; at another dt the same simulated times come out."""
     from riceomm.protocols.sweep import Protocol
