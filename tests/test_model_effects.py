@@ -199,3 +199,26 @@ def test_an_installed_package_adds_effects_through_its_entry_points(tmp_path, mo
     got = available()
     assert "FakePackageEffect" in got
     assert got["FakePackageEffect"].describe()["source"] == "package ricefake (entry point fake)"
+
+
+def test_protocol_files_sweep_effect_parameters(tmp_path):
+    """``"Type.param"`` keys set or sweep a parameter of an [[effects]] entry, in compression and virtual
+    protocols; the swept column carries the parameter's unit."""
+    comp = tmp_path / "c.toml"
+    comp.write_text('system = "quick8"\n[[effects]]\ntype = "SoftSurfaceLayer"\n[run]\n"SoftSurfaceLayer.thickness" = 0.1\n'
+                    '[sweep]\n"SoftSurfaceLayer.A" = [1.0, 3.0]\n')
+    cfgs = Protocol(str(comp)).configs(EngineSettings(platform="Reference"))
+    assert [(c.model.extra[0]["A"], c.model.extra[0]["thickness"]) for c in cfgs] == [(1.0, 0.1), (3.0, 0.1)]
+    assert cfgs[0].model.key() != cfgs[1].model.key()
+    for text, match in (('[sweep]\n"Nosuch.A" = [1.0]\n', "'Nosuch' which is not in|Nosuch"),
+                        ('[[effects]]\ntype = "SoftSurfaceLayer"\n[sweep]\n"SoftSurfaceLayer.B" = [1.0]\n', "'B'"),
+                        ('[[effects]]\ntype = "SoftSurfaceLayer"\n[sweep]\n"SoftSurfaceLayer.A" = [-1.0]\n', "A=-1")):
+        comp.write_text('system = "quick8"\n' + text)
+        with pytest.raises((ProtocolError, ValueError), match=match):
+            Protocol(str(comp))
+    virt = tmp_path / "v.toml"
+    virt.write_text('kind = "single_grain"\n[[effects]]\ntype = "MoistureHardness"\n[run]\nn_beads = 40\n'
+                    'water_ratio = 1.2\nmax_strain = 0.1\nstrain_step = 0.05\n[sweep]\n"MoistureHardness.strength" = [0.0, 1.0]\n')
+    df = run_virtual_protocol(Protocol(str(virt)), tmp_path / "runs", EngineSettings(platform="Reference"), **QUIET)
+    mod = df[df["observable"] == "grain_apparent_modulus"].set_index("MoistureHardness.strength")["value"]
+    assert mod[1.0] > mod[0.0]

@@ -165,7 +165,7 @@ def test_protocol_files_are_valid(name, kind):
         assert len(points) >= 2
         for label, params in points:
             params.pop("seeds", None)
-            proto.model({k: params.pop(k) for k in ("K", "epsilon", "cutoff") if k in params}, label)
+            proto.model(params, label)
             resolve(param_table(kind), params, kind)
     quick = Protocol(name, "quick")
     if kind == "molding":

@@ -5,7 +5,9 @@ a product of lists, or ``mode = "zip"`` for lists taken together) and reduced sc
 (``[scale.NAME]``: overrides of the system, the run parameters and optionally the sweep).
 Extra effects of the model are an ``[[effects]]`` array of tables (``type = "NAME"`` and the
 effect's parameters); ``plugins = ["my_effects.py"]`` (paths relative to the protocol file) loads
-a user's effect classes first. The base model's K, epsilon and cutoff are run (or swept) parameters.
+a user's effect classes first. The base model's K, epsilon and cutoff are run (or swept) parameters,
+and so is any parameter of an effect in ``[[effects]]``, as ``"Type.param"`` (``"SoftSurfaceLayer.A" =
+[1.0, 2.0]``, or ``"LoadHistoryAdhesion.strength"``; the first effect of that type).
 """
 
 from __future__ import annotations
@@ -115,7 +117,7 @@ class Protocol:
         self.run_params = {**d.get("run", {}), **over}
         self.sweep = dict(sweep)
         self.mode = self.sweep.pop("mode", "product")
-        unknown = set(self.run_params) | set(self.sweep)
+        unknown = {k for k in set(self.run_params) | set(self.sweep) if "." not in k}
         unknown -= RUN_KEYS | COMPRESSION_KEYS | PACKING_KEYS
         if unknown and self.kind == "compression":
             raise ProtocolError(f"{self.path}: unknown parameter(s) {sorted(unknown)}")
@@ -123,6 +125,8 @@ class Protocol:
             raise ProtocolError(f"{self.path}: sweep mode={self.mode!r} must be 'product' or 'zip'")
         if self.mode == "zip" and len({len(v) for v in self.sweep.values()}) > 1:
             raise ProtocolError(f"{self.path}: zipped sweep lists differ in length")
+        for point in self.points():  # every point's model is valid before any run
+            self.model({**self.run_params, **point})
 
     def points(self) -> list[dict]:
         keys = list(self.sweep)
@@ -153,9 +157,9 @@ class Protocol:
             pk = replace(packing, free_volume=params.pop("free_volume", packing.free_volume),
                          seed=params.get("seed", packing.seed))
             comp = CompressionSpec(**{k: params[k] for k in COMPRESSION_KEYS if k in params})
+            model = self.model(params, label)
             run = {k: params[k] for k in RUN_KEYS - MODEL_KEYS if k in params}
             run.setdefault("seed", packing.seed)
-            model = self.model({k: params[k] for k in MODEL_KEYS if k in params}, label)
             out.append(RunConfig(name=label, model=model, grain=grain, packing=pk, compression=comp, engine=engine,
                                  **run))
         return out
@@ -166,9 +170,21 @@ class Protocol:
             Model(effects=effects, where=where)
             self.effects = list(self.effects) + list(effects)
 
-    def model(self, base: dict, label: str = "") -> Model:
-        """The Model of one sweep point: its base parameters and the file's [[effects]]."""
-        return Model(effects=self.effects, where=f"{self.path}" + (f" (point {label})" if label else ""), **base)
+    def model(self, params: dict, label: str = "") -> Model:
+        """The Model of one sweep point: the file's [[effects]] with the point's ``Type.param`` values, and
+        its K, epsilon, cutoff; those keys are removed from ``params``."""
+        where = f"{self.path}" + (f" (point {label})" if label else "")
+        base = {k: params.pop(k) for k in list(params) if k in MODEL_KEYS}
+        effects = [dict(e) if isinstance(e, dict) else e for e in self.effects]
+        for key in [k for k in list(params) if "." in k]:
+            typ, _, name = key.partition(".")
+            value = params.pop(key)
+            target = next((e for e in effects if isinstance(e, dict) and e.get("type") == typ), None)
+            if target is None:
+                raise ProtocolError(f"{where}: {key!r} sets a parameter of {typ!r}, which is not in [[effects]] "
+                                    f"(there: {[e.get('type') for e in effects if isinstance(e, dict)] or 'none'})")
+            target[name] = value
+        return Model(effects=effects, where=where, **base)
 
     def point_params(self, seed=None, overrides=None) -> list[tuple[str, dict]]:
         """(label, parameters) of each sweep point, for protocols that are not compressions."""

@@ -35,6 +35,7 @@ import pandas as pd
 
 from .. import __version__
 from ..effects import Model
+from ..effects.registry import get as registry_get
 from ..io import atomic_write_json
 
 #: The base model's parameters, which a virtual-test protocol may set or sweep, and their units.
@@ -68,6 +69,10 @@ def column_name(name: str, unit: str) -> str:
 
 
 def _swept_column(k, table) -> str:
+    if "." in k:  # an effect's parameter: its declared unit
+        typ, _, name = k.partition(".")
+        par = registry_get(typ).parameters.get(name)
+        return column_name(k, par.unit if par is not None and par.unit != "1" else "")
     unit = table[k].unit if k in table else MODEL_UNITS[k]
     return column_name(k, unit)
 
@@ -129,7 +134,7 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
     out.mkdir(parents=True, exist_ok=True)
     swept = [k for k in proto.sweep]
     for k in swept:
-        if k not in table and k != "seeds" and k not in model_keys:
+        if k not in table and k != "seeds" and k not in model_keys and "." not in k:
             raise ValueError(f"{proto.path}: swept parameter {k!r} is not a parameter of the {kind!r} test; "
                              f"known: {sorted(table)}")
     runs = []
@@ -142,31 +147,32 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
             seeds = [params.get("seed", table["seed"].default if "seed" in table else 1)]
         if isinstance(seeds, (int, float)):
             seeds = [seeds]
-        model = proto.model({k: params.pop(k) for k in model_keys & set(params)}, label)
+        point = dict(params)
+        model = proto.model(params, label)  # takes the model's keys out of params
         for s in seeds:
             p = {**params, "seed": int(s)}
             resolve(table, p, kind)  # fail early, before any run
-            runs.append((label, int(s), p, model))
+            runs.append((label, int(s), p, model, point))
     atomic_write_json(out / "run.json", _json_clean({
         "protocol": proto.name, "kind": kind, "title": proto.title, "scale": proto.scale, "path": str(proto.path),
         "sweep": {**proto.sweep, "mode": proto.mode}, "engine": engine.to_dict(), "riceomm_version": __version__,
         "openmm_version": openmm.__version__,
-        "parameters": {f"{lab}/seed{s}": resolve(table, p, kind) for lab, s, p, _m in runs},
-        "models": {f"{lab}/seed{s}": {"key": m.key(), **m.to_dict()} for lab, s, _p, m in runs},
+        "parameters": {f"{lab}/seed{s}": resolve(table, p, kind) for lab, s, p, _m, _pt in runs},
+        "models": {f"{lab}/seed{s}": {"key": m.key(), **m.to_dict()} for lab, s, _p, m, _pt in runs},
         "plugins": proto.plugins,
         "units": {name: par.unit for name, par in table.items()},
         "reduced_units": "sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, 1 epsilon = 1 kJ/mol, "
                          "1 mass = 1 Da, 1 tau = 1 ps"}))
     log(f"{proto.title}, scale {proto.scale}: {len(runs)} run(s) of virtual test {kind!r} -> {out}")
     rows = []
-    for label, s, p, model in runs:
+    for label, s, p, model, point in runs:
         got = run_virtual_point(kind, p, out / label / f"seed{s}", engine, log, model=model,
                                 packing_cache=Path(out_root) / "packings", system=proto.system)
         for r in got:
             row = {"observable": r["observable"], "value": r["value"], "unit": r["unit"], "seed": s, "point": label,
                    "model_key": model.key()}
             for k in swept:
-                row[_swept_column(k, table)] = getattr(model, k) if k in model_keys else p[k]
+                row[_swept_column(k, table)] = getattr(model, k) if k in model_keys else point[k]
             rows.append(row)
     cols = BASE_COLUMNS + [_swept_column(k, table) for k in swept]
     df = pd.DataFrame(rows, columns=cols)
