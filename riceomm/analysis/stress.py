@@ -87,12 +87,14 @@ def effects_virial(effects, positions, box, n_beads: int, excluded, velocities=N
     ``context`` holds the effects' forces for "general" ones; it may hold ``positions`` as
     ``context_copies`` z-stacked copies of its own system (its virial is then multiplied)."""
     x = np.asarray(positions, dtype=float)
+    ng = len(x) // n_beads
+    offsets = x - np.repeat(x.reshape(ng, n_beads, 3).mean(axis=1), n_beads, axis=0)  # once for every pair effect
     w = np.zeros((3, 3))
     general = []
     for eff in effects:
         role = getattr(eff, "stress_role", "pair" if getattr(eff, "pairwise", False) else None)
         if role == "pair":
-            w += _pair_virial(x, box, n_beads, eff, excluded)
+            w += _pair_virial(x, box, offsets, eff, excluded)
         elif role == "general":
             general.append(eff)
         elif role == "dissipative":
@@ -109,9 +111,8 @@ def effects_virial(effects, positions, box, n_beads: int, excluded, velocities=N
     return w
 
 
-def _pair_virial(x, box, n_beads, eff, excluded) -> np.ndarray:
-    ng = len(x) // n_beads
-    d = x - np.repeat(x.reshape(ng, n_beads, 3).mean(axis=1), n_beads, axis=0)
+def _pair_virial(x, box, d, eff, excluded) -> np.ndarray:
+    """sum R f of one pair effect; ``d`` (n, 3) [sigma]: each bead's offset from its grain centre."""
     i, j, rij = interacting_pairs(x, box, eff.cutoff, excluded)
     if not len(i):
         return np.zeros((3, 3))
@@ -147,7 +148,6 @@ def grain_stress(positions, box, n_beads: int, pair_effects, excluded, velocitie
     """
     x = np.asarray(positions, dtype=float)
     ng = len(x) // n_beads
-    centres = x.reshape(ng, n_beads, 3).mean(axis=1)
     box = np.asarray(box, dtype=float)
     volume = float(np.prod(box)) if box.shape == (3,) else float(abs(np.linalg.det(box)))
     w = effects_virial(pair_effects, x, box, n_beads, excluded, velocities, context, context_copies)

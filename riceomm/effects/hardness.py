@@ -63,9 +63,12 @@ class GrainHardness(Effect):
         if getattr(self, "_plugin", False):
             context.setParameter(self.plugin_parameter, self.strength)
             return
-        (force,) = self._forces
-        k = self["K"] * self.strength
-        for n in range(force.getNumAngles()):
-            i, j, l, th, _ = force.getAngleParameters(n)
-            force.setAngleParameters(n, i, j, l, th, k)
-        force.updateParametersInContext(context)
+        set_angle_stiffness(self._forces[0], context, self["K"] * self.strength)
+
+
+def set_angle_stiffness(force, context, k: float) -> None:
+    """Give every angle of a HarmonicAngleForce the stiffness ``k`` [epsilon/rad^2] in a live Context."""
+    for n in range(force.getNumAngles()):
+        i, j, l, th, _ = force.getAngleParameters(n)
+        force.setAngleParameters(n, i, j, l, th, k)
+    force.updateParametersInContext(context)

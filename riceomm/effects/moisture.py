@@ -6,6 +6,7 @@ import numpy as np
 import openmm
 
 from .base import Effect, Parameter, check_number
+from .hardness import set_angle_stiffness
 
 
 class MoistureHardness(Effect):
@@ -53,8 +54,4 @@ class MoistureHardness(Effect):
 
     def set_strength(self, context, value: float) -> None:
         self.strength = check_number("MoistureHardness.strength", value, low=0.0)
-        (force,) = self._forces
-        for n in range(force.getNumAngles()):
-            i, j, k, th, _ = force.getAngleParameters(n)
-            force.setAngleParameters(n, i, j, k, th, self._dk * self.strength)
-        force.updateParametersInContext(context)
+        set_angle_stiffness(self._forces[0], context, self._dk * self.strength)
