@@ -29,6 +29,9 @@ def _add_protocol(sub):
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all cores)")
     p.add_argument("--seed", type=int, default=None, help="seed of orientations, packing and Langevin noise "
                                                           "(default: the system file's)")
+    p.add_argument("--packing-seed", type=int, default=None,
+                   help="seed of the packing alone (default: --seed): runs that share a packing differ only in "
+                        "their Langevin noise, so their spread is the thermal one, not the packing-to-packing one")
     p.add_argument("--steps", type=int, default=None, help="override total_steps of every run [steps of dt]")
     p.add_argument("--output-interval", type=int, default=None, help="override steps between frames")
     p.add_argument("--dt", type=float, default=0.001,
@@ -86,6 +89,8 @@ def _run_protocol(args) -> int:
     overrides = {}
     if args.steps is not None:
         overrides["total_steps"] = args.steps
+    if args.packing_seed is not None:
+        overrides["packing_seed"] = args.packing_seed
     if args.output_interval is not None:
         overrides["output_interval"] = args.output_interval
     only = {}
@@ -125,6 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     register_diagnose(sub)
     register_synth(sub)
     register_blind(sub)
+    from .sweeps.cli import register as register_sweep
+    register_sweep(sub)
     from .bench.cli import register as register_bench
     register_bench(sub)
     return parser
@@ -141,8 +148,12 @@ def main(argv=None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ValueError, SimulationBlewUpError, MeasurementFileError, FileNotFoundError) as exc:
+    except (ValueError, SimulationBlewUpError, MeasurementFileError) as exc:
         print(f"riceomm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a missing file, a full disk, a folder that cannot be written
+        where = f" ({exc.filename})" if exc.filename and str(exc.filename) not in str(exc) else ""
+        print(f"riceomm {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"riceomm {args.command}: interrupted; rerun the same command to resume from the checkpoint",

@@ -24,6 +24,7 @@ def get_platform(name: str, threads: int | None = None):
     if name == "CPU":
         n = threads or int(os.environ.get("OPENMM_CPU_THREADS", 0)) or os.cpu_count() or 1
         props["Threads"] = str(n)
+        props["DeterministicForces"] = "true"  # NonbondedForce sums in a fixed order (riceomm's kernels always do)
     if name in ("CUDA", "OpenCL"):
         props["Precision"] = "mixed"
     return openmm.Platform.getPlatformByName(name), props

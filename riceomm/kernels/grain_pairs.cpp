@@ -159,6 +159,13 @@ private:
             maxDisp2[2 * t + 1] = m2;
         });
         pool.waitForThreads();
+        // A blown-up run (NaN or infinite positions) would index cells out of range: stop it here.
+        for (int i = 0; i < n; i++)
+            if (!std::isfinite(x[i][0]) || !std::isfinite(x[i][1]) || !std::isfinite(x[i][2])) {
+                std::ostringstream msg;
+                msg << "GrainPairForce: particle " << i << " has a non-finite position (the simulation blew up)";
+                throw OpenMMException(msg.str());
+            }
     }
 
     bool needsRebuild(const double L[3]) {

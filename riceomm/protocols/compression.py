@@ -30,18 +30,24 @@ from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json
 from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system, build_topology
 from ..model.grain import GrainSpec, build_grain
 from ..model.packing import PackingSpec
+from .integrity import FolderLock, check_writable_folder, frames_problem, quarantine, sha256_bytes, sha256_file
 from .packing import pack
 from .progress import Progress
 from .schedule import Periodic, UniaxialTrueStrain
 from .updaters import BoxResize
 
 STRESS_UNIT = "epsilon/sigma^3"
+#: How runs are made (in run.json; a folder of another method is not resumed or reused).
+RUN_METHOD = "riceomm-2026.12-thermalized"
+#: How packings are built (in the cache key: a packing of an older method is not reused).
+PACKING_METHOD = "soft-stage-1-thread"
+
 COLUMNS = [
     "run", "step", "time [tau]", "strain", "true_strain",
     "stress_zz [epsilon/sigma^3]", "stress_xx [epsilon/sigma^3]", "stress_yy [epsilon/sigma^3]",
     "stress_zz_virial [epsilon/sigma^3]", "stress_xx_virial [epsilon/sigma^3]", "stress_yy_virial [epsilon/sigma^3]",
     "force_z [epsilon/sigma]", "box_x [sigma]", "box_y [sigma]", "box_z [sigma]",
-    "potential_energy [epsilon]", "kinetic_energy [epsilon]", "n_contacts", "coordination_number",
+    "potential_energy [epsilon]", "kinetic_energy [epsilon]", "kinetic_temperature [epsilon/k_B]", "n_contacts", "coordination_number",
     "K [epsilon/rad^2]", "epsilon [epsilon]", "cutoff [sigma]", "free_volume_target",
     "compression_rate [1/tau]", "model_key",
 ]
@@ -78,6 +84,9 @@ class CompressionSpec:
         the minimisation. An integer ``replicate_z`` always stacks at the start.
     relax_time : float
         Relaxation with the run's own parameters before compression [tau].
+    relax_friction : float
+        Langevin friction of that relaxation [1/tau] (5: the packing reaches the set temperature
+        in 1 tau; the compression then runs at the engine's friction).
     """
 
     compression_rate: float = 0.005
@@ -90,6 +99,7 @@ class CompressionSpec:
     replicate_z: object = "auto"
     replicate_when: str = "needed"
     relax_time: float = 1.0
+    relax_friction: float = 5.0
 
     def __post_init__(self):
         check_number("compression_rate", self.compression_rate, low=0.0, low_open=True)
@@ -101,6 +111,7 @@ class CompressionSpec:
         check_number("max_force", self.max_force, low=0.0, low_open=True)
         check_number("max_strain", self.max_strain, low=0.0, high=1.0, low_open=True, high_open=True)
         check_number("relax_time", self.relax_time, low=0.0)
+        check_number("relax_friction", self.relax_friction, low=0.0, low_open=True)
         if self.replicate_z != "auto" and (int(self.replicate_z) != self.replicate_z or self.replicate_z < 1):
             raise ValueError(f"replicate_z={self.replicate_z!r} must be 'auto' or a positive integer")
         if self.replicate_when not in ("needed", "start"):
@@ -153,7 +164,7 @@ class RunConfig:
         return self.packing_model().effects()
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "model": self.model.to_dict(), "model_key": self.model.key(),
+        return {"name": self.name, "method": RUN_METHOD, "model": self.model.to_dict(), "model_key": self.model.key(),
                 "seed": self.seed, "grain": self.grain.to_dict(), "packing": self.packing.to_dict(),
                 "compression": asdict(self.compression), "engine": self.engine.to_dict(),
                 "packing_K": self.packing_K, "packing_epsilon": self.packing_epsilon}
@@ -162,6 +173,7 @@ class RunConfig:
     def from_dict(cls, d: dict) -> "RunConfig":
         d = dict(d)
         d.pop("model_key", None)
+        d.pop("method", None)
         if "model" in d:
             d["model"] = Model.from_dict(d["model"], "run.json model")
         else:  # run.json of riceomm before the Model object
@@ -182,7 +194,8 @@ class RunConfig:
 
     def packing_key(self) -> str:
         d = {"grain": self.grain.to_dict(), "packing": self.packing.to_dict(), "K": self.packing_K,
-             "epsilon": self.packing_epsilon, "cutoff": self.cutoff, "seed": self.seed,
+             "epsilon": self.packing_epsilon, "cutoff": self.cutoff, "seed": self.packing.seed,
+             "method": PACKING_METHOD,
              "effects": [e.to_dict() for e in self.packing_effects()],
              "engine": {k: v for k, v in self.engine.to_dict().items() if k not in ("platform", "threads")}}
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
@@ -195,10 +208,15 @@ def get_packing(config: RunConfig, cache_dir, log=print):
     cache_dir.mkdir(parents=True, exist_ok=True)
     path = cache_dir / f"packing-{config.packing_key()}.npz"
     if path.exists():
-        z = np.load(path, allow_pickle=False)
-        info = json.loads(str(z["info"]))
-        return GrainAssembly(grain, z["positions"], z["box"]), info
-    log(f"packing {config.packing.grid} grains to free volume {config.packing.free_volume} (seed {config.seed})")
+        try:
+            z = np.load(path, allow_pickle=False)
+            info = json.loads(str(z["info"]))
+            return GrainAssembly(grain, z["positions"], z["box"]), info
+        except Exception as exc:  # a damaged cache is rebuilt, not used
+            path.replace(path.with_name(path.name + ".damaged"))
+            log(f"packing cache {path} is unreadable ({type(exc).__name__}); moved to {path.name}.damaged, rebuilding")
+    log(f"packing {config.packing.grid} grains to free volume {config.packing.free_volume} "
+        f"(packing seed {config.packing.seed})")
     asm, info = pack(grain, config.packing, config.packing_effects(), config.engine, log=log)
     buf = io.BytesIO()
     np.savez(buf, positions=asm.positions, box=asm.box, info=json.dumps(info))
@@ -274,9 +292,10 @@ class FrameReporter:
         pos32 = pos.astype(np.float32).astype(float)
         vel32 = vel.astype(np.float32).astype(float)
         box = box.astype(np.float32).astype(float)
+        n_constraints = self.context.getSystem().getNumConstraints() * self.copies if self.context else 0
         row = frame_row(self.config, self.asm.n_beads, self.asm.n_grains, pos32, vel32, box, step,
                         self.schedule, self.effects, self.excluded, pe, ke, self.start_step,
-                        context=self.context, context_copies=self.copies)
+                        context=self.context, context_copies=self.copies, dof=3 * len(pos32) - n_constraints)
         self.table.write(row)
         self.traj.write(pos32, vel32, box, row["time [tau]"], pe, ke)
         self.frames += 1
@@ -286,9 +305,12 @@ class FrameReporter:
 
 
 def frame_row(config, n_beads, n_grains, pos, vel, box, step, schedule, effects, excluded, pe, ke,
-              start_step=0, context=None, context_copies=1) -> dict:
+              start_step=0, context=None, context_copies=1, dof=None) -> dict:
     """One output row: stress (total and virial, every inter-grain effect of the model), force on the
-    compression face, contacts, parameters."""
+    compression face, contacts, kinetic temperature 2 KE / dof (``dof``: degrees of freedom of the
+    stacked frame, default 3 N; less the constraints), parameters."""
+    if dof is None:
+        dof = 3 * len(pos)
     s = grain_stress(pos, box, n_beads, effects, excluded, vel, context=context, context_copies=context_copies)
     tot, vir = s.total, s.configurational
     contacts = grain_contacts(pos, box, n_beads)
@@ -302,6 +324,7 @@ def frame_row(config, n_beads, n_grains, pos, vel, box, step, schedule, effects,
         "force_z [epsilon/sigma]": tot[2, 2] * box[0] * box[1],
         "box_x [sigma]": box[0], "box_y [sigma]": box[1], "box_z [sigma]": box[2],
         "potential_energy [epsilon]": pe, "kinetic_energy [epsilon]": ke,
+        "kinetic_temperature [epsilon/k_B]": 2 * ke / dof if dof else float("nan"),
         "n_contacts": len(contacts), "coordination_number": coordination_number(contacts, n_grains),
         "K [epsilon/rad^2]": config.K, "epsilon [epsilon]": config.epsilon, "cutoff [sigma]": config.cutoff,
         "free_volume_target": config.packing.free_volume,
@@ -309,20 +332,90 @@ def frame_row(config, n_beads, n_grains, pos, vel, box, step, schedule, effects,
     }
 
 
+#: Files of a run folder (moved aside together when the run is found damaged).
+RUN_FILES = ("run.json", "frames.csv", "trajectory.h5", "checkpoint.chk", "checkpoint.json", "effect_state.npz",
+             "system.xml", "excluded_pairs.npy")
+#: Columns that must hold numbers in a finished frames table.
+NUMERIC = [c for c in COLUMNS if c not in ("run", "model_key")]
+
+
 def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, progress=True):
-    """Run (or resume, or reuse) one compression into ``out_dir``; returns the frame table (DataFrame)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Run (or resume, or reuse) one compression into ``out_dir``; returns the frame table (DataFrame).
+
+    The folder is locked while the run writes it (a second process gets a RunBusyError). A finished
+    run is reused only if its frames are intact (checksum and content); a resumable one only if its
+    checkpoint (checksum) and frames agree; damaged files are moved to ``damaged-<time>/`` and the
+    run starts again."""
+    out = check_writable_folder(out_dir)
+    with FolderLock(out):
+        return _run_compression(config, out, packing_cache, log, progress)
+
+
+def inspect_run(config: RunConfig, out: Path, log=print):
+    """("done", info) for an intact finished run, ("resume", meta) for an intact checkpoint, else
+    ("fresh", None), after moving damaged files aside. Another run's folder is a ValueError."""
     run_json, csv_path = out / "run.json", out / "frames.csv"
     ckpt, ckpt_meta = out / "checkpoint.chk", out / "checkpoint.json"
-    if run_json.exists():
+    if not run_json.exists():
+        if csv_path.exists() or ckpt.exists():
+            quarantine(out, RUN_FILES, "run.json is missing", log)
+        return "fresh", None
+    try:
         old = json.loads(run_json.read_text())
-        if RunConfig.from_dict(old["config"]).physics_dict() != config.physics_dict():
-            raise ValueError(f"output folder {out} holds a different run (see its run.json); "
-                             "choose another output folder")
-        if old.get("status") == "done" and csv_path.exists():
-            log(f"{config.name}: already done, reusing {csv_path}")
-            return pd.read_csv(csv_path)
+        old_config = RunConfig.from_dict(old["config"])
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+        quarantine(out, RUN_FILES, f"run.json is unreadable ({type(exc).__name__})", log)
+        return "fresh", None
+    if old["config"].get("method") != RUN_METHOD:
+        raise ValueError(f"output folder {out} holds a run made by another riceomm method "
+                         f"({old['config'].get('method') or 'before ' + RUN_METHOD}; now {RUN_METHOD}: packings "
+                         "built deterministically, relaxation at relax_friction); choose another output folder")
+    if old_config.physics_dict() != config.physics_dict():
+        raise ValueError(f"output folder {out} holds a different run (see its run.json); "
+                         "choose another output folder")
+    if old.get("status") == "done":
+        problem = frames_problem(csv_path, COLUMNS, old.get("frames"), old.get("last_step"), NUMERIC)
+        want = (old.get("sha256") or {}).get("frames.csv")
+        if problem is None and want and sha256_file(csv_path) != want:
+            problem = "frames.csv was changed after the run finished (checksum)"
+        if problem is None:
+            return "done", old
+        quarantine(out, RUN_FILES, f"finished run is damaged: {problem}", log)
+        return "fresh", None
+    if not (ckpt.exists() and ckpt_meta.exists()):
+        if csv_path.exists():
+            quarantine(out, RUN_FILES, "unfinished run without a checkpoint", log)
+        return "fresh", None
+    try:
+        meta = json.loads(ckpt_meta.read_text())
+        step, n_frames = int(meta["step"]), int(meta["frames"])
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+        quarantine(out, RUN_FILES, f"checkpoint.json is unreadable ({type(exc).__name__})", log)
+        return "fresh", None
+    problem = None
+    if meta.get("sha256") and sha256_file(ckpt) != meta["sha256"]:
+        problem = "checkpoint.chk is damaged (checksum)"
+    if problem is None:
+        try:
+            kept = pd.read_csv(csv_path)
+            kept = kept[pd.to_numeric(kept["step"], errors="coerce") <= step]
+            if len(kept) != n_frames:
+                problem = f"frames.csv holds {len(kept)} of the checkpoint's {n_frames} frames"
+        except Exception as exc:  # missing or unreadable frames
+            problem = f"frames.csv is missing or unreadable ({type(exc).__name__})"
+    if problem:
+        quarantine(out, RUN_FILES, f"cannot resume: {problem}", log)
+        return "fresh", None
+    return "resume", meta
+
+
+def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress):
+    run_json, csv_path = out / "run.json", out / "frames.csv"
+    ckpt, ckpt_meta = out / "checkpoint.chk", out / "checkpoint.json"
+    what, found = inspect_run(config, out, log)
+    if what == "done":
+        log(f"{config.name}: already done, reusing {csv_path}")
+        return pd.read_csv(csv_path)
 
     comp = config.compression
     single, pack_info = get_packing(config, packing_cache or out / "packings", log=log)
@@ -343,20 +436,22 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
     stack_later = auto and nz > 1 and comp.replicate_when == "needed"
 
     effects = config.effects()
-    resume = ckpt.exists() and ckpt_meta.exists() and run_json.exists()
-    meta = json.loads(ckpt_meta.read_text()) if resume else None
+    resume = what == "resume"
+    meta = found if resume else None
     copies = (meta.get("copies", nz) if resume else 1) if stack_later else nz
-    sim = make_simulation(single.replicated(1, 1, copies), effects, config.engine, config.seed)
     if resume:
-        sim.context.loadCheckpoint(ckpt.read_bytes())
+        sim = make_simulation(single.replicated(1, 1, copies), effects, config.engine, config.seed)
+        try:
+            sim.context.loadCheckpoint(ckpt.read_bytes())
+        except openmm.OpenMMException as exc:
+            quarantine(out, RUN_FILES, f"checkpoint.chk does not load ({str(exc).splitlines()[0]})", log)
+            return _run_compression(config, out, packing_cache, log, progress)
         load_effect_state(effects, out / EFFECT_STATE, sim.context)
         sim.currentStep = meta["step"]
         box0 = np.asarray(meta["box0"])
         log(f"{config.name}: resuming at step {meta['step']} ({meta['frames']} frames kept)")
     else:
-        openmm.LocalEnergyMinimizer.minimize(sim.context, 1e-3, 2000)
-        sim.step(int(round(comp.relax_time / dt)))
-        sim.currentStep = 0
+        sim = thermalized_simulation(single.replicated(1, 1, copies), effects, config)
         box0 = read_state(sim.context)["box"].astype(np.float32).astype(float)  # as the trajectory stores it
         box0 = box0 * np.array([1.0, 1.0, nz // copies])  # the stacked box (what the frames report)
         meta = {"step": 0, "frames": 0, "box0": box0.tolist(), "copies": copies}
@@ -437,10 +532,38 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
             bar.close()
         table.close()
         traj.close()
-    info.update(status="done", stop_reason=reason, last_step=sim.currentStep)
+    info.update(status="done", stop_reason=reason, last_step=sim.currentStep, frames=frames.frames,
+                sha256={"frames.csv": sha256_file(csv_path)})
     atomic_write_json(run_json, info)
     log(f"{config.name}: done ({reason}) at step {sim.currentStep}, strain {frames.last['strain']:.3f}")
     return pd.read_csv(csv_path)
+
+
+def thermalized_simulation(assembly, effects, config: RunConfig):
+    """The run's Simulation at the set temperature: the packing is minimised with the run's model and
+    relaxed for ``relax_time`` at the friction ``relax_friction`` (5 /tau: the kinetic temperature is
+    within noise of the set one after 1 tau; at the run's 0.5 /tau it was 0.7 of it), then the run
+    continues from that state (positions, velocities, effect state) at its own friction, step 0."""
+    comp = config.compression
+    relax = make_simulation(assembly, effects, config.engine, config.seed + 104729, friction=comp.relax_friction)
+    try:
+        openmm.LocalEnergyMinimizer.minimize(relax.context, 1e-3, 2000)
+        relax.step(int(round(comp.relax_time / config.engine.dt)))
+    except openmm.OpenMMException as exc:
+        raise SimulationBlewUpError(f"run {config.name!r} blew up in its relaxation before the compression: "
+                                    f"{str(exc).splitlines()[0]}; try a smaller dt (dt={config.engine.dt} tau)") from None
+    st = read_state(relax.context, velocities=True, energy=True)
+    if not (np.isfinite(st["positions"]).all() and np.isfinite(st["potential"])):
+        raise SimulationBlewUpError(f"run {config.name!r} blew up in its relaxation before the compression "
+                                    f"(potential energy {st['potential']} epsilon); try a smaller dt "
+                                    f"(dt={config.engine.dt} tau)")
+    del relax
+    sim = make_simulation(GrainAssembly(assembly.grain, st["positions"], st["box"]), effects, config.engine,
+                          config.seed)
+    sim.context.setVelocities(st["velocities"])
+    for e in effects:
+        e.push_state(sim.context)
+    return sim
 
 
 def stacked_simulation(sim, grain, effects, config: RunConfig, copies: int):
@@ -491,6 +614,7 @@ def load_effect_state(effects, path, context) -> None:
 def _checkpoint(sim, path, meta_path, step, frames, box0, copies=1, effects=()):
     if any(e.state for e in effects):
         save_effect_state(effects, path.parent / EFFECT_STATE)
-    atomic_write_bytes(path, sim.context.createCheckpoint())
-    atomic_write_json(meta_path, {"step": step, "frames": frames, "box0": list(map(float, box0)),
+    data = sim.context.createCheckpoint()
+    atomic_write_bytes(path, data)
+    atomic_write_json(meta_path, {"step": step, "frames": frames, "box0": list(map(float, box0)), "sha256": sha256_bytes(data),
                                   "copies": int(copies)})

@@ -4,12 +4,19 @@ real potentials until the free-volume fraction is within tolerance of the target
 The box is shrunk isotropically under Langevin dynamics (grain centres follow it affinely), the
 real LJ is switched on, the energy minimised and the packing relaxed; the free-volume fraction
 is measured (:func:`riceomm.analysis.free_volume_fraction`) and the box corrected.
+
+Determinism: the soft-repulsion stage is an OpenMM CustomNonbondedForce, whose CPU kernel sums
+forces in an order that depends on thread scheduling (the same seed gave packings 3 sigma apart
+at 2 threads). That stage runs on one CPU thread; the relaxation that follows uses only riceomm's
+fixed-order kernels at the run's thread count. So one seed gives one packing at any thread count.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import openmm
+
+from dataclasses import replace
 
 from ..effects import SoftRepulsion
 from ..engine import make_simulation, read_state
@@ -35,7 +42,8 @@ def pack(grain: Grain, spec: PackingSpec, effects, settings, log=print):
     pair_effects = [e for e in effects if e.pairwise]
     soft = SoftRepulsion(A=10.0)
     all_effects = list(effects) + [soft]
-    sim = make_simulation(asm, all_effects, settings, spec.seed, friction=5.0)
+    soft_settings = replace(settings, threads=1) if settings.platform == "CPU" else settings
+    sim = make_simulation(asm, all_effects, soft_settings, spec.seed, friction=5.0)
     ctx = sim.context
     for e in pair_effects:
         e.set_strength(ctx, 0.0)
@@ -53,9 +61,13 @@ def pack(grain: Grain, spec: PackingSpec, effects, settings, log=print):
     for a in (10.0, 100.0, 1000.0):
         soft.set_strength(ctx, a / soft["A"])
         openmm.LocalEnergyMinimizer.minimize(ctx, 1e-2, 1000)
-    soft.set_strength(ctx, 0.0)
     for e in pair_effects:
         e.set_strength(ctx, 1.0)
+    st = read_state(ctx, velocities=True)
+    sim = make_simulation(GrainAssembly(grain, st["positions"], st["box"]), effects, settings, spec.seed + 1,
+                          friction=5.0)  # the real model only, at the run's thread count
+    ctx = sim.context
+    ctx.setVelocities(st["velocities"])
     relax_steps = int(round(spec.relax_time / settings.dt))
     history = []
     for it in range(spec.max_iterations):

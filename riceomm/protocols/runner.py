@@ -10,6 +10,7 @@ from ..analysis.plots import plot_stress_strain
 from ..engine import EngineSettings
 from ..virtual.registry import run_virtual_protocol
 from .compression import run_compression
+from .integrity import check_writable_folder
 from .sweep import Protocol
 
 
@@ -31,7 +32,7 @@ def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: 
             f"constrained reference up to dt 0.004 at K = 100, but only at dt 0.001 at K = 1000"
             + (f" (this sweep has K = {', '.join(f'{k:g}' for k in hard)})" if hard else ""))
     if only:
-        points = proto.points()
+        points = [p for p, _s in proto.run_points(seed)]
         for k in only:
             if k not in proto.sweep:
                 raise ValueError(f"--only {k}: {k!r} is not swept by {proto.name} (swept: {', '.join(proto.sweep)})")
@@ -39,8 +40,7 @@ def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: 
         if not keep:
             raise ValueError(f"--only {only}: no sweep point of {proto.name} matches")
         configs = keep
-    out = Path(out_root) / (proto.name if scale == "full" else f"{proto.name}-{scale}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_writable_folder(Path(out_root) / (proto.name if scale == "full" else f"{proto.name}-{scale}"))
     log(f"{proto.title} ({proto.figure}), scale {scale}: {len(configs)} run(s) -> {out}")
     tables = []
     for cfg in configs:

@@ -12,7 +12,6 @@ and so is any parameter of an effect in ``[[effects]]``, as ``"Type.param"`` (``
 
 from __future__ import annotations
 
-import itertools
 import tomllib
 from dataclasses import replace
 from pathlib import Path
@@ -22,12 +21,14 @@ from ..engine import EngineSettings
 from ..model.grain import GrainSpec
 from ..model.packing import PackingSpec
 from .compression import CompressionSpec, RunConfig
+from .design import Design, DesignError, point_label
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 #: The base model's parameters (a Model's), in [run] or [sweep].
 MODEL_KEYS = {"K", "epsilon", "cutoff"}
-RUN_KEYS = MODEL_KEYS | {"seed", "packing_K", "packing_epsilon"}
+#: ``seed`` keys the Langevin noise and, unless ``packing_seed`` is given, the packing too.
+RUN_KEYS = MODEL_KEYS | {"seed", "packing_seed", "packing_K", "packing_epsilon"}
 #: Top-level keys of a protocol file.
 TOP_KEYS = {"name", "title", "figure", "kind", "system", "description", "run", "sweep", "scale", "effects", "plugins"}
 COMPRESSION_KEYS = set(CompressionSpec.__dataclass_fields__)
@@ -40,7 +41,7 @@ UNITS = {"K": "epsilon/rad^2", "epsilon": "epsilon", "cutoff": "sigma", "free_vo
          "compression_rate": "1/tau", "total_steps": "steps", "output_interval": "steps"}
 
 
-class ProtocolError(ValueError):
+class ProtocolError(DesignError):
     """A protocol or system file is missing or malformed."""
 
 
@@ -115,25 +116,19 @@ class Protocol:
         self.system = over.pop("system", d.get("system", "paper27"))
         sweep = over.pop("sweep", d.get("sweep", {}))
         self.run_params = {**d.get("run", {}), **over}
-        self.sweep = dict(sweep)
-        self.mode = self.sweep.pop("mode", "product")
+        self.design = Design(sweep, str(self.path))
+        self.sweep = dict(self.design.params)
+        self.mode = self.design.mode
         unknown = {k for k in set(self.run_params) | set(self.sweep) if "." not in k}
         unknown -= RUN_KEYS | COMPRESSION_KEYS | PACKING_KEYS
         if unknown and self.kind == "compression":
             raise ProtocolError(f"{self.path}: unknown parameter(s) {sorted(unknown)}")
-        if self.mode not in ("product", "zip"):
-            raise ProtocolError(f"{self.path}: sweep mode={self.mode!r} must be 'product' or 'zip'")
-        if self.mode == "zip" and len({len(v) for v in self.sweep.values()}) > 1:
-            raise ProtocolError(f"{self.path}: zipped sweep lists differ in length")
         for point in self.points():  # every point's model is valid before any run
             self.model({**self.run_params, **point})
 
     def points(self) -> list[dict]:
-        keys = list(self.sweep)
-        if not keys:
-            return [{}]
-        values = zip(*self.sweep.values()) if self.mode == "zip" else itertools.product(*self.sweep.values())
-        return [dict(zip(keys, v)) for v in values]
+        """The sweep's points (grid, list or space-filling design; see riceomm.protocols.design)."""
+        return self.design.points()
 
     def configs(self, engine: EngineSettings, seed: int | None = None, overrides: dict | None = None):
         """One RunConfig per sweep point; ``overrides`` (e.g. total_steps, in steps of the engine's dt)
@@ -142,8 +137,10 @@ class Protocol:
         grain, packing = load_system(self.system)
         out = []
         ratio = PROTOCOL_DT / engine.dt
-        for point in self.points():
+        for point, point_seed in self.run_points(seed):
             params = {**self.run_params, **point}
+            if point_seed is not None:
+                params["seed"] = point_seed
             if abs(ratio - 1.0) > 1e-12:
                 params.setdefault("rescale_interval", CompressionSpec.rescale_interval)
                 for k in STEP_KEYS:
@@ -152,10 +149,9 @@ class Protocol:
             params.update(overrides or {})
             if seed is not None:
                 params["seed"] = seed
-            label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in point.items()) \
-                or "base"
+            label = point_label(point) + (f"_seed{point_seed}" if point_seed is not None and seed is None else "")
             pk = replace(packing, free_volume=params.pop("free_volume", packing.free_volume),
-                         seed=params.get("seed", packing.seed))
+                         seed=int(params.pop("packing_seed", params.get("seed", packing.seed))))
             comp = CompressionSpec(**{k: params[k] for k in COMPRESSION_KEYS if k in params})
             model = self.model(params, label)
             run = {k: params[k] for k in RUN_KEYS - MODEL_KEYS if k in params}
@@ -163,6 +159,13 @@ class Protocol:
             out.append(RunConfig(name=label, model=model, grain=grain, packing=pk, compression=comp, engine=engine,
                                  **run))
         return out
+
+    def run_points(self, seed: int | None = None) -> list[tuple[dict, int | None]]:
+        """(point, replicate seed or None) of every run, in the order of :meth:`configs`; a ``seed``
+        given by the caller replaces the file's replicate seeds (one run per point)."""
+        if seed is not None:
+            return [(p, None) for p in self.points()]
+        return self.design.seeded_points(None)
 
     def add_effects(self, effects, where: str) -> None:
         """Append effect tables to the protocol's [[effects]] (validated)."""
@@ -193,8 +196,9 @@ class Protocol:
             params = {**self.run_params, **point, **(overrides or {})}
             if seed is not None:
                 params["seed"] = seed
-            label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in point.items())
-            out.append((label or "base", params))
+            if self.design.seeds is not None:
+                params["seeds"] = list(self.design.seeds)
+            out.append((point_label(point), params))
         return out
 
     def swept_label(self) -> str:

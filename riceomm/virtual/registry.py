@@ -137,22 +137,7 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
         if k not in table and k != "seeds" and k not in model_keys and "." not in k:
             raise ValueError(f"{proto.path}: swept parameter {k!r} is not a parameter of the {kind!r} test; "
                              f"known: {sorted(table)}")
-    runs = []
-    for label, params in points:
-        params = dict(params)
-        seeds = params.pop("seeds", None)
-        if seed is not None:
-            seeds = [seed]
-        elif seeds is None:
-            seeds = [params.get("seed", table["seed"].default if "seed" in table else 1)]
-        if isinstance(seeds, (int, float)):
-            seeds = [seeds]
-        point = dict(params)
-        model = proto.model(params, label)  # takes the model's keys out of params
-        for s in seeds:
-            p = {**params, "seed": int(s)}
-            resolve(table, p, kind)  # fail early, before any run
-            runs.append((label, int(s), p, model, point))
+    runs = virtual_runs(proto, points, seed)
     atomic_write_json(out / "run.json", _json_clean({
         "protocol": proto.name, "kind": kind, "title": proto.title, "scale": proto.scale, "path": str(proto.path),
         "sweep": {**proto.sweep, "mode": proto.mode}, "engine": engine.to_dict(), "riceomm_version": __version__,
@@ -179,3 +164,27 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
     df.to_csv(out / "observables.csv", index=False)
     log(f"wrote {out / 'observables.csv'} ({len(df)} rows)")
     return df
+
+
+def virtual_runs(proto, points, seed=None) -> list[tuple]:
+    """(label, seed, params, model, point) of every run of a virtual-test protocol's ``points``
+    (``Protocol.point_params``): each point once per replicate seed, parameters checked."""
+    kind = proto.kind
+    table = param_table(kind)
+    runs = []
+    for label, params in points:
+        params = dict(params)
+        seeds = params.pop("seeds", None)
+        if seed is not None:
+            seeds = [seed]
+        elif seeds is None:
+            seeds = [params.get("seed", table["seed"].default if "seed" in table else 1)]
+        if isinstance(seeds, (int, float)):
+            seeds = [seeds]
+        point = dict(params)
+        model = proto.model(params, label)  # takes the model's keys out of params
+        for s in seeds:
+            p = {**params, "seed": int(s)}
+            resolve(table, p, kind)  # fail early, before any run
+            runs.append((label, int(s), p, model, point))
+    return runs

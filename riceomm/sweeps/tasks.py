@@ -1,0 +1,163 @@
+"""A sweep's runs as tasks: plain dicts that travel to Dask workers, and the function a worker runs.
+
+A task holds everything to replay its run (the RunConfig or the virtual test's parameters and
+model, the engine settings, the plugin files) and its identity ``run_id``: a hash of what
+determines the result (the physics, the seed, the engine settings except platform and threads),
+so the same run asked twice is one row in the catalog and one folder.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..effects import Model, load_plugins
+from ..engine import EngineSettings, SimulationBlewUpError
+from ..protocols.compression import RUN_METHOD, RunConfig, run_compression
+from ..protocols.integrity import FolderLock, RunBusyError, sha256_file
+from ..virtual.registry import _json_clean, param_table, run_virtual_point, virtual_runs
+
+#: Strains [1] at which a compression run's summary reports the stress.
+SUMMARY_STRAINS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+#: Result files whose sha256 the catalog keeps, per kind of run.
+RESULT_FILES = {"compression": ("frames.csv", "run.json"), "virtual": ("point.json",)}
+
+
+def _hash(obj) -> str:
+    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _physics_engine(engine: EngineSettings) -> dict:
+    return {k: v for k, v in engine.to_dict().items() if k not in ("platform", "threads")}
+
+
+def compression_tasks(proto, out: Path, engine: EngineSettings, seed=None, overrides=None, plugins=()) -> list[dict]:
+    tasks = []
+    for cfg, (point, _s) in zip(proto.configs(engine, seed, overrides), proto.run_points(seed)):
+        label = cfg.name.rsplit("_seed", 1)[0] if _s is not None else cfg.name
+        tasks.append({"run_id": _hash({"method": RUN_METHOD, **cfg.physics_dict()}), "kind": "compression",
+                      "sweep": proto.name, "label": label, "seed": cfg.seed, "model_key": cfg.model.key(),
+                      "params": _json_clean({**point, "seed": cfg.seed, "packing_seed": cfg.packing.seed}),
+                      "config": cfg.to_dict(), "out_dir": str(out / label / f"seed{cfg.seed}"),
+                      "packing_cache": str(out / "packings"), "plugins": list(plugins)})
+    return tasks
+
+
+def virtual_tasks(proto, out: Path, engine: EngineSettings, seed=None, overrides=None, plugins=()) -> list[dict]:
+    tasks = []
+    for label, s, params, model, point in virtual_runs(proto, proto.point_params(None, overrides), seed):
+        clean = _json_clean(params)
+        ident = {"kind": proto.kind, "params": clean, "model": model.to_dict(), "system": proto.system,
+                 "engine": _physics_engine(engine)}
+        tasks.append({"run_id": _hash(ident), "kind": proto.kind, "sweep": proto.name, "label": label, "seed": s,
+                      "model_key": model.key(), "params": _json_clean({**point, "seed": s}), "test_params": clean,
+                      "model": model.to_dict(), "system": proto.system, "engine": engine.to_dict(),
+                      "out_dir": str(out / label / f"seed{s}"), "packing_cache": str(out / "packings"),
+                      "plugins": list(plugins)})
+    return tasks
+
+
+def build_tasks(proto, out: Path, engine: EngineSettings, seed=None, overrides=None, plugins=()) -> list[dict]:
+    """Every run of a protocol (compression or virtual test) as a task; ids are unique."""
+    make = compression_tasks if proto.kind == "compression" else virtual_tasks
+    tasks = make(proto, Path(out), engine, seed, overrides, [*proto.plugins, *plugins])
+    seen = {}
+    for t in tasks:
+        if t["run_id"] in seen:
+            raise ValueError(f"{proto.path}: points {seen[t['run_id']]!r} and {t['label']!r} (seed {t['seed']}) are "
+                             "the same run; a sweep lists each run once")
+        seen[t["run_id"]] = t["label"]
+    return tasks
+
+
+def result_files(task) -> tuple[str, ...]:
+    return RESULT_FILES["compression" if task["kind"] == "compression" else "virtual"]
+
+
+def checksums(task) -> dict:
+    out = Path(task["out_dir"])
+    return {name: sha256_file(out / name) for name in result_files(task)}
+
+
+def compression_summary(frames) -> list[dict]:
+    """Summary observables of a frame table: stress at SUMMARY_STRAINS (linear interpolation; NaN
+    where not reached), peak stress, final strain, mean kinetic temperature, final coordination."""
+    strain = frames["strain"].to_numpy(float)
+    stress = frames["stress_zz [epsilon/sigma^3]"].to_numpy(float)
+    rows = []
+    for e in SUMMARY_STRAINS:
+        v = float(np.interp(e, strain, stress)) if strain.size and strain[-1] >= e else math.nan
+        rows.append({"observable": f"stress_zz_at_strain_{e:g}", "value": v, "unit": "epsilon/sigma^3"})
+    rows += [{"observable": "stress_zz_max", "value": float(stress.max()), "unit": "epsilon/sigma^3"},
+             {"observable": "final_strain", "value": float(strain[-1]), "unit": "1"},
+             {"observable": "kinetic_temperature_mean",
+              "value": float(frames["kinetic_temperature [epsilon/k_B]"].mean()), "unit": "epsilon/k_B"},
+             {"observable": "coordination_number_final", "value": float(frames["coordination_number"].iloc[-1]),
+              "unit": "1"}]
+    return _json_clean(rows)
+
+
+def _quiet(*_a, **_k):
+    pass
+
+
+def execute(task: dict, lock_wait_s: float = 600.0) -> dict:
+    """Run one task (in a Dask worker or in-process) and return its result dict: ``status`` done or
+    failed, ``summary`` rows, ``checksums``, times, host, platform, threads, ``error``. User-level
+    failures (a blow-up, bad parameters) come back as failed results and are not retried; an error
+    of the machinery propagates so that Dask retries the task on another worker."""
+    started = time.time()
+    base = {"run_id": task["run_id"], "started_at": started, "host": socket.gethostname(), "pid": os.getpid()}
+    load_plugins(task["plugins"])
+    out = Path(task["out_dir"])
+    deadline = time.monotonic() + lock_wait_s
+    while True:  # a run folder held by an orphaned worker of a killed sweep: wait for it
+        try:
+            with FolderLock(out):
+                pass
+            break
+        except RunBusyError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(2.0)
+    try:
+        if task["kind"] == "compression":
+            cfg = RunConfig.from_dict(task["config"])
+            eng = cfg.engine
+            frames = run_compression(cfg, out, packing_cache=task["packing_cache"], log=_quiet, progress=False)
+            summary = compression_summary(frames)
+        else:
+            eng = EngineSettings(**task["engine"])
+            model = Model.from_dict(task["model"], f"task {task['label']}")
+            rows = run_virtual_point(task["kind"], dict(task["test_params"]), out, eng, _quiet, model=model,
+                                     packing_cache=Path(task["packing_cache"]), system=task["system"])
+            summary = _json_clean([{"observable": r["observable"], "value": r["value"], "unit": r["unit"]}
+                                   for r in rows])
+    except (SimulationBlewUpError, ValueError) as exc:
+        last = _last_good_frame(out)
+        return {**base, "status": "failed", "finished_at": time.time(), "platform": task.get("platform"),
+                "threads": None, "error": f"{type(exc).__name__}: {exc} [last good frame: {last or 'none written'}]"}
+    return {**base, "status": "done", "finished_at": time.time(), "platform": eng.platform,
+            "threads": eng.threads, "summary": summary, "checksums": checksums(task), "error": None}
+
+
+def _last_good_frame(out: Path) -> str | None:
+    csv = out / "frames.csv"
+    if not csv.exists():
+        return None
+    try:
+        lines = csv.read_text().strip().splitlines()
+        if len(lines) < 2:
+            return None
+        header, last = lines[0].split(","), lines[-1].split(",")
+        row = dict(zip(header, last))
+        return f"step {row.get('step')}, strain {row.get('strain')}"
+    except OSError:
+        return None

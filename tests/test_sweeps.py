@@ -1,0 +1,226 @@
+"""Sweeps on a real Dask LocalCluster (two workers): the catalog, reuse, damage, faults, a killed driver,
+and the designs (grid, list, Latin hypercube, Sobol, replicate seeds)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from riceomm.cli import main
+from riceomm.engine import EngineSettings
+from riceomm.protocols import compression as C
+from riceomm.protocols.design import Design, DesignError
+from riceomm.protocols.integrity import FolderLock, RunBusyError
+from riceomm.protocols.sweep import Protocol
+from riceomm.sweeps import Catalog, run_sweep
+from riceomm.sweeps.runner import make_client
+
+ROOT = Path(__file__).resolve().parents[1]
+FAULTS = ROOT / "tests" / "plugins" / "faults.py"
+
+SYSTEM = """
+[grain]
+n_beads = 30
+[packing]
+grid = [2, 2, 2]
+seed = 3
+compress_time = 1.0
+relax_time = 0.5
+"""
+RUN = """
+[run]
+K = 100.0
+epsilon = 1.0
+cutoff = 2.5
+free_volume = 0.30
+compression_rate = 0.5
+total_steps = 400
+output_interval = 100
+max_strain = 0.5
+relax_time = 0.1
+packing_seed = 3
+"""
+
+
+def write_protocol(folder: Path, sweep: str, extra: str = "", name="tiny") -> Path:
+    (folder / "tiny_system.toml").write_text(SYSTEM)
+    path = folder / f"{name}.toml"
+    path.write_text(f'name = "{name}"\nsystem = "{folder / "tiny_system.toml"}"\n{extra}\n{RUN}\n[sweep]\n{sweep}\n')
+    return path
+
+
+@pytest.fixture(scope="module")
+def client():
+    c = make_client(None, 2)
+    yield c
+    cluster = c.cluster
+    c.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def packings(tmp_path_factory):
+    """The one packing every sweep here uses (packing_seed 3), built once."""
+    folder = tmp_path_factory.mktemp("proto")
+    proto = Protocol(str(write_protocol(folder, "K = [100.0]")))
+    path = tmp_path_factory.mktemp("packings")
+    C.get_packing(proto.configs(EngineSettings(platform="CPU", threads=1))[0], path, log=lambda *a: None)
+    return path
+
+
+def sweep_folder(tmp_path, packings) -> Path:
+    out = tmp_path / "sweep"
+    (out / "packings").mkdir(parents=True)
+    for f in packings.iterdir():
+        (out / "packings" / f.name).write_bytes(f.read_bytes())
+    return out
+
+
+def quiet(*_a):
+    pass
+
+
+def test_sweep_on_two_workers_fills_the_catalog_and_reuses_only_intact_runs(tmp_path, client, packings):
+    proto = write_protocol(tmp_path, "K = [50.0, 100.0]\nseeds = [1, 2]")
+    out = sweep_folder(tmp_path, packings)
+    res = run_sweep(str(proto), out, client=client, log=quiet, progress=False)
+    cat = Catalog(out)
+    table = cat.table()
+    assert sorted(zip(table["label"], table["seed"])) == [("K100", 1), ("K100", 2), ("K50", 1), ("K50", 2)]
+    assert (table["status"] == "done").all() and (table["attempts"] == 1).all()
+    assert set(table["threads"]) == {1} and set(table["platform"]) == {"CPU"}
+    assert len({json.loads(s)["frames.csv"] for s in table["checksums"]}) == 4
+    # the results table: tidy, units named, one value per run and observable
+    peak = res[res["observable"] == "stress_zz_max"]
+    assert len(peak) == 4 and set(peak["unit"]) == {"epsilon/sigma^3"} and np.isfinite(peak["value"]).all()
+    # a run of the sweep is the run made in-process: same seed, platform and threads -> the same bytes
+    cfg = [c for c in Protocol(str(proto)).configs(EngineSettings(platform="CPU", threads=1)) if c.name == "K50_seed2"][0]
+    alone = tmp_path / "alone"
+    C.run_compression(cfg, alone, packing_cache=out / "packings", log=quiet, progress=False)
+    assert (alone / "frames.csv").read_bytes() == (out / "K50" / "seed2" / "frames.csv").read_bytes()
+
+    # damage after the fact: a truncated frames table, an edited run.json -> those two run again
+    csv = out / "K50" / "seed1" / "frames.csv"
+    csv.write_text("\n".join(csv.read_text().splitlines()[:3]) + "\n")
+    rj = out / "K100" / "seed2" / "run.json"
+    rj.write_text(rj.read_text().replace('"status": "done"', '"status": "done", "edited": 1'))
+    run_sweep(str(proto), out, client=client, log=quiet, progress=False)
+    table = cat.table().set_index(["label", "seed"])
+    assert len(table) == 4 and (table["status"] == "done").all()
+    assert table.loc[("K50", 1), "attempts"] == 2 and table.loc[("K100", 2), "attempts"] == 2
+    assert table.loc[("K50", 2), "attempts"] == 1 and table.loc[("K100", 1), "attempts"] == 1
+    assert list((out / "K50" / "seed1").glob("damaged-*/frames.csv"))  # moved aside, not deleted
+    assert len(pd.read_csv(csv)) == 5
+    cat.close()
+
+
+def test_a_second_sweep_into_the_folder_is_refused(tmp_path, packings, capsys):
+    proto = write_protocol(tmp_path, "K = [100.0]")
+    out = sweep_folder(tmp_path, packings)
+    with FolderLock(out, "sweep"):
+        with pytest.raises(RunBusyError, match="another riceomm process"):
+            run_sweep(str(proto), out, log=quiet, progress=False)
+        assert main(["sweep", str(proto), "--out", str(out), "--no-progress"]) == 2
+    assert "is writing this sweep" in capsys.readouterr().err
+    assert not (out / "catalog.sqlite").exists()
+
+
+def test_a_blow_up_is_marked_failed_and_a_dead_worker_is_replaced(tmp_path, client, packings, monkeypatch):
+    marker = tmp_path / "killed-once"
+    client.run(lambda m=str(marker): os.environ.__setitem__("RICEOMM_TEST_KILL_ONCE", m))
+    proto = write_protocol(tmp_path, '"Detonator.push" = [0.0, 1000.0]',
+                           f'plugins = ["{FAULTS}"]\n[[effects]]\ntype = "Detonator"\n[[effects]]\ntype = "WorkerKiller"')
+    out = sweep_folder(tmp_path, packings)
+    run_sweep(str(proto), out, client=client, log=quiet, progress=False)
+    assert marker.exists()  # a worker died building its run
+    table = Catalog(out).table().set_index("label")
+    assert table.loc["Detonator.push0", "status"] == "done"  # retried on a live worker
+    assert table.loc["Detonator.push1000", "status"] == "failed"
+    assert "blew up" in table.loc["Detonator.push1000", "error"]
+    assert "last good frame: none written" in table.loc["Detonator.push1000", "error"]  # blew up in the relaxation
+
+
+def test_a_killed_driver_loses_nothing_and_the_rerun_completes_only_what_is_missing(tmp_path, client, packings):
+    proto = write_protocol(tmp_path, "K = [50.0, 75.0, 100.0, 125.0]")
+    out = sweep_folder(tmp_path, packings)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "riceomm", "sweep", str(proto), "--out", str(out), "--workers", "1",
+                          "--no-progress"], env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    done = 0
+    while time.monotonic() - t0 < 120 and done < 1:
+        time.sleep(0.5)
+        if (out / "catalog.sqlite").exists():
+            try:
+                done = Catalog(out).counts()["done"]
+            except Exception:  # the driver may be creating it
+                done = 0
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    assert done >= 1
+    before = Catalog(out).table().set_index("label")
+    finished = set(before.index[before["status"] == "done"])
+    run_sweep(str(proto), out, client=client, log=quiet, progress=False)
+    after = Catalog(out).table().set_index("label")
+    assert len(after) == 4 and (after["status"] == "done").all()
+    for label in finished:  # not run again
+        assert after.loc[label, "attempts"] == 1
+        assert after.loc[label, "finished_at"] == before.loc[label, "finished_at"]
+
+
+# ---- designs ---------------------------------------------------------------------------------------
+
+def test_grid_list_and_replicates():
+    g = Design({"K": [1, 2], "epsilon": [0.5, 1.0, 2.0], "replicates": 2}, "f")
+    assert len(g.points()) == 6 and len(g.seeded_points(9)) == 12 and {s for _p, s in g.seeded_points(9)} == {1, 2}
+    z = Design({"mode": "zip", "K": [1, 2], "epsilon": [0.5, 1.0]}, "f")
+    assert z.points() == [{"K": 1, "epsilon": 0.5}, {"K": 2, "epsilon": 1.0}]
+    assert Design({}, "f").seeded_points(4) == [({}, 4)]
+
+
+@pytest.mark.parametrize("mode,n", [("lhs", 10), ("sobol", 16)])
+def test_space_filling_designs_are_seeded_stratified_and_in_range(mode, n):
+    spec = {"mode": mode, "samples": n, "design_seed": 5, "K": [10.0, 1000.0], "epsilon": [0.5, 2.0], "log": ["K"]}
+    a, b = Design(spec, "f").points(), Design(spec, "f").points()
+    assert a == b and len(a) == n
+    other = Design({**spec, "design_seed": 6}, "f").points()
+    assert a != other
+    K, eps = np.array([p["K"] for p in a]), np.array([p["epsilon"] for p in a])
+    assert (K >= 10).all() and (K <= 1000).all() and (eps >= 0.5).all() and (eps <= 2).all()
+    u = np.log(K / 10) / np.log(100)  # back to the unit interval
+    if mode == "lhs":  # one sample in each of the n strata of every axis
+        assert sorted(np.floor(u * n).astype(int)) == list(range(n))
+        assert sorted(np.floor((eps - 0.5) / 1.5 * n).astype(int)) == list(range(n))
+    else:  # a scrambled Sobol set: every half and quarter of each axis holds its share
+        for q in (2, 4):
+            assert np.bincount(np.floor(u * q).astype(int), minlength=q).tolist() == [n // q] * q
+
+
+@pytest.mark.parametrize("table,match", [
+    ({"K": 100}, "must be a non-empty list"),
+    ({"K": []}, "must be a non-empty list"),
+    ({"mode": "grid", "K": [1]}, "mode='grid' must be one of"),
+    ({"mode": "zip", "K": [1, 2], "epsilon": [1]}, "zipped lists differ"),
+    ({"mode": "lhs", "K": [1, 2]}, "needs samples"),
+    ({"mode": "sobol", "samples": 10, "K": [1, 2]}, "power of two"),
+    ({"mode": "lhs", "samples": 4, "K": [2, 1]}, "low < high"),
+    ({"mode": "lhs", "samples": 4, "K": [0, 1], "log": ["K"]}, "needs low > 0"),
+    ({"K": [1], "samples": 4}, "applies to mode"),
+    ({"K": [1], "seeds": [1, 1]}, "repeats a seed"),
+    ({"K": [1], "seeds": 3}, "list of integers"),
+    ({"K": [1], "replicates": 0}, "positive integer"),
+    ({"K": [1], "seeds": [1], "replicates": 2}, "not both"),
+])
+def test_bad_sweep_tables_are_named(table, match):
+    with pytest.raises(DesignError, match=match):
+        Design(table, "my.toml")
