@@ -81,6 +81,9 @@ class EngineSettings:
         check_number("temperature", self.temperature, low=0.0)
         check_number("friction", self.friction, low=0.0)
         check_number("dt", self.dt, low=0.0, low_open=True)
+        if self.threads is not None and (isinstance(self.threads, bool) or int(self.threads) != self.threads
+                                         or self.threads < 1):
+            raise ValueError(f"threads={self.threads!r} must be a positive integer (or unset: all cores)")
         get_platform(self.platform, self.threads)  # validates the name early
         if self.bonds not in ("harmonic", "constraints"):
             raise ValueError(f"bonds={self.bonds!r} must be 'harmonic' or 'constraints'")

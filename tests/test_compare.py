@@ -99,19 +99,26 @@ def test_a_dropped_replicate_is_reported(tmp_path, monkeypatch):
     (the compression run itself is replaced by a straight, inflection-free curve)."""
     import json
 
-    import riceomm.compare.simulate as S
+    import riceomm.sweeps.tasks as T
     from riceomm.cli import main
 
     def straight_run(cfg, run_dir, **kw):
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "run.json").write_text(json.dumps({"config": cfg.to_dict()}))
         x = np.linspace(0, 0.5, 21)
-        return pd.DataFrame({"run": cfg.name, "strain": x, "stress_zz [epsilon/sigma^3]": 2 * x})
+        df = pd.DataFrame({"run": cfg.name, "strain": x, "stress_zz [epsilon/sigma^3]": 2 * x,
+                           "kinetic_temperature [epsilon/k_B]": 0.0257, "coordination_number": 6.0})
+        df.to_csv(run_dir / "frames.csv", index=False)
+        return df
 
-    monkeypatch.setattr(S, "run_compression", straight_run)
+    monkeypatch.setattr(T, "run_compression", straight_run)  # the compare runs go through the sweep engine
     assert main(["compare", "--targets", "modulus,ball", "--seeds", "2", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [(d["observable"], d["seed"]) for d in summary["dropped_replicates"]] == \
         [("rice_ball_inflection_strain", 1), ("rice_ball_inflection_strain", 2)]
     assert "Dropped replicates" in (tmp_path / "report.md").read_text()
     assert summary["effects_simulated"]["ball"] == ["GrainHardness", "GrainCore", "LJAdhesion"]
+    from riceomm.sweeps import Catalog  # the runs went through the sweep engine and its catalog
+    table = Catalog(tmp_path).table()
+    assert sorted(table["seed"]) == [1, 2] and set(table["sweep"]) == {"compare:ball"}
+    assert (table["status"] == "done").all()

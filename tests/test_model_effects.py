@@ -206,14 +206,14 @@ def test_protocol_files_sweep_effect_parameters(tmp_path):
     protocols; the swept column carries the parameter's unit."""
     comp = tmp_path / "c.toml"
     comp.write_text('system = "quick8"\n[[effects]]\ntype = "SoftSurfaceLayer"\n[run]\n"SoftSurfaceLayer.thickness" = 0.1\n'
-                    '[sweep]\n"SoftSurfaceLayer.A" = [1.0, 3.0]\n')
+                    'K = 100.0\nepsilon = 1.0\ncutoff = 2.5\n[sweep]\n"SoftSurfaceLayer.A" = [1.0, 3.0]\n')
     cfgs = Protocol(str(comp)).configs(EngineSettings(platform="Reference"))
     assert [(c.model.extra[0]["A"], c.model.extra[0]["thickness"]) for c in cfgs] == [(1.0, 0.1), (3.0, 0.1)]
     assert cfgs[0].model.key() != cfgs[1].model.key()
     for text, match in (('[sweep]\n"Nosuch.A" = [1.0]\n', "'Nosuch' which is not in|Nosuch"),
                         ('[[effects]]\ntype = "SoftSurfaceLayer"\n[sweep]\n"SoftSurfaceLayer.B" = [1.0]\n', "'B'"),
                         ('[[effects]]\ntype = "SoftSurfaceLayer"\n[sweep]\n"SoftSurfaceLayer.A" = [-1.0]\n', "A=-1")):
-        comp.write_text('system = "quick8"\n' + text)
+        comp.write_text('system = "quick8"\n' + text.replace("[sweep]", "[run]\nK = 100.0\nepsilon = 1.0\ncutoff = 2.5\n[sweep]"))
         with pytest.raises((ProtocolError, ValueError), match=match):
             Protocol(str(comp))
     virt = tmp_path / "v.toml"

@@ -249,5 +249,5 @@ def test_protocol_step_counts_follow_the_time_step():
     assert (base.total_steps, base.output_interval, base.rescale_interval) == (400_000, 1000, 10)
     assert (fast.total_steps, fast.output_interval, fast.rescale_interval) == (200_000, 500, 5)
     # explicit overrides are steps of the run's own dt
-    over = Protocol("sim1").configs(EngineSettings(platform="Reference", dt=0.002), overrides={"total_steps": 77})
-    assert over[0].compression.total_steps == 77 and over[0].compression.output_interval == 500
+    over = Protocol("sim1").configs(EngineSettings(platform="Reference", dt=0.002), overrides={"total_steps": 777})
+    assert over[0].compression.total_steps == 777 and over[0].compression.output_interval == 500

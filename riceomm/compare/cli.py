@@ -9,6 +9,7 @@ import pandas as pd
 
 from ..effects.cli import add_model_arguments, model_from_args
 from ..engine import EngineSettings
+from ..sweeps.runner import TaskRunner, local_client
 from ..measurements import load_measurements, load_paper_measurements
 from ..platforms import PLATFORM_NAMES
 from .evaluate import TARGETS, evaluate
@@ -30,6 +31,8 @@ def register(sub):
     p.add_argument("--no-paper", action="store_true", help="use only --file measurements")
     p.add_argument("--out", default="runs/compare", help="output folder")
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES, help="OpenMM platform")
+    p.add_argument("--workers", type=int, default=0,
+                   help="Dask LocalCluster workers for the simulations (default 0: in this process)")
     p.add_argument("--targets", default="modulus,ball,adhesion,molding",
                    help="comma-separated virtual tests to run: modulus (grain modulus, Fig. 2), ball (rice-ball "
                         "inflection strain), adhesion (Table 2), molding (Tables 3-6)")
@@ -58,12 +61,14 @@ def run(args) -> int:
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
     model = model_from_args(args)
-    engine = EngineSettings(platform=args.platform)
+    engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
     meas = load_measurement_frames(args.file, args.no_paper)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    ev = evaluate(model, meas, targets, list(range(1, args.seeds + 1)), out, engine, quick=args.scale == "quick",
-                  tau_s=args.tau_s)
+    with local_client(args.workers) as client:
+        runner = TaskRunner(out, client=client, workers=0 if client is None else None)
+        ev = evaluate(model, meas, targets, list(range(1, args.seeds + 1)), out, engine,
+                      quick=args.scale == "quick", tau_s=args.tau_s, runner=runner)
     res, sim, summary, ball, scale = ev.residuals, ev.simulated, ev.summary, ev.ball, ev.scale
     figs = {"Simulated vs measured": plot_sim_vs_measured(res, out / "sim_vs_measured.png"),
             "Residual map: void fraction (Table 3 grid)": plot_residual_map(res, "rice_ball_void_fraction",

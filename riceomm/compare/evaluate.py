@@ -10,6 +10,7 @@ import pandas as pd
 
 from ..effects import Model
 from ..physical import PhysicalScale
+from ..sweeps.runner import TaskRunner
 from .calibration import calibrate
 from .core import compare, summarize
 from .simulate import simulate_adhesion, simulate_ball_inflection, simulate_modulus, simulate_molding
@@ -33,10 +34,14 @@ class Evaluation:
 
 
 def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, quick: bool = True,
-             tau_s: float = 0.1, log=print) -> Evaluation:
-    """Simulate ``targets`` (names of :data:`TARGETS`) for ``model`` into ``out_dir`` and score them."""
+             tau_s: float = 0.1, log=print, runner: TaskRunner | None = None) -> Evaluation:
+    """Simulate ``targets`` (names of :data:`TARGETS`) for ``model`` into ``out_dir`` and score them.
+
+    The simulations go through the sweep engine (``runner``; default: in this process, recorded in
+    ``out_dir/catalog.sqlite``, finished runs with intact files reused)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    runner = runner or TaskRunner(out, workers=0, log=log)
     scale = calibrate(model, tau_s=tau_s, engine=engine)
     log(f"model {model} (key {model.key()}); physical scale: {scale}")
     rows, ball, simulated = [], pd.DataFrame(), {"calibration": model.names()}
@@ -45,19 +50,21 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
                                                      seeds, out, engine, log)
         rows += got
     if "ball" in targets:
-        got, ball, simulated["ball"] = simulate_ball_inflection(model, scale, None, seeds, out, engine, log, quick=quick)
+        got, ball, simulated["ball"] = simulate_ball_inflection(model, scale, None, seeds, out, engine, log, quick=quick,
+                                                              runner=runner)
         rows += got
     if "adhesion" in targets:
         cond = meas[meas["observable"] == "grain_adhesion_force"]
         if quick:  # the reference grain shape only
             cond = cond[cond["water_ratio"] == 1.4]
-        got, simulated["adhesion"] = simulate_adhesion(model, scale, cond, seeds, out, engine, log)
+        got, simulated["adhesion"] = simulate_adhesion(model, scale, cond, seeds, out, engine, log, runner=runner)
         rows += got
     if "molding" in targets:
         cond = meas[meas["observable"] == "rice_ball_void_fraction"]
         if quick:  # the fast moulding speed only: 0.1 mm/s is 10^6 steps even for 8 grains
             cond = cond[(cond["speed_mm_s"] == 10.0) & (cond["water_ratio"] == 1.4)]
-        got, simulated["molding"] = simulate_molding(model, scale, cond, seeds, out, engine, log, quick=quick)
+        got, simulated["molding"] = simulate_molding(model, scale, cond, seeds, out, engine, log, quick=quick,
+                                                    runner=runner)
         rows += got
     mismatch = {t: names for t, names in simulated.items() if names != model.names()}
     if mismatch:  # every target must have simulated the whole model

@@ -17,9 +17,10 @@ import pandas as pd
 from ..analysis.curves import cubic_fit_inflection
 from ..effects import Model
 from ..physical import PhysicalScale
-from ..protocols.compression import CompressionSpec, RunConfig, run_compression
+from ..engine import SimulationBlewUpError
+from ..protocols.compression import CompressionSpec, RunConfig
 from ..protocols.sweep import load_system
-from ..virtual.registry import run_virtual_point
+from ..sweeps.tasks import compression_task, virtual_task
 from .calibration import grain_modulus
 
 
@@ -41,17 +42,31 @@ def simulate_modulus(model: Model, scale: PhysicalScale, conditions: pd.DataFram
     return rows, model.names()
 
 
-def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True):
+def _run(runner, tasks, what: str) -> list[dict]:
+    """Run tasks through the sweep engine; a failed run stops the comparison with its reason."""
+    results = runner.run(tasks, what)
+    for t, r in zip(tasks, results):
+        if r["status"] != "done":
+            raise SimulationBlewUpError(f"{what}: run {t['label']} seed {t['seed']} failed: {r['error']}")
+    return results
+
+
+def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True, runner=None):
     """Inflection strain of the rice-ball compression curve (the core protocol), per seed."""
     grain, packing = load_system("quick8" if quick else "paper27")
     comp = CompressionSpec(compression_rate=0.2, total_steps=3500, output_interval=250, max_strain=0.5) if quick \
         else CompressionSpec(compression_rate=0.005, total_steps=400_000, output_interval=1000, max_strain=0.8)
-    rows, frames, used = [], [], []
+    tasks = []
     for seed in seeds:
         cfg = RunConfig(name=f"seed{seed}", model=model, seed=seed, grain=grain, packing=replace(packing, seed=seed),
                         compression=comp, engine=engine)
-        run_dir = Path(out_dir) / "ball" / f"model-{model.key()}" / cfg.name
-        df = run_compression(cfg, run_dir, packing_cache=Path(out_dir) / "packings", log=log, progress=False)
+        tasks.append(compression_task(cfg, Path(out_dir) / "ball" / f"model-{model.key()}" / cfg.name,
+                                      Path(out_dir) / "packings", "compare:ball", f"ball-{model.key()}"))
+    _run(runner, tasks, "rice-ball compression")
+    rows, frames, used = [], [], []
+    for seed, t in zip(seeds, tasks):
+        run_dir = Path(t["out_dir"])
+        df = pd.read_csv(run_dir / "frames.csv")
         used = recorded_effects(run_dir / "run.json")
         df["stress [kPa]"] = scale.stress_kPa(df["stress_zz [epsilon/sigma^3]"])
         frames.append(df)
@@ -66,48 +81,59 @@ def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, en
     return rows, pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(), used
 
 
-def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log):
+def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
+                      runner=None):
     """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed."""
-    rows, used = [], []
     keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
+    tasks, conds = [], []
     for _, c in keys.iterrows():
         preload = float(scale.force_reduced(c["preload_mN"] * 1e-3))
         for seed in seeds:
             params = {"water_ratio": float(c["water_ratio"]), "preload": preload, "seed": seed}
             point = Path(out_dir) / "adhesion" / f"model-{model.key()}" / \
                 f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}" / f"seed{seed}"
-            res = run_virtual_point("adhesion", params, point, engine, log=log, model=model)
-            used = recorded_effects(point / "point.json")
-            f = {r["observable"]: r["value"] for r in res}["pull_off_force"]
-            rows.append({"observable": "grain_adhesion_force", "water_ratio": float(c["water_ratio"]),
-                         "preload_mN": float(c["preload_mN"]), "value": float(scale.force_N(f)), "unit": "N",
-                         "seed": seed})
+            tasks.append(virtual_task("adhesion", params, model, engine, point, "compare:adhesion",
+                                      f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}"))
+            conds.append((c, seed))
+    results = _run(runner, tasks, "adhesion test") if tasks else []
+    rows, used = [], []
+    for (c, seed), t, r in zip(conds, tasks, results):
+        used = recorded_effects(Path(t["out_dir"]) / "point.json")
+        f = {x["observable"]: x["value"] for x in r["summary"]}["pull_off_force"]
+        rows.append({"observable": "grain_adhesion_force", "water_ratio": float(c["water_ratio"]),
+                     "preload_mN": float(c["preload_mN"]), "value": float(scale.force_N(f)), "unit": "N",
+                     "seed": seed})
     return rows, used
 
 
 def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
-                     molding_stress_kpa: float = 3.5, quick=True):
+                     molding_stress_kpa: float = 3.5, quick=True, runner=None):
     """Void fraction and coordination number after moulding per fill mass [g] and speed [mm/s] (Tables 3-6).
 
     The moulding stops at ``molding_stress_kpa`` (the middle of the paper's 2-5 kPa) through the
     calibrated stress unit; the lid speed maps to a rate through the same tau as the rest.
     """
-    rows, used = [], []
     keys = conditions[["water_ratio", "fill_mass_g", "speed_mm_s"]].dropna().drop_duplicates()
+    tasks, conds = [], []
     for _, c in keys.iterrows():
         for seed in seeds:
             params = {"fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
                       "tau_s": scale.tau_s, "molding_stress": float(scale.stress_reduced(molding_stress_kpa)),
                       "water_ratio": float(c["water_ratio"]), "seed": seed}
-            point = Path(out_dir) / "molding" / f"model-{model.key()}" / \
-                f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}" / f"seed{seed}"
-            res = run_virtual_point("molding", params, point, engine, log=log, model=model,
-                                    system="quick8" if quick else "paper27", packing_cache=Path(out_dir) / "packings")
-            used = recorded_effects(point / "point.json")
-            got = {r["observable"]: r["value"] for r in res}
-            for obs, name in (("void_fraction", "rice_ball_void_fraction"),
-                              ("coordination_number", "rice_ball_coordination_number")):
-                rows.append({"observable": name, "water_ratio": float(c["water_ratio"]),
-                             "fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
-                             "value": float(got[obs]), "unit": "1", "seed": seed})
+            label = f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}"
+            point = Path(out_dir) / "molding" / f"model-{model.key()}" / label / f"seed{seed}"
+            tasks.append(virtual_task("molding", params, model, engine, point, "compare:molding", label,
+                                      {"system": "quick8" if quick else "paper27",
+                                       "packing_cache": Path(out_dir) / "packings"}))
+            conds.append((c, seed))
+    results = _run(runner, tasks, "moulding test") if tasks else []
+    rows, used = [], []
+    for (c, seed), t, r in zip(conds, tasks, results):
+        used = recorded_effects(Path(t["out_dir"]) / "point.json")
+        got = {x["observable"]: x["value"] for x in r["summary"]}
+        for obs, name in (("void_fraction", "rice_ball_void_fraction"),
+                          ("coordination_number", "rice_ball_coordination_number")):
+            rows.append({"observable": name, "water_ratio": float(c["water_ratio"]),
+                         "fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
+                         "value": float(got[obs]), "unit": "1", "seed": seed})
     return rows, used

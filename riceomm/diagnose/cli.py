@@ -11,6 +11,7 @@ import pandas as pd
 from ..compare.cli import load_measurement_frames, parse_targets
 from ..effects.cli import add_model_arguments, model_from_args
 from ..engine import EngineSettings
+from ..sweeps.runner import local_client
 from ..platforms import PLATFORM_NAMES
 from ..effects import load_plugins
 from .loop import candidate_names, diagnose
@@ -34,6 +35,8 @@ def register(sub):
     p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
     p.add_argument("--no-refit", action="store_true", help="rank only")
+    p.add_argument("--workers", type=int, default=0,
+                   help="Dask LocalCluster workers for the simulations (default 0: in this process)")
     p.add_argument("--format", default="text", choices=["text", "json"])
     p.add_argument("--out", default="runs/diagnose", help="output folder")
     p.set_defaults(func=run)
@@ -51,9 +54,11 @@ def run(args) -> int:
     meas = load_measurement_frames(args.file, args.no_paper)
     out = Path(args.out)
     log = print if args.format == "text" else (lambda *a: None)
-    result = diagnose(model, meas, names, targets, list(range(1, args.seeds + 1)), out,
-                      EngineSettings(platform=args.platform), quick=args.scale == "quick", tau_s=args.tau_s,
-                      step=args.step, refit=not args.no_refit, log=log)
+    engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
+    with local_client(args.workers) as client:
+        result = diagnose(model, meas, names, targets, list(range(1, args.seeds + 1)), out, engine,
+                          quick=args.scale == "quick", tau_s=args.tau_s, step=args.step, refit=not args.no_refit,
+                          log=log, client=client)
     alarm, ranking = result["alarm"], pd.DataFrame(result["ranking"])
     lo, hi = alarm["range_99pct_if_model_is_right"]
     out.mkdir(parents=True, exist_ok=True)
@@ -112,6 +117,8 @@ def register_blind(sub):
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
+    p.add_argument("--workers", type=int, default=0,
+                   help="Dask LocalCluster workers for the simulations (default 0: in this process)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=run_blind)
 
@@ -121,9 +128,10 @@ def run_blind(args) -> int:
     for d in args.datasets:
         if not (Path(d) / "measurements.csv").is_file() or not (Path(d) / "truth.json").is_file():
             raise ValueError(f"{d}: not a synth folder (measurements.csv and truth.json)")
-    s = blind(args.datasets, candidate_names(args.candidates), parse_targets(args.targets),
-              list(range(1, args.seeds + 1)), Path(args.out), EngineSettings(platform=args.platform),
-              quick=args.scale == "quick")
+    engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
+    with local_client(args.workers) as client:
+        s = blind(args.datasets, candidate_names(args.candidates), parse_targets(args.targets),
+                  list(range(1, args.seeds + 1)), Path(args.out), engine, quick=args.scale == "quick", client=client)
     print(pd.DataFrame(s["cases"])[["kind", "hidden", "verdict", "correct"]].to_string(index=False))
     print(f"identification accuracy {s['identification_accuracy']}, false-alarm rate {s['false_alarm_rate']}, "
           f"outside-library flagged {s['outside_library_flagged']}; wrote {Path(args.out) / 'blind.json'}")

@@ -7,6 +7,7 @@ from pathlib import Path
 from scipy import stats
 
 from ..compare.evaluate import evaluate
+from ..sweeps.runner import TaskRunner
 from ..effects import BASE_EFFECTS, Model, available
 from .score import candidate_scores, held_out_check, sensitivity_rows
 
@@ -42,13 +43,16 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
 
 
 def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, quick: bool = True,
-             tau_s: float = 0.1, step: float = 1.0, refit: bool = True, log=print) -> dict:
+             tau_s: float = 0.1, step: float = 1.0, refit: bool = True, log=print, client=None) -> dict:
     """Run the diagnosis of ``model`` on the measurements ``meas`` into ``out_dir``; returns the result dict
-    (alarm, ranking, refit, verdict), JSON-able."""
+    (alarm, ranking, refit, verdict), JSON-able. Simulations go through the sweep engine: on the Dask
+    ``client`` (in parallel) or in this process, each model's runs in the catalog of its folder."""
     out = Path(out_dir)
 
     def ev(m, folder):
-        return evaluate(m, meas, targets, seeds, out / folder, engine, quick=quick, tau_s=tau_s, log=log)
+        runner = TaskRunner(out / folder, client=client, workers=0 if client is None else None, log=log)
+        return evaluate(m, meas, targets, seeds, out / folder, engine, quick=quick, tau_s=tau_s, log=log,
+                        runner=runner)
 
     base = ev(model, "base")
     s0 = base.summary

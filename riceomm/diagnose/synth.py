@@ -45,7 +45,7 @@ def synth(truth: Model, targets, seeds, out_dir, engine, quick: bool = True, sd_
     return rows
 
 
-def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = True, log=print) -> dict:
+def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = True, log=print, client=None) -> dict:
     """Diagnose each dataset (its measurements only), then score against its truth: effect named, strength
     recovered, misfit before and after; identification accuracy and false-alarm rate over the sets."""
     out = Path(out_dir)
@@ -53,7 +53,8 @@ def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = T
     for k, d in enumerate(datasets):
         d = Path(d)
         meas = load_measurements(d / MEASUREMENTS)
-        result = diagnose(Model(), meas, candidates, targets, seeds, out / f"set{k}", engine, quick=quick, log=log)
+        result = diagnose(Model(), meas, candidates, targets, seeds, out / f"set{k}", engine, quick=quick, log=log,
+                          client=client)
         truth = json.loads((d / TRUTH).read_text())  # read only now
         hidden = truth["hidden"][0] if truth["hidden"] else None
         named = result["refit"]["candidate"] if "explains it" in result["verdict"] else None

@@ -74,6 +74,11 @@ def load_plugin(path) -> object:
     return module
 
 
+def loaded_plugin_files() -> list[str]:
+    """The plugin files loaded in this process (a worker of a sweep loads the same)."""
+    return [str(p) for p in _FILES]
+
+
 def load_plugins(paths) -> None:
     for p in paths or ():
         load_plugin(p)

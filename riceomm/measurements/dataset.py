@@ -182,6 +182,7 @@ def validate(df: pd.DataFrame, source: str = "<dataframe>", lines=None) -> pd.Da
         _check_row(r, where)
         r["sd_reported"] = _sd_reported(rec.get("sd_reported"), r["sd"], where)
         out.append(r)
+    _check_duplicates(out, source, lines)
     known = [*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS]
     res = pd.DataFrame(out, columns=known)
     for c in ("table", "n", "decimals"):
@@ -192,6 +193,24 @@ def validate(df: pd.DataFrame, source: str = "<dataframe>", lines=None) -> pd.Da
     for c in [c for c in df.columns if c not in known]:
         res[c] = df[c].to_numpy()
     return res
+
+
+#: What identifies a measurement: two rows alike in all of these are one measurement given twice.
+IDENTITY = ("observable", "table", *CONDITION_COLUMNS, "statistic", "dataset")
+
+
+def _check_duplicates(rows, source, lines) -> None:
+    """A measurement given twice would be counted twice in every misfit: refuse it."""
+    seen = {}
+    for i, r in enumerate(rows, start=1):
+        key = tuple("" if isinstance(r[c], float) and math.isnan(r[c]) else r[c] for c in IDENTITY)
+        if key in seen:
+            j = seen[key]
+            where = _where(source, i, lines, "observable").rsplit(", column", 1)[0]
+            raise MeasurementFileError(f"{where}: duplicate of data row {j} (the same observable {r['observable']!r}, "
+                                       f"table and conditions); give each measurement once (mean, sd and n of "
+                                       f"its replicates)")
+        seen[key] = i
 
 
 def _read_raw(path) -> tuple[pd.DataFrame, list[int]]:

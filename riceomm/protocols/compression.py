@@ -107,6 +107,9 @@ class CompressionSpec:
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"{name}={v!r} steps must be a positive integer")
+        if self.output_interval > self.total_steps:
+            raise ValueError(f"output_interval={self.output_interval} steps is longer than the run (total_steps="
+                             f"{self.total_steps}): only step 0 would be recorded")
         check_number("poisson_ratio", self.poisson_ratio, low=0.0, high=0.5)
         check_number("max_force", self.max_force, low=0.0, low_open=True)
         check_number("max_strain", self.max_strain, low=0.0, high=1.0, low_open=True, high_open=True)

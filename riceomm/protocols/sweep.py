@@ -68,20 +68,42 @@ def find_file(kind: str, name: str) -> Path:
 
 def _read(path: Path) -> dict:
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
-        raise ProtocolError(f"{path}: {exc}") from None
+        raise ProtocolError(f"{path}: TOML syntax error: {exc}") from None
+    except UnicodeDecodeError:
+        raise ProtocolError(f"{path}: not a UTF-8 text file (a TOML protocol or system file is text)") from None
+    except OSError as exc:
+        raise ProtocolError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+
+
+#: Tables of a system file.
+SYSTEM_KEYS = {"description", "grain", "packing"}
 
 
 def load_system(name: str) -> tuple[GrainSpec, PackingSpec]:
     path = find_file("systems", name)
     d = _read(path)
+    unknown = set(d) - SYSTEM_KEYS
+    if unknown:
+        raise ProtocolError(f"{path}: unknown key(s) or table(s) {sorted(unknown)}; known: {sorted(SYSTEM_KEYS)}")
+    for table in ("grain", "packing"):
+        if not isinstance(d.get(table, {}), dict):
+            raise ProtocolError(f"{path}: [{table}] must be a table")
     try:
         grain = GrainSpec(**d.get("grain", {}))
         packing = PackingSpec.from_dict(d.get("packing", {}))
     except TypeError as exc:
+        raise ProtocolError(f"{path}: {str(exc).replace('__init__()', 'table')}") from None
+    except ValueError as exc:
         raise ProtocolError(f"{path}: {exc}") from None
     return grain, packing
+
+
+def _seed(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{name}={value!r} must be an integer >= 0")
+    return value
 
 
 class Protocol:
@@ -113,7 +135,7 @@ class Protocol:
                                 f"choose one of: full, {', '.join(scales)}")
         self.scale = scale
         over = dict(scales.get(scale, {})) if scale != "full" else {}
-        self.system = over.pop("system", d.get("system", "paper27"))
+        self.system = over.pop("system", d.get("system"))
         sweep = over.pop("sweep", d.get("sweep", {}))
         self.run_params = {**d.get("run", {}), **over}
         self.design = Design(sweep, str(self.path))
@@ -123,6 +145,14 @@ class Protocol:
         unknown -= RUN_KEYS | COMPRESSION_KEYS | PACKING_KEYS
         if unknown and self.kind == "compression":
             raise ProtocolError(f"{self.path}: unknown parameter(s) {sorted(unknown)}")
+        if self.kind == "compression":
+            if not isinstance(self.system, str) or not self.system:
+                raise ProtocolError(f"{self.path}: missing required key system = \"NAME\" (a systems/*.toml name "
+                                    f"or file: the grains and the packing), e.g. system = \"paper27\"")
+            absent = [k for k in ("K", "epsilon", "cutoff") if k not in self.run_params and k not in self.sweep]
+            if absent:
+                raise ProtocolError(f"{self.path}: missing required parameter(s) {absent} of the model in [run] or "
+                                    f"[sweep] (the paper's: K = 100.0, epsilon = 1.0, cutoff = 2.5)")
         for point in self.points():  # every point's model is valid before any run
             self.model({**self.run_params, **point})
 
@@ -150,14 +180,20 @@ class Protocol:
             if seed is not None:
                 params["seed"] = seed
             label = point_label(point) + (f"_seed{point_seed}" if point_seed is not None and seed is None else "")
-            pk = replace(packing, free_volume=params.pop("free_volume", packing.free_volume),
-                         seed=int(params.pop("packing_seed", params.get("seed", packing.seed))))
-            comp = CompressionSpec(**{k: params[k] for k in COMPRESSION_KEYS if k in params})
-            model = self.model(params, label)
-            run = {k: params[k] for k in RUN_KEYS - MODEL_KEYS if k in params}
-            run.setdefault("seed", packing.seed)
-            out.append(RunConfig(name=label, model=model, grain=grain, packing=pk, compression=comp, engine=engine,
-                                 **run))
+            try:
+                pk = replace(packing, free_volume=params.pop("free_volume", packing.free_volume),
+                             seed=_seed(params.pop("packing_seed", params.get("seed", packing.seed)), "packing_seed"))
+                comp = CompressionSpec(**{k: params[k] for k in COMPRESSION_KEYS if k in params})
+                model = self.model(params, label)
+                run = {k: params[k] for k in RUN_KEYS - MODEL_KEYS if k in params}
+                run.setdefault("seed", packing.seed)
+                run["seed"] = _seed(run["seed"], "seed")
+                out.append(RunConfig(name=label, model=model, grain=grain, packing=pk, compression=comp,
+                                     engine=engine, **run))
+            except ProtocolError:
+                raise
+            except (ValueError, TypeError) as exc:
+                raise ProtocolError(f"{self.path} (point {label}): {exc}") from None
         return out
 
     def run_points(self, seed: int | None = None) -> list[tuple[dict, int | None]]:

@@ -30,6 +30,8 @@ def register(sub) -> None:
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
     p.add_argument("--dt", type=float, default=0.001, help="time step [tau]")
     p.add_argument("--seed", type=int, default=None, help="one seed for every point instead of the file's seeds")
+    p.add_argument("--replicates", type=int, default=None,
+                   help="run every point with seeds 1..N (instead of the file's seeds)")
     p.add_argument("--steps", type=int, default=None, help="override total_steps of every run [steps of dt]")
     p.add_argument("--output-interval", type=int, default=None, help="override steps between frames")
     p.add_argument("--plugin", action="append", default=[], metavar="FILE.py", help="user effect classes (repeatable)")
@@ -59,7 +61,7 @@ def _main(args) -> int:
     engine = EngineSettings(dt=args.dt, platform=args.platform, threads=args.threads_per_run)
     run_sweep(name, out, scale=args.scale, engine=engine, workers=args.workers, threads_per_run=args.threads_per_run,
               scheduler=args.scheduler, retries=args.retries, seed=args.seed, overrides=overrides,
-              plugins=args.plugin, progress=not args.no_progress)
+              plugins=args.plugin, progress=not args.no_progress, replicates=args.replicates)
     cat = Catalog(out, create=False)
     failed = cat.counts()["failed"]
     cat.close()

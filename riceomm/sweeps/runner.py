@@ -87,61 +87,148 @@ def make_client(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError) as exc:
             raise ValueError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc})") from None
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster)
+
+
+class local_client:
+    """``with local_client(n) as client``: a LocalCluster client of ``n`` single-threaded workers, or
+    None for ``n == 0`` (tasks then run in this process)."""
+
+    def __init__(self, workers: int, scheduler: str | None = None):
+        if workers < 0:
+            raise ValueError(f"--workers {workers}: must be >= 0 (0: in this process)")
+        self.workers, self.scheduler, self.client = workers, scheduler, None
+
+    def __enter__(self):
+        if self.workers or self.scheduler:
+            plugin.available()
+            self.client = make_client(self.scheduler, self.workers or None)
+        return self.client
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            cluster = getattr(self.client, "cluster", None)
+            self.client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+class TaskRunner:
+    """Runs tasks (``riceomm.sweeps.tasks``) through the sweep engine: each recorded in the catalog of
+    ``folder``, a finished one reused only if its files still have the catalog's checksums, the
+    others run on a Dask ``client`` (or a LocalCluster of ``workers`` processes started on first
+    use) or, with ``workers=0`` and no client, one after another in this process. The folder is
+    locked while tasks run. The sweeps, the comparison and the diagnosis loop all run through it."""
+
+    def __init__(self, folder, client=None, workers: int | None = 0, scheduler: str | None = None,
+                 retries: int = 2, progress: bool = False, log=print):
+        if workers is not None and workers < 0:
+            raise ValueError(f"--workers {workers}: must be >= 0 (0: in this process)")
+        if retries < 0:
+            raise ValueError(f"--retries {retries}: must be >= 0")
+        self.folder = check_writable_folder(folder)
+        self.client, self.workers, self.scheduler = client, workers, scheduler
+        self.retries, self.progress, self.log = retries, progress, log
+        self._own_client = False
+
+    def run(self, tasks: list[dict], name: str = "tasks") -> list[dict]:
+        """Results of ``tasks`` in their order (``status`` done or failed, ``summary``, ``error``)."""
+        with FolderLock(self.folder, "sweep"):
+            cat = Catalog(self.folder)
+            try:
+                todo = []
+                for t in tasks:
+                    cat.add(t["run_id"], t["sweep"], t["kind"], t["label"], t["seed"], t["model_key"], t["params"],
+                            t["out_dir"])
+                    row = cat.get(t["run_id"])
+                    if row["status"] == "done":
+                        problem = verify_done(row, t)
+                        if problem is None:
+                            continue
+                        quarantine(t["out_dir"], RUN_FILES + ("point.json",), f"catalog check: {problem}", self.log)
+                        cat.reset(t["run_id"], problem)
+                    todo.append(t)
+                self.log(f"{name}: {len(tasks)} run(s), {len(tasks) - len(todo)} already done, {len(todo)} to run "
+                         f"-> {self.folder}")
+                if todo:
+                    bar = SweepProgress(len(todo), name, self.progress)
+                    if self.client is None and self.workers == 0 and not self.scheduler:
+                        _run_here(cat, todo, bar, self.log)
+                    else:
+                        if self.client is None:
+                            plugin.available()  # build the C++ kernels once here, not in every worker at once
+                            self.client, self._own_client = make_client(self.scheduler, self.workers), True
+                        _submit_all(self.client, cat, todo, self.retries, bar, self.log)
+                out = []
+                for t in tasks:
+                    row = cat.get(t["run_id"])
+                    out.append({"run_id": t["run_id"], "status": row["status"], "error": row["error"],
+                                "summary": json.loads(row["summary"] or "[]"), "out_dir": t["out_dir"]})
+                return out
+            finally:
+                cat.close()
+
+    def close(self):
+        if self._own_client and self.client is not None:
+            cluster = getattr(self.client, "cluster", None)
+            self.client.close()
+            if cluster is not None:
+                cluster.close()
+            self.client, self._own_client = None, False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def run_sweep(name: str, out, scale: str = "full", engine: EngineSettings | None = None, workers: int | None = None,
               threads_per_run: int = 1, scheduler: str | None = None, retries: int = 2, seed=None, overrides=None,
-              plugins=(), progress: bool = True, log=print, client=None):
+              plugins=(), progress: bool = True, log=print, client=None, replicates: int | None = None):
     """Run every missing run of protocol ``name`` into the sweep folder ``out``; returns the catalog's
     results table (pandas, one row per run and summary observable)."""
     if workers is not None and workers < 1:
         raise ValueError(f"--workers {workers}: at least one worker is needed")
     if threads_per_run < 1:
         raise ValueError(f"--threads-per-run {threads_per_run}: at least one thread is needed")
-    if retries < 0:
-        raise ValueError(f"--retries {retries}: must be >= 0")
     out = check_writable_folder(out)
     from ..effects import load_plugins
 
     load_plugins(plugins)
     proto = Protocol(name, scale)
+    if replicates is not None:
+        if replicates < 1 or seed is not None:
+            raise ValueError(f"--replicates {replicates}: must be >= 1 and not given with --seed")
+        proto.design.seeds = list(range(1, replicates + 1))
     engine = replace(engine or EngineSettings(), threads=threads_per_run)
     tasks = build_tasks(proto, out, engine, seed, overrides, [str(Path(p).resolve()) for p in plugins])
-    with FolderLock(out, "sweep"):
-        cat = Catalog(out)
-        todo = []
-        for t in tasks:
-            cat.add(t["run_id"], t["sweep"], t["kind"], t["label"], t["seed"], t["model_key"], t["params"], t["out_dir"])
-            row = cat.get(t["run_id"])
-            if row["status"] == "done":
-                problem = verify_done(row, t)
-                if problem is None:
-                    continue
-                quarantine(t["out_dir"], RUN_FILES + ("point.json",), f"catalog check: {problem}", log)
-                cat.reset(t["run_id"], problem)
-            todo.append(t)
-        log(f"sweep {proto.name} (scale {scale}): {len(tasks)} run(s), {len(tasks) - len(todo)} already done, "
-            f"{len(todo)} to run -> {out}")
-        if todo:
-            plugin.available()  # build the C++ kernels once here, not in every worker at once
-            own = client is None
-            client = client or make_client(scheduler, workers)
-            try:
-                _submit_all(client, cat, todo, retries, SweepProgress(len(todo), proto.name, progress), log)
-            finally:
-                if own:
-                    cluster = getattr(client, "cluster", None)
-                    client.close()
-                    if cluster is not None:
-                        cluster.close()
-        counts = cat.counts()
-        log(f"sweep {proto.name}: {counts['done']} done, {counts['failed']} failed "
-            f"(python -m riceomm sweep status {out})")
-        results = cat.results(proto.name)
-        cat.close()
+    with TaskRunner(out, client=client, workers=workers, scheduler=scheduler, retries=retries, progress=progress,
+                    log=log) as runner:
+        runner.run(tasks, f"sweep {proto.name} (scale {scale})")
+    cat = Catalog(out)
+    counts = cat.counts()
+    log(f"sweep {proto.name}: {counts['done']} done, {counts['failed']} failed "
+        f"(python -m riceomm sweep status {out})")
+    results = cat.results(proto.name)
+    cat.close()
     return results
+
+
+def _run_here(cat: Catalog, todo, bar: SweepProgress, log) -> None:
+    """Tasks one after another in this process (no retries: an error of the machinery propagates)."""
+    try:
+        for t in todo:
+            cat.mark_submitted(t["run_id"])
+            res = execute(t, lock_wait_s=0.0)
+            if res["status"] == "done":
+                cat.mark_done(t["run_id"], res)
+            else:
+                cat.mark_failed(t["run_id"], res["error"], res)
+            bar.update(t, res, log)
+    finally:
+        bar.close()
 
 
 def _submit_all(client, cat: Catalog, todo, retries: int, bar: SweepProgress, log) -> None:

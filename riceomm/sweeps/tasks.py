@@ -19,10 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from ..effects import Model, load_plugins
+from ..effects.registry import loaded_plugin_files
 from ..engine import EngineSettings, SimulationBlewUpError
 from ..protocols.compression import RUN_METHOD, RunConfig, run_compression
 from ..protocols.integrity import FolderLock, RunBusyError, sha256_file
-from ..virtual.registry import _json_clean, param_table, run_virtual_point, virtual_runs
+from ..virtual.registry import _json_clean, run_virtual_point, virtual_runs
 
 #: Strains [1] at which a compression run's summary reports the stress.
 SUMMARY_STRAINS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
@@ -38,30 +39,43 @@ def _physics_engine(engine: EngineSettings) -> dict:
     return {k: v for k, v in engine.to_dict().items() if k not in ("platform", "threads")}
 
 
+def compression_task(cfg: RunConfig, out_dir, packing_cache, sweep: str, label: str, params: dict | None = None,
+                     plugins=None) -> dict:
+    """A compression run as a task (``params``: what the catalog lists as its parameters)."""
+    return {"run_id": _hash({"method": RUN_METHOD, **cfg.physics_dict()}), "kind": "compression", "sweep": sweep,
+            "label": label, "seed": cfg.seed, "model_key": cfg.model.key(),
+            "params": _json_clean({**(params or {}), "seed": cfg.seed, "packing_seed": cfg.packing.seed}),
+            "config": cfg.to_dict(), "out_dir": str(out_dir), "packing_cache": str(packing_cache),
+            "plugins": loaded_plugin_files() if plugins is None else list(plugins)}
+
+
+def virtual_task(kind: str, params: dict, model: Model, engine: EngineSettings, out_dir, sweep: str, label: str,
+                 kwargs: dict | None = None, point: dict | None = None, plugins=None) -> dict:
+    """A virtual-test point as a task; ``kwargs`` (packing_cache, system) go to the test function."""
+    clean = _json_clean(params)
+    kwargs = {k: str(v) for k, v in (kwargs or {}).items()}
+    ident = {"kind": kind, "params": clean, "model": model.to_dict(), "kwargs": {k: v for k, v in kwargs.items()
+                                                                                 if k != "packing_cache"},
+             "engine": _physics_engine(engine)}
+    return {"run_id": _hash(ident), "kind": kind, "sweep": sweep, "label": label, "seed": int(params.get("seed", 0)),
+            "model_key": model.key(), "params": _json_clean({**(point or {}), "seed": params.get("seed", 0)}),
+            "test_params": clean, "model": model.to_dict(), "kwargs": kwargs, "engine": engine.to_dict(),
+            "out_dir": str(out_dir), "plugins": loaded_plugin_files() if plugins is None else list(plugins)}
+
+
 def compression_tasks(proto, out: Path, engine: EngineSettings, seed=None, overrides=None, plugins=()) -> list[dict]:
     tasks = []
     for cfg, (point, _s) in zip(proto.configs(engine, seed, overrides), proto.run_points(seed)):
         label = cfg.name.rsplit("_seed", 1)[0] if _s is not None else cfg.name
-        tasks.append({"run_id": _hash({"method": RUN_METHOD, **cfg.physics_dict()}), "kind": "compression",
-                      "sweep": proto.name, "label": label, "seed": cfg.seed, "model_key": cfg.model.key(),
-                      "params": _json_clean({**point, "seed": cfg.seed, "packing_seed": cfg.packing.seed}),
-                      "config": cfg.to_dict(), "out_dir": str(out / label / f"seed{cfg.seed}"),
-                      "packing_cache": str(out / "packings"), "plugins": list(plugins)})
+        tasks.append(compression_task(cfg, out / label / f"seed{cfg.seed}", out / "packings", proto.name, label,
+                                      point, plugins))
     return tasks
 
 
 def virtual_tasks(proto, out: Path, engine: EngineSettings, seed=None, overrides=None, plugins=()) -> list[dict]:
-    tasks = []
-    for label, s, params, model, point in virtual_runs(proto, proto.point_params(None, overrides), seed):
-        clean = _json_clean(params)
-        ident = {"kind": proto.kind, "params": clean, "model": model.to_dict(), "system": proto.system,
-                 "engine": _physics_engine(engine)}
-        tasks.append({"run_id": _hash(ident), "kind": proto.kind, "sweep": proto.name, "label": label, "seed": s,
-                      "model_key": model.key(), "params": _json_clean({**point, "seed": s}), "test_params": clean,
-                      "model": model.to_dict(), "system": proto.system, "engine": engine.to_dict(),
-                      "out_dir": str(out / label / f"seed{s}"), "packing_cache": str(out / "packings"),
-                      "plugins": list(plugins)})
-    return tasks
+    return [virtual_task(proto.kind, params, model, engine, out / label / f"seed{s}", proto.name, label,
+                         {"packing_cache": out / "packings", "system": proto.system}, point, plugins)
+            for label, s, params, model, point in virtual_runs(proto, proto.point_params(None, overrides), seed)]
 
 
 def build_tasks(proto, out: Path, engine: EngineSettings, seed=None, overrides=None, plugins=()) -> list[dict]:
@@ -136,8 +150,10 @@ def execute(task: dict, lock_wait_s: float = 600.0) -> dict:
         else:
             eng = EngineSettings(**task["engine"])
             model = Model.from_dict(task["model"], f"task {task['label']}")
-            rows = run_virtual_point(task["kind"], dict(task["test_params"]), out, eng, _quiet, model=model,
-                                     packing_cache=Path(task["packing_cache"]), system=task["system"])
+            kw = dict(task["kwargs"])
+            if "packing_cache" in kw:
+                kw["packing_cache"] = Path(kw["packing_cache"])
+            rows = run_virtual_point(task["kind"], dict(task["test_params"]), out, eng, _quiet, model=model, **kw)
             summary = _json_clean([{"observable": r["observable"], "value": r["value"], "unit": r["unit"]}
                                    for r in rows])
     except (SimulationBlewUpError, ValueError) as exc:
