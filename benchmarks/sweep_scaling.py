@@ -52,10 +52,18 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def _warm_up():
+    import riceomm.sweeps.tasks  # noqa: F401
+    from riceomm.kernels import plugin
+
+    plugin.load()
+
+
 def one(proto: Path, tmp: Path, name: str, packings: Path, workers: int, threads: int) -> dict:
     out = tmp / name
     shutil.copytree(packings, out / "packings")
     client = make_client(None, workers)  # started before the clock: a sweep's fixed cost, a few s
+    client.run(_warm_up)  # imports and the C++ kernels loaded in every worker before the clock
     t0 = time.perf_counter()
     run_sweep(str(proto), out, engine=EngineSettings(platform="CPU"), threads_per_run=threads, client=client,
               progress=False, log=lambda *a: None)
@@ -69,6 +77,7 @@ def one(proto: Path, tmp: Path, name: str, packings: Path, workers: int, threads
     n = len(table)
     busy = run_walls.sum() / workers  # what the workers spent inside runs, per worker
     return {"workers": workers, "threads_per_run": threads, "runs": n, "wall_s": wall,
+            "run_walls_s": [round(float(x), 3) for x in run_walls],
             "runs_per_hour": 3600 * n / wall, "mean_run_s": float(run_walls.mean()),
             "overhead_per_run_s": (wall - busy) / (n / workers),
             "overhead_fraction_of_a_run": (wall - busy) / (n / workers) / float(run_walls.mean())}

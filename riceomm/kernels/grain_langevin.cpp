@@ -188,7 +188,7 @@ private:
         const int n = (int) x.size();
         ThreadPool& pool = data->threads;
         const int nt = pool.getNumThreads();
-        pool.execute([&](ThreadPool&, int t) {
+        parallelFor(pool, [&](ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             for (int i = lo; i < hi; i++) {
                 if (invMass[i] == 0.0)
@@ -201,7 +201,6 @@ private:
                 x[i] = xp + v[i] * half;
             }
         });
-        pool.waitForThreads();
         data->time += dt;
         data->stepCount++;
         stepCounter++;

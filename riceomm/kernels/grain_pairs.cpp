@@ -135,7 +135,7 @@ private:
     void wrapAndMeasure(const std::vector<Vec3>& x, const double L[3], ThreadPool& pool, int nt) {
         w.resize(n);
         maxDisp2.assign(2 * nt, 0.0);
-        pool.execute([&](ThreadPool&, int t) {
+        parallelFor(pool, [&](ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             double m1 = 0.0, m2 = 0.0;
             for (int i = lo; i < hi; i++) {
@@ -158,7 +158,6 @@ private:
             maxDisp2[2 * t] = m1;
             maxDisp2[2 * t + 1] = m2;
         });
-        pool.waitForThreads();
         // A blown-up run (NaN or infinite positions) would index cells out of range: stop it here.
         for (int i = 0; i < n; i++)
             if (!std::isfinite(x[i][0]) || !std::isfinite(x[i][1]) || !std::isfinite(x[i][2])) {
@@ -235,7 +234,7 @@ private:
         threadRows.resize(nt);
         threadCounts.resize(nt);
         stamps.resize(nt);
-        pool.execute([&](ThreadPool&, int t) {
+        parallelFor(pool, [&](ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             std::vector<int>& out = threadRows[t];
             std::vector<int>& counts = threadCounts[t];
@@ -303,7 +302,6 @@ private:
             }
             out.resize(used);
         });
-        pool.waitForThreads();
         start.assign(n + 1, 0);
         neighbours.clear();
         for (int t = 0; t < nt; t++) {

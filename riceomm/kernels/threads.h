@@ -18,6 +18,19 @@ inline std::pair<int, int> threadRange(int n, int t, int nt) {
     return {(int) ((long long) n * t / nt), (int) ((long long) n * (t + 1) / nt)};
 }
 
+// fn(pool, t) for every thread t of the pool, returning when all are done. With one thread it runs
+// on the calling thread: waking a sleeping pool thread and waiting for it costs tens of microseconds
+// per phase on an idle virtual machine, several phases per step (the fixed cost of a small step).
+template <class Fn>
+inline void parallelFor(OpenMM::ThreadPool& pool, Fn fn) {
+    if (pool.getNumThreads() == 1) {
+        fn(pool, 0);
+        return;
+    }
+    pool.execute(fn);
+    pool.waitForThreads();
+}
+
 // body(out, t) on every thread of the pool, each with its own zeroed force buffer of f's size,
 // returning that thread's energy; the buffers are then added into f (includeForces) in thread order
 // and the energies summed in thread order, so the result does not depend on thread timing.
@@ -28,19 +41,17 @@ double runBuffered(OpenMM::ThreadPool& pool, std::vector<std::vector<OpenMM::Vec
     const int nt = pool.getNumThreads(), n = (int) f.size();
     buffers.resize(nt);
     energies.assign(nt, 0.0);
-    pool.execute([&](OpenMM::ThreadPool&, int t) {
+    parallelFor(pool, [&](OpenMM::ThreadPool&, int t) {
         buffers[t].assign(n, OpenMM::Vec3());
         energies[t] = body(buffers[t], t);
     });
-    pool.waitForThreads();
     if (includeForces) {
-        pool.execute([&](OpenMM::ThreadPool&, int t) {
+        parallelFor(pool, [&](OpenMM::ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             for (int q = 0; q < nt; q++)
                 for (int i = lo; i < hi; i++)
                     f[i] += buffers[q][i];
         });
-        pool.waitForThreads();
     }
     double e = 0.0;
     for (int t = 0; t < nt; t++)
