@@ -126,8 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     register_compare(sub)
     from .effects.cli import register as register_effects
     register_effects(sub)
-    from .diagnose.cli import register as register_diagnose, register_blind, register_synth
+    from .diagnose.cli import register as register_diagnose, register_blind, register_calibrate, register_synth
     register_diagnose(sub)
+    register_calibrate(sub)
     register_synth(sub)
     register_blind(sub)
     from .sweeps.cli import register as register_sweep

@@ -71,3 +71,32 @@ def test_score_test_on_a_linear_toy():
     assert t.loc["good", "p_value_corrected"] == pytest.approx(min(1.0, 2 * t.loc["good", "p_value"]))
     held = held_out_check(sensitivity_rows(base, good, 0.5))
     assert (held["chi2_after"] < 1e-6 * held["chi2_before"]).all()
+
+
+def test_calibrate_adds_the_hidden_effect_and_refuses_one_that_soaks_up_nothing(tmp_path, capsys):
+    """Synthetic modulus data with MoistureHardness at strength 0.6: calibrate recovers it within its
+    uncertainty, the training and held-out errors fall to noise and the rule accepts it; a second
+    call adding SoftSurfaceLayer (no effect on one grain) builds on that version and is refused."""
+    assert main(["synth", "--effect", "MoistureHardness", "--strength", "0.6", "--targets", "modulus", "--seeds", "1",
+                 "--sd-scale", "0.2", "--out", str(tmp_path / "data")]) == 0
+    out = tmp_path / "cal"
+    args = ["calibrate", "--file", str(tmp_path / "data" / "measurements.csv"), "--no-paper", "--seeds", "1",
+            "--out", str(out)]
+    assert main([*args, "--effects", "MoistureHardness"]) == 0
+    r = json.loads((out / "calibration.json").read_text())
+    (p,) = r["parameters"]
+    assert p["name"] == "MoistureHardness.strength" and 0 < p["sd"] < 0.5
+    assert abs(p["value"] - 0.6) < 2 * p["sd"] + 0.05, p
+    assert r["held_out_groups"] == ["grain_apparent_modulus @ W/R 1.6"]  # the stated default split
+    h = pd.read_csv(out / "history.csv")
+    assert list(h["version"]) == ["base", "MoistureHardness"] and list(h["accepted"]) == [True, True]
+    assert h["chi2_per_dof_train"].iloc[1] < 3 and h["chi2_per_dof_held_out"].iloc[1] < 3
+    assert h["chi2_per_dof_held_out"].iloc[0] > 10 * h["chi2_per_dof_held_out"].iloc[1]
+    assert h["BIC"].iloc[1] < h["BIC"].iloc[0] - 10
+    assert main([*args, "--effects", "SoftSurfaceLayer"]) == 0
+    h = pd.read_csv(out / "history.csv")
+    assert list(h["version"])[-1] == "MoistureHardness + SoftSurfaceLayer" and not h["accepted"].iloc[-1]
+    assert "refused" in h["decision"].iloc[-1]
+    assert (out / "history.png").stat().st_size > 1000
+    assert main([*args, "--effects", "Nosuch"]) == 2
+    assert main([*args, "--effects", "MoistureHardness", "--holdout", "water_ratio=9"]) == 2

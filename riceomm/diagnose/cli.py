@@ -136,3 +136,78 @@ def run_blind(args) -> int:
     print(f"identification accuracy {s['identification_accuracy']}, false-alarm rate {s['false_alarm_rate']}, "
           f"outside-library flagged {s['outside_library_flagged']}; wrote {Path(args.out) / 'blind.json'}")
     return 0
+
+
+def register_calibrate(sub):
+    p = sub.add_parser("calibrate", help="add effects, fit them on training conditions, check on held-out ones",
+                       description="Fit the strengths of --effects (and --fit K,epsilon) to the measurements' "
+                                   "training conditions through a quadratic surrogate of chi^2 over a seeded Latin "
+                                   "hypercube (common random numbers), check the fit on held-out condition groups, "
+                                   "and append the versions to OUT/history.csv with the acceptance rule: BIC falls "
+                                   "by > 10 and the held-out chi^2/dof by > 20 %.")
+    p.add_argument("--file", action="append", default=[], help="measurement CSV file(s)")
+    p.add_argument("--no-paper", action="store_true", help="use only --file measurements")
+    p.add_argument("--effects", required=True, help="effects to add and fit: NAME[,NAME]")
+    p.add_argument("--fit", default="", help="base parameters fitted with them: K, epsilon (comma-separated)")
+    p.add_argument("--holdout", action="append", default=[], metavar="CONDITION=VALUE",
+                   help="hold out the rows with this condition (default: every third condition group)")
+    p.add_argument("--model", default=None, metavar="FILE.json", help="the current model (default: the base model)")
+    p.add_argument("--plugin", action="append", default=[], metavar="FILE.py", help="load a user's effects file")
+    p.add_argument("--targets", default="modulus", help="compare targets to simulate")
+    p.add_argument("--seeds", type=int, default=3, help="replicate seeds (the same for every model)")
+    p.add_argument("--scale", default="quick", choices=["quick", "full"])
+    p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
+    p.add_argument("--design-seed", type=int, default=0, help="seed of the Latin hypercube")
+    p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
+    p.add_argument("--workers", type=int, default=0,
+                   help="Dask LocalCluster workers for the simulations (default 0: in this process)")
+    p.add_argument("--out", required=True, help="output folder (history.csv accumulates across calls)")
+    p.set_defaults(func=run_calibrate)
+
+
+def run_calibrate(args) -> int:
+    from ..effects import Model
+    from .calibrate import calibrate_effects
+
+    load_plugins(args.plugin)
+    targets = parse_targets(args.targets)
+    if args.seeds < 1:
+        raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
+    effects = [e for e in args.effects.split(",") if e]
+    fit = [f for f in args.fit.split(",") if f]
+    holdout = {}
+    for h in args.holdout:
+        key, eq, val = h.partition("=")
+        try:
+            holdout[key] = float(val)
+        except ValueError:
+            raise ValueError(f"--holdout {h!r} must be CONDITION=NUMBER") from None
+        if not eq:
+            raise ValueError(f"--holdout {h!r} must be CONDITION=NUMBER")
+    base = Model()
+    history = Path(args.out) / "history.csv"
+    if not args.model and history.exists():  # build on the last accepted version
+        h = pd.read_csv(history)
+        acc = h[h["accepted"].astype(str) == "True"]
+        if len(acc):
+            base = Model.from_dict(json.loads(acc.iloc[-1]["model"]), f"{history} (version {acc.iloc[-1]['version']})")
+            print(f"building on the last accepted version: {acc.iloc[-1]['version']} ({base})")
+    if args.model:
+        try:
+            base = Model.from_dict(json.loads(Path(args.model).read_text()), f"--model {args.model}")
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--model {args.model}: {exc}") from None
+    meas = load_measurement_frames(args.file, args.no_paper)
+    engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
+    with local_client(args.workers) as client:
+        r = calibrate_effects(base, meas, effects, targets, list(range(1, args.seeds + 1)), Path(args.out), engine,
+                              fit_base=fit, holdout=holdout or None, quick=args.scale == "quick", tau_s=args.tau_s,
+                              design_seed=args.design_seed, client=client)
+    for p in r["parameters"]:
+        print(f"{p['name']} = {p['value']:.4g} +- {p['sd']:.2g} [{p['unit']}]")
+    hist = pd.DataFrame(r["history"])
+    print(hist[["version", "effects", "k", "chi2_per_dof_train", "chi2_per_dof_held_out", "AIC", "BIC", "accepted",
+                "decision"]].to_string(index=False))
+    print(f"held out: {', '.join(r['held_out_groups']) or 'none'}; surrogate: {r['surrogate']}")
+    print(f"wrote {Path(args.out) / 'calibration.json'}, history.csv and history.png")
+    return 0

@@ -1,0 +1,256 @@
+"""Calibrate: add effects to the model, fit their strengths (and optionally base parameters) on
+training conditions, check on held-out ones, and keep a history of model versions with a rule
+that accepts an effect only when it earns its parameters.
+
+The objective, chi^2 of the z-scores of the training rows (riceomm.compare), is noisy and each
+value costs simulations. It is fitted through a **surrogate**: the model is simulated on a seeded
+Latin-hypercube design of ``4 d + 2`` points in the d fitted parameters (plus the current model),
+with common random numbers (the same replicate seeds for every point), a quadratic is fitted to
+chi^2 by least squares and its bounded minimum simulated; then the same in a box a fifth as wide
+around the best point, whose quadratic gives the estimate. Parameter uncertainties
+are the curvature of that quadratic: covariance = 2 H^-1 (Delta chi^2 = 1), correlations from it.
+
+Held-out conditions: by default whole condition groups (a unique set of the controlled variables
+of an observable) are split reproducibly, every third group in sorted order held out; or
+``holdout`` = {column: value} holds out the rows with that condition.
+
+Information criteria with the Gaussian likelihood of the z-scores: AIC = chi^2 + 2 k,
+BIC = chi^2 + k ln n (training rows n, fitted parameters k).
+**Acceptance rule** (stated, applied to each new version against the last accepted one): BIC falls
+by more than 10 and the held-out chi^2/dof falls by more than 20 %.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import optimize
+from scipy.stats import qmc
+
+from ..compare.core import CONDITION_COLUMNS
+from ..compare.evaluate import evaluate
+from ..effects import Model
+from ..effects.registry import get as get_effect
+from ..sweeps.runner import TaskRunner
+
+BIC_DROP, HELD_OUT_DROP = 10.0, 0.20
+HISTORY = "history.csv"
+
+
+def condition_groups(residuals: pd.DataFrame) -> pd.Series:
+    """A label per row: observable and its conditions (the unit a holdout keeps together)."""
+    return residuals["observable"] + " @ " + residuals["condition"].astype(str)
+
+
+def split(residuals: pd.DataFrame, holdout: dict | None) -> pd.Series:
+    """Boolean Series: True where a test row is held out."""
+    test = residuals["role"] == "test"
+    if holdout:
+        mask = pd.Series(True, index=residuals.index)
+        for col, val in holdout.items():
+            if col not in CONDITION_COLUMNS:
+                raise ValueError(f"--holdout {col}={val}: {col!r} is not a condition ({', '.join(CONDITION_COLUMNS)})")
+            mask &= np.isclose(residuals[col].astype(float), float(val))
+        if not (mask & test).any():
+            raise ValueError(f"--holdout {holdout}: no test row has that condition")
+        return mask & test
+    groups = sorted(condition_groups(residuals[test]).unique())
+    held = set(groups[2::3]) if len(groups) >= 3 else set(groups[-1:]) if len(groups) == 2 else set()
+    return test & condition_groups(residuals).isin(held)
+
+
+def parse_parameters(effects: list[str], fit_base: list[str]) -> list[dict]:
+    """The fitted parameters: each effect's strength [0, 5] (x its defaults) and base ones by their bounds."""
+    out = []
+    for name in effects:
+        get_effect(name, "--effects")
+        out.append({"name": f"{name}.strength", "effect": name, "low": 0.0, "high": 5.0, "unit": "x defaults"})
+    from ..effects import GrainHardness, LJAdhesion
+
+    table = {"K": GrainHardness.parameters["K"], "epsilon": LJAdhesion.parameters["epsilon"]}
+    for name in fit_base:
+        if name not in table:
+            raise ValueError(f"--fit {name}: only K and epsilon can be fitted with the effects")
+        p = table[name]
+        lo = p.low if p.low is not None else 0.0
+        hi = p.high if p.high is not None and math.isfinite(p.high) else 10 * p.default
+        out.append({"name": name, "effect": None, "low": max(lo, 0.1 * p.default), "high": min(hi, 5 * p.default),
+                    "unit": p.unit})
+    return out
+
+
+def model_at(base: Model, params: list[dict], x) -> Model:
+    kw = {p["name"]: float(v) for p, v in zip(params, x) if p["effect"] is None}
+    m = base.replace(**kw) if kw else base
+    extra = [{"type": p["effect"], "strength": float(v)} for p, v in zip(params, x) if p["effect"]]
+    return m.with_effects(*extra) if extra else m
+
+
+def _chi2(res: pd.DataFrame, rows: pd.Series) -> tuple[float, int]:
+    z = res.loc[rows, "z"].dropna()
+    return float((z ** 2).sum()), int(len(z))
+
+
+def _quadratic_fit(X: np.ndarray, y: np.ndarray):
+    """Least-squares quadratic y ~ c + g.x + x.A.x/2 (A symmetric); returns (c, g, A)."""
+    n, d = X.shape
+    cols = [np.ones(n)] + [X[:, i] for i in range(d)] + [X[:, i] * X[:, j] for i in range(d) for j in range(i, d)]
+    coef, *_ = np.linalg.lstsq(np.column_stack(cols), y, rcond=None)
+    c, g = coef[0], coef[1:1 + d]
+    A, k = np.zeros((d, d)), 1 + d
+    for i in range(d):
+        for j in range(i, d):
+            A[i, j] = A[j, i] = coef[k] * (2.0 if i == j else 1.0)
+            k += 1
+    return c, g, A
+
+
+def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out_dir, engine, fit_base=(),
+                      holdout: dict | None = None, quick: bool = True, tau_s: float = 0.1, design_seed: int = 0,
+                      log=print, client=None) -> dict:
+    """Fit ``effects`` (and ``fit_base``) to the training conditions; append versions to the history."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    params = parse_parameters(effects, list(fit_base))
+    d = len(params)
+    cache = {}
+
+    def ev(x):
+        m = model_at(base, params, x)
+        if m.key() not in cache:
+            runner = TaskRunner(out / "runs" / f"model-{m.key()}", client=client,
+                                workers=0 if client is None else None, log=log)
+            cache[m.key()] = evaluate(m, meas, targets, seeds, out / "runs" / f"model-{m.key()}", engine, quick=quick,
+                                      tau_s=tau_s, log=log, runner=runner)
+        return m, cache[m.key()]
+
+    m0 = base
+    runner0 = TaskRunner(out / "runs" / f"model-{m0.key()}", client=client, workers=0 if client is None else None,
+                         log=log)
+    e0 = evaluate(m0, meas, targets, seeds, out / "runs" / f"model-{m0.key()}", engine, quick=quick, tau_s=tau_s,
+                  log=log, runner=runner0)
+    r0 = e0.residuals
+    held_mask = split(r0, holdout)
+    held = set(condition_groups(r0[held_mask]))
+    train = set(condition_groups(r0[(r0["role"] == "test") & ~held_mask]))
+    if not train:
+        raise ValueError("no training rows left: every test condition is held out")
+    lo, hi = np.array([p["low"] for p in params]), np.array([p["high"] for p in params])
+    x0 = np.array([0.0 if p["effect"] else getattr(base, p["name"]) for p in params])
+    design, values = [], []
+
+    def chi2_train(x):
+        _m, e = ev(x)
+        v = _chi2(e.residuals, _rows(e.residuals, train))[0]
+        design.append(np.array(x, dtype=float))
+        values.append(v)
+        return v
+
+    # round 1: the whole box; round 2: a box around the best point, a fifth of the range wide
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
+    for rnd in range(2):
+        a, b = np.maximum(lo, centre - half), np.minimum(hi, centre + half)
+        U = qmc.LatinHypercube(d=d, seed=design_seed + rnd).random(4 * d + 2)
+        pts = [a + u * (b - a) for u in U] + ([x0] if rnd == 0 else [centre])
+        local = [chi2_train(x) for x in pts]
+        X, y = np.array(pts), np.array(local)
+        scale = b - a
+        c, g, A = _quadratic_fit((X - a) / scale, y)
+        starts = [(X[i] - a) / scale for i in np.argsort(y)[:3]]
+        fit = min((optimize.minimize(lambda u: c + g @ u + 0.5 * u @ A @ u, s, bounds=[(0, 1)] * d,
+                                     method="L-BFGS-B") for s in starts), key=lambda r: r.fun)
+        x_hat = a + fit.x * scale
+        if chi2_train(x_hat) > min(values):  # the surrogate's minimum is worse than a simulated point
+            x_hat = design[int(np.argmin(values))]
+        centre, half = x_hat, (hi - lo) / 10
+    m_hat, e_hat = ev(x_hat)
+    H = A / np.outer(scale, scale)  # Hessian of chi^2 (local surrogate) in the parameters' own units
+    try:
+        cov = 2.0 * np.linalg.inv(H) if np.all(np.linalg.eigvalsh(H) > 0) else np.full((d, d), np.nan)
+    except np.linalg.LinAlgError:
+        cov = np.full((d, d), np.nan)
+    sd = np.sqrt(np.diag(cov))
+    corr = cov / np.outer(sd, sd) if np.all(np.isfinite(sd)) and np.all(sd > 0) else np.full((d, d), np.nan)
+    X, y = np.array(design), np.array(values)
+    k0 = 0 if not base.extra else len(base.extra)  # a current model's own effects were fitted before
+    name0 = "base" if not base.extra else " + ".join(base.names()[3:])
+    versions = [_version(name0, m0, e0, train, held, k0),
+                _version(" + ".join(base.names()[3:] + effects + list(fit_base)), m_hat, e_hat, train, held, k0 + d)]
+    history = _append_history(out, versions)
+    result = {"surrogate": f"quadratic in the fitted parameters, fitted twice: over a seeded Latin hypercube of the "
+                           f"whole box, then of a box a fifth as wide around the best point ({len(X)} simulated "
+                           f"models in all), common random numbers (seeds {list(seeds)})",
+              "parameters": [{**p, "value": float(v), "sd": float(s)} for p, v, s in zip(params, x_hat, sd)],
+              "correlation": corr.tolist(), "design": [{"x": x.tolist(), "chi2_train": float(v)} for x, v in zip(X, y)],
+              "held_out_groups": sorted(held), "training_groups": sorted(train),
+              "rule": f"accept when BIC falls by > {BIC_DROP:g} and the held-out chi^2/dof by > {100 * HELD_OUT_DROP:g} %",
+              "model": m_hat.to_dict(), "history": history.to_dict(orient="records")}
+    (out / "calibration.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
+    _plot_history(history, out / "history.png")
+    return result
+
+
+def _rows(res: pd.DataFrame, groups: set) -> pd.Series:
+    """Test rows of a residual table whose condition group is in ``groups``."""
+    return (res["role"] == "test") & condition_groups(res).isin(groups)
+
+
+def _version(name, model, ev, train, held, k) -> dict:
+    r = ev.residuals
+    c_tr, n_tr = _chi2(r, _rows(r, train))
+    c_ho, n_ho = _chi2(r, _rows(r, held))
+    return {"version": name, "model_key": model.key(), "effects": ",".join(model.names()[3:]) or "-",
+            "k": k, "n_train": n_tr, "chi2_train": c_tr, "chi2_per_dof_train": c_tr / max(n_tr, 1),
+            "n_held_out": n_ho, "chi2_per_dof_held_out": c_ho / n_ho if n_ho else float("nan"),
+            "AIC": c_tr + 2 * k, "BIC": c_tr + k * math.log(max(n_tr, 1)), "model": json.dumps(model.to_dict())}
+
+
+def _append_history(out: Path, versions) -> pd.DataFrame:
+    path = out / HISTORY
+    old = pd.read_csv(path) if path.exists() else pd.DataFrame()
+    rows = old.to_dict(orient="records")
+    for v in versions:
+        if any(r["model_key"] == v["model_key"] for r in rows):
+            continue
+        accepted = [r for r in rows if r.get("accepted") in (True, "True", 1)]
+        if not accepted:
+            v.update(accepted=True, decision="first version: the reference")
+        else:
+            ref = accepted[-1]
+            d_bic = v["BIC"] - ref["BIC"]
+            ho_ref, ho = ref["chi2_per_dof_held_out"], v["chi2_per_dof_held_out"]
+            drop = (ho_ref - ho) / ho_ref if ho_ref and math.isfinite(ho_ref) and math.isfinite(ho) else float("nan")
+            ok = d_bic < -BIC_DROP and drop > HELD_OUT_DROP
+            v.update(accepted=bool(ok), decision=f"BIC {d_bic:+.1f} vs {ref['version']}, held-out chi^2/dof "
+                                                 f"{ho_ref:.3g} -> {ho:.3g} ({100 * drop:+.0f} % fall): "
+                                                 + ("accepted" if ok else "refused"))
+        rows.append(v)
+    df = pd.DataFrame(rows)
+    df.to_csv(path, index=False)
+    return df
+
+
+def _plot_history(history: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    x = np.arange(len(history))
+    ax.plot(x, history["chi2_per_dof_train"], "o-", label="training conditions")
+    ax.plot(x, history["chi2_per_dof_held_out"], "s--", label="held-out conditions")
+    ax.axhline(1.0, color="grey", lw=0.8, ls=":", label="noise level (chi²/dof = 1)")
+    ax.set_xticks(x, [f"{v.replace(' + ', chr(10) + '+ ')}\n({'accepted' if a in (True, 'True') else 'refused'})"
+                      for v, a in zip(history["version"], history["accepted"])], fontsize=7)
+    ax.set_yscale("log")
+    ax.set_ylabel("chi² per degree of freedom")
+    ax.set_title("Calibration history: the error per model version")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
