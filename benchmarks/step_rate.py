@@ -1,0 +1,26 @@
+"""Bare steps/s of the default model (no reporters): ``python benchmarks/step_rate.py THREADS [quick|full]``.
+
+The packing of Simulation 1 (seed 1; quick: 8 grains, full: 27 grains x 125 beads) is built once
+into /tmp/riceomm-packcache; the Simulation steps 200 steps to warm up, then 3 x 2000 steps; the
+best rate is printed. Use it side by side (same machine, same minute) to compare kernel changes.
+"""
+
+import sys
+import time
+
+from riceomm.engine import EngineSettings, make_simulation
+from riceomm.protocols.compression import get_packing
+from riceomm.protocols.sweep import Protocol
+
+threads = int(sys.argv[1]) if len(sys.argv) > 1 else 1
+scale = sys.argv[2] if len(sys.argv) > 2 else "full"
+cfg = Protocol("sim1", scale=scale).configs(EngineSettings(platform="CPU", threads=threads))[2]  # K = 100
+single, _ = get_packing(cfg, "/tmp/riceomm-packcache", log=lambda *a: None)
+sim = make_simulation(single, cfg.effects(), cfg.engine, 1)
+sim.step(200)
+best = 0.0
+for _ in range(3):
+    t = time.perf_counter()
+    sim.step(2000)
+    best = max(best, 2000 / (time.perf_counter() - t))
+print(f"{scale} ({single.n_grains} grains), {threads} thread(s): {best:.0f} steps/s ({1e3 / best:.3f} ms/step)")
