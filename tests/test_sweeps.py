@@ -224,3 +224,17 @@ def test_space_filling_designs_are_seeded_stratified_and_in_range(mode, n):
 def test_bad_sweep_tables_are_named(table, match):
     with pytest.raises(DesignError, match=match):
         Design(table, "my.toml")
+
+
+def test_a_sweep_runs_on_a_given_scheduler_address(tmp_path, client, packings, capsys):
+    """--scheduler tcp://HOST:PORT: the same sweep on an existing Dask cluster, with no other change."""
+    proto = write_protocol(tmp_path, "K = [100.0]")
+    out = sweep_folder(tmp_path, packings)
+    address = client.scheduler.address
+    assert main(["sweep", str(proto), "--out", str(out), "--scheduler", address, "--no-progress"]) == 0
+    table = Catalog(out).table()
+    assert list(table["status"]) == ["done"]
+    capsys.readouterr()
+    assert main(["sweep", "status", str(out), "--format", "json"]) == 0
+    status = json.loads(capsys.readouterr().out)
+    assert status["counts"]["done"] == 1 and status["runs"][0]["label"] == "K100"

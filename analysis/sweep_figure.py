@@ -1,0 +1,105 @@
+"""A paper-style figure of a finished sweep: the mean stress-strain curve of every sweep point with the
+band of its replicate seeds, and a table of the stress at chosen strains (mean, sd, n seeds).
+
+    python analysis/sweep_figure.py SWEEP_DIR --param epsilon --unit epsilon --title "Fig. 9" --out DIR/fig9
+
+Reads the sweep's catalog (``SWEEP_DIR/catalog.sqlite``: runs marked done, their folders) and each
+run's frames.csv. Writes ``OUT.png``, ``OUT_curves.csv`` (per point: strain grid [1], mean and sd of
+stress_zz [epsilon/sigma^3] over seeds, n seeds) and ``OUT_summary.csv`` (per point and strain
+0.1 ... 0.7: mean, sd, n). The band is +-1 sd over the seeds; which spread that is (packings and
+noise, or noise alone) follows from the sweep's seeds: with ``packing_seed`` unset, each seed is
+its own packing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from riceomm.sweeps import Catalog  # noqa: E402
+
+STRESS = "stress_zz [epsilon/sigma^3]"
+STRAINS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+
+
+def load(sweep_dir: Path, param: str) -> pd.DataFrame:
+    cat = Catalog(sweep_dir, create=False)
+    rows = [r for r in cat.rows() if r["status"] == "done"]
+    cat.close()
+    frames = []
+    for r in rows:
+        df = pd.read_csv(Path(r["out_dir"]) / "frames.csv")
+        df["value"] = json.loads(r["params"])[param]
+        df["seed"] = r["seed"]
+        frames.append(df[["strain", STRESS, "kinetic_temperature [epsilon/k_B]", "value", "seed"]])
+    if not frames:
+        raise SystemExit(f"{sweep_dir}: no finished run")
+    return pd.concat(frames, ignore_index=True)
+
+
+def curves(df: pd.DataFrame, grid: np.ndarray) -> pd.DataFrame:
+    out = []
+    for v, g in df.groupby("value"):
+        ys = []
+        for _s, run in g.groupby("seed"):
+            run = run.sort_values("strain")
+            y = np.interp(grid, run["strain"], run[STRESS], right=np.nan)
+            ys.append(y)
+        ys = np.array(ys)
+        n = np.sum(np.isfinite(ys), axis=0)
+        mean = np.nanmean(ys, axis=0) if len(ys) else grid * np.nan
+        sd = np.nanstd(ys, axis=0, ddof=1) if len(ys) > 1 else np.zeros_like(grid)
+        out.append(pd.DataFrame({"value": v, "strain": grid, "stress_mean [epsilon/sigma^3]": mean,
+                                 "stress_sd [epsilon/sigma^3]": sd, "n_seeds": n}))
+    return pd.concat(out, ignore_index=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sweep")
+    ap.add_argument("--param", required=True, help="the swept parameter (its name in the catalog's params)")
+    ap.add_argument("--unit", default="", help="its unit, for the legend")
+    ap.add_argument("--title", default="")
+    ap.add_argument("--out", required=True, help="output path without suffix")
+    a = ap.parse_args(argv)
+    df = load(Path(a.sweep), a.param)
+    grid = np.round(np.arange(0.0, df["strain"].max() + 1e-9, 0.01), 4)
+    cv = curves(df, grid)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv.to_csv(f"{out}_curves.csv", index=False)
+    summ = cv[np.isin(cv["strain"], STRAINS)].rename(columns={"stress_mean [epsilon/sigma^3]": "stress_mean",
+                                                              "stress_sd [epsilon/sigma^3]": "stress_sd"})
+    summ = summ.rename(columns={"stress_mean": "stress_mean [epsilon/sigma^3]", "stress_sd": "stress_sd [epsilon/sigma^3]",
+                                "value": f"{a.param} [{a.unit}]" if a.unit else a.param})
+    summ.to_csv(f"{out}_summary.csv", index=False)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=120)
+    for v, g in cv.groupby("value"):
+        ok = g["n_seeds"] > 0
+        line, = ax.plot(g["strain"][ok], g["stress_mean [epsilon/sigma^3]"][ok],
+                        label=f"{a.param} = {v:g}" + (f" {a.unit}" if a.unit else "") + f" ({int(g['n_seeds'].max())} seeds)")
+        ax.fill_between(g["strain"][ok], (g["stress_mean [epsilon/sigma^3]"] - g["stress_sd [epsilon/sigma^3]"])[ok],
+                        (g["stress_mean [epsilon/sigma^3]"] + g["stress_sd [epsilon/sigma^3]"])[ok],
+                        color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_xlim(0, float(df["strain"].max()))
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_xlabel("engineering strain [1]")
+    ax.set_ylabel("stress_zz [epsilon/sigma^3] (symlog)")
+    ax.set_title(a.title or f"sweep of {a.param}: mean over seeds, band +-1 sd")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(f"{out}.png")
+    print(summ.to_string(index=False))
+    print(f"wrote {out}.png, {out}_curves.csv, {out}_summary.csv")
+
+
+if __name__ == "__main__":
+    main()
