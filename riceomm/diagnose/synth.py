@@ -20,6 +20,9 @@ from ..measurements import load_measurements, load_paper_measurements
 from .loop import diagnose
 
 MEASUREMENTS, TRUTH = "measurements.csv", "truth.json"
+#: The truth is simulated with seeds 1001..1000+N: its replicate noise is independent of the model's
+#: in the diagnosis (seeds 1..N), as a real sample's is; with the same seeds the null would be too easy.
+TRUTH_SEED_OFFSET = 1000
 CONDITIONS = ["water_ratio", "fill_mass_g", "speed_mm_s", "preload_mN"]
 
 
@@ -27,6 +30,7 @@ def synth(truth: Model, targets, seeds, out_dir, engine, quick: bool = True, sd_
           data_seed: int = 1, log=print) -> pd.DataFrame:
     """Write ``measurements.csv`` (the truth model's observables with noise) and ``truth.json`` into ``out_dir``."""
     out = Path(out_dir)
+    seeds = [TRUTH_SEED_OFFSET + int(s) for s in seeds]  # independent of the diagnosis' seeds 1..N
     ev = evaluate(truth, load_paper_measurements(), targets, seeds, out / "truth-simulation", engine, quick=quick,
                   log=log)
     r = ev.residuals
