@@ -160,3 +160,23 @@ def test_xml_round_trip_and_errors(small_packing):
         EngineSettings(integrator="plugin", bonds="constraints")
     with pytest.raises(ValueError, match="integrator='verlet'"):
         EngineSettings(integrator="verlet")
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_spinning_thread_pool_gives_the_same_run_twice_and_the_pool_forces(small_packing, threads):
+    """riceomm's kernels on their spinning pool (threads > 1): a run is the same bytes twice, and the
+    forces equal those of one thread to round-off (the slices differ, the sums do not)."""
+    from conftest import final_positions
+    from riceomm.effects import Model
+    from riceomm.engine import make_simulation
+
+    asm, effects = small_packing[0], Model(K=100.0, epsilon=1.0).effects()
+    many = EngineSettings(platform="CPU", threads=threads)
+    a = final_positions(asm, effects, many, 5, 300)
+    b = final_positions(asm, effects, many, 5, 300)
+    assert np.array_equal(a, b)
+    forces = []
+    for th in (1, threads):
+        sim = make_simulation(asm, effects, EngineSettings(platform="CPU", threads=th), seed=5)
+        forces.append(sim.context.getState(getForces=True).getForces(asNumpy=True)._value)
+    np.testing.assert_allclose(forces[0], forces[1], rtol=1e-9, atol=1e-9)

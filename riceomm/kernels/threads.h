@@ -7,7 +7,15 @@
 #include "openmm/Vec3.h"
 #include "openmm/internal/ThreadPool.h"
 
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <mutex>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -18,17 +26,106 @@ inline std::pair<int, int> threadRange(int n, int t, int nt) {
     return {(int) ((long long) n * t / nt), (int) ((long long) n * (t + 1) / nt)};
 }
 
-// fn(pool, t) for every thread t of the pool, returning when all are done. With one thread it runs
-// on the calling thread: waking a sleeping pool thread and waiting for it costs tens of microseconds
-// per phase on an idle virtual machine, several phases per step (the fixed cost of a small step).
+// A pool of n - 1 threads that, after a task, spin for a while (PAUSES busy waits, then yielding to
+// other processes up to SPIN_US) before they sleep, the
+// caller being thread 0. The phases of a step follow each other within microseconds, so its threads
+// stay awake across a step and are not woken by the kernel each time (OpenMM's ThreadPool sleeps
+// on a condition variable after every task: tens of microseconds per wake-up on an idle virtual
+// machine, several phases per step). Slices stay threadRange(n, t, nt): the same sums in the same
+// order as before, so results are unchanged bit for bit. One pool per thread count, for the
+// process's life; a second caller while it is busy falls back to OpenMM's pool.
+class SpinPool {
+public:
+    static constexpr double SPIN_US = 200.0;
+    static constexpr int PAUSES = 2000;  // busy-wait iterations before spinning turns to yielding
+
+    explicit SpinPool(int n) : n_(n) {
+        for (int t = 1; t < n; t++)
+            std::thread([this, t] { loop(t); }).detach();
+    }
+
+    // fn(t) for t in [0, n); returns when all are done
+    void run(const std::function<void(int)>& fn) {
+        task_ = &fn;
+        remaining_.store(n_ - 1, std::memory_order_relaxed);
+        {
+            std::lock_guard<std::mutex> g(m_);
+            epoch_.fetch_add(1, std::memory_order_release);
+        }
+        cv_.notify_all();
+        fn(0);
+        for (int spins = 0; remaining_.load(std::memory_order_acquire) != 0; spins++)
+            spins < PAUSES ? relax() : std::this_thread::yield();
+    }
+
+    std::mutex busy;
+
+private:
+    static inline void relax() {
+#if defined(__x86_64__) || defined(__i386__)
+        __builtin_ia32_pause();
+#else
+        std::this_thread::yield();
+#endif
+    }
+
+    void loop(int t) {
+        uint64_t seen = 0;  // the epoch at construction: a task published before this thread ran is not missed
+        for (;;) {
+            auto start = std::chrono::steady_clock::now();
+            int spins = 0;
+            uint64_t e;
+            while ((e = epoch_.load(std::memory_order_acquire)) == seen) {
+                if (++spins % 256 == 0 && std::chrono::duration<double, std::micro>(
+                                              std::chrono::steady_clock::now() - start).count() > SPIN_US) {
+                    std::unique_lock<std::mutex> lk(m_);
+                    cv_.wait(lk, [&] { return epoch_.load(std::memory_order_acquire) != seen; });
+                } else {
+                    spins < PAUSES ? relax() : std::this_thread::yield();  // yield: a loaded machine's
+                }                                                          // other processes get the core
+            }
+            seen = e;
+            (*task_)(t);
+            remaining_.fetch_sub(1, std::memory_order_acq_rel);
+        }
+    }
+
+    const int n_;
+    const std::function<void(int)>* task_ = nullptr;
+    std::atomic<uint64_t> epoch_{0};
+    std::atomic<int> remaining_{0};
+    std::mutex m_;
+    std::condition_variable cv_;
+};
+
+inline SpinPool& spinPool(int n) {
+    static std::mutex guard;
+    static std::map<int, SpinPool*> pools;  // never freed: detached threads live as long as the process
+    std::lock_guard<std::mutex> g(guard);
+    SpinPool*& p = pools[n];
+    if (p == nullptr)
+        p = new SpinPool(n);
+    return *p;
+}
+
+// fn(pool, t) for every thread t of the pool's count, returning when all are done: on the calling
+// thread with one thread, else on a SpinPool of that many threads (OpenMM's pool if it is busy).
 template <class Fn>
 inline void parallelFor(OpenMM::ThreadPool& pool, Fn fn) {
-    if (pool.getNumThreads() == 1) {
+    const int nt = pool.getNumThreads();
+    if (nt == 1) {
         fn(pool, 0);
         return;
     }
-    pool.execute(fn);
-    pool.waitForThreads();
+    SpinPool& sp = spinPool(nt);
+    std::unique_lock<std::mutex> lock(sp.busy, std::try_to_lock);
+    if (!lock.owns_lock()) {
+        pool.execute(fn);
+        pool.waitForThreads();
+        return;
+    }
+    const std::function<void(int)> task = [&](int t) { fn(pool, t); };
+    sp.run(task);
 }
 
 // body(out, t) on every thread of the pool, each with its own zeroed force buffer of f's size,
