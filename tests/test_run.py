@@ -251,3 +251,31 @@ def test_protocol_step_counts_follow_the_time_step():
     # explicit overrides are steps of the run's own dt
     over = Protocol("sim1").configs(EngineSettings(platform="Reference", dt=0.002), overrides={"total_steps": 777})
     assert over[0].compression.total_steps == 777 and over[0].compression.output_interval == 500
+
+
+@pytest.mark.parametrize("damage", ["truncate", "random"])
+def test_a_damaged_checkpoint_is_moved_aside_and_the_run_done_again(tmp_path, cache, finished_run, monkeypatch,
+                                                                     damage):
+    """A truncated or overwritten checkpoint is found by its checksum, not reported as a blow-up: the
+    run's files go to damaged-*/ (kept) and the run is made again, equal to the uninterrupted one."""
+    _, reference = finished_run
+    original = C.FrameReporter.write_frame
+
+    def crash(self, step, state):
+        if step == 300:
+            raise KeyboardInterrupt
+        return original(self, step, state)
+
+    monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
+    with pytest.raises(KeyboardInterrupt):
+        C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
+    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
+    ck = tmp_path / "checkpoint.chk"
+    data = ck.read_bytes()
+    ck.write_bytes(data[: len(data) // 3] if damage == "truncate" else np.random.default_rng(1).bytes(len(data)))
+    said = []
+    done = C.run_compression(small_config(), tmp_path, packing_cache=cache, log=said.append, progress=False)
+    assert any("checkpoint.chk is damaged" in s for s in said), said
+    assert list(tmp_path.glob("damaged-*/checkpoint.chk"))
+    np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], reference["stress_zz [epsilon/sigma^3]"],
+                               rtol=1e-6, atol=1e-8)

@@ -238,3 +238,19 @@ def test_a_sweep_runs_on_a_given_scheduler_address(tmp_path, client, packings, c
     assert main(["sweep", "status", str(out), "--format", "json"]) == 0
     status = json.loads(capsys.readouterr().out)
     assert status["counts"]["done"] == 1 and status["runs"][0]["label"] == "K100"
+
+
+def test_a_virtual_test_protocol_is_swept_in_process(tmp_path):
+    """Virtual tests go through the same engine: the single-grain test at two K, in this process."""
+    from riceomm.sweeps.runner import TaskRunner
+    from riceomm.sweeps.tasks import build_tasks
+
+    proto = Protocol("virtual_single_grain", "quick")
+    tasks = build_tasks(proto, tmp_path, EngineSettings(platform="CPU", threads=1))
+    got = TaskRunner(tmp_path, workers=0, log=quiet).run(tasks, "virtual")
+    assert [r["status"] for r in got] == ["done"] * len(tasks) and len(tasks) >= 2
+    assert all(any(row["unit"] for row in r["summary"]) for r in got)
+    table = Catalog(tmp_path).table()
+    assert set(table["kind"]) == {"single_grain"} and len(table) == len(tasks)
+    again = TaskRunner(tmp_path, workers=0, log=quiet).run(tasks, "virtual")  # reused, not rerun
+    assert (Catalog(tmp_path).table()["attempts"] == 1).all() and [r["status"] for r in again] == ["done"] * len(tasks)
