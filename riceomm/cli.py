@@ -114,12 +114,47 @@ def _run_protocol(args) -> int:
     return 0
 
 
+def _add_sections(sub):
+    p = sub.add_parser("sections", help="cross-sections of a run's packing (the paper's Fig. 12)",
+                       description="Slices through the periodic cell of a finished run at chosen heights and "
+                                   "strains: beads cut by the plane drawn as discs, coloured grain by grain; white "
+                                   "is pore, and each slice's pore fraction is printed.")
+    p.add_argument("run", help="a run folder (trajectory.h5 and frames.csv), e.g. runs/sim1-quick/K100")
+    p.add_argument("--strains", default="0,0.3,0.6", help="engineering strains [1] (nearest frames)")
+    p.add_argument("--heights", default="0.15,0.3,0.45",
+                   help="slice heights as fractions of the box height (a run that stacked copies along z "
+                        "holds them all: in a 2-copy box 0.25 and 0.75 show the same layer)")
+    p.add_argument("--out", default=None, help="PNG (default: RUN/sections.png)")
+    p.set_defaults(func=_run_sections)
+
+
+def _run_sections(args) -> int:
+    from .analysis.sections import run_sections
+
+    def floats(text, what, lo, hi):
+        try:
+            vals = [float(x) for x in text.split(",") if x.strip()]
+        except ValueError:
+            raise ValueError(f"--{what} {text!r}: comma-separated numbers expected") from None
+        if not vals or any(not lo <= v <= hi for v in vals):
+            raise ValueError(f"--{what} {text!r}: values in [{lo}, {hi}] expected")
+        return vals
+
+    strains, heights = floats(args.strains, "strains", 0.0, 1.0), floats(args.heights, "heights", 0.0, 1.0)
+    out = Path(args.out) if args.out else Path(args.run) / "sections.png"
+    for r in run_sections(args.run, strains, heights, out):
+        print(f"strain {r['strain']:.3f}, z {r['z [sigma]']:.2f} sigma: pore fraction {r['porosity']:.3f}")
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m riceomm",
                                      description="riceomm: coarse-grained dynamics of rice-ball grain packing.")
     parser.add_argument("--version", action="version", version=f"riceomm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_protocol(sub)
+    _add_sections(sub)
     from .measurements.cli import register as register_measurements
     register_measurements(sub)
     from .compare.cli import register as register_compare

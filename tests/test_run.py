@@ -279,3 +279,21 @@ def test_a_damaged_checkpoint_is_moved_aside_and_the_run_done_again(tmp_path, ca
     assert list(tmp_path.glob("damaged-*/checkpoint.chk"))
     np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], reference["stress_zz [epsilon/sigma^3]"],
                                rtol=1e-6, atol=1e-8)
+
+
+def test_cross_sections_of_a_run(finished_run, tmp_path, capsys):
+    """Fig. 12's picture: one bead on the plane is a disc of the contact radius (porosity 1 - pi R^2 / A,
+    to the raster's resolution); the command draws a run's slices and prints their pore fractions."""
+    from riceomm.analysis.sections import BEAD_DIAMETER, porosity, slice_discs
+    from riceomm.cli import main
+
+    box = np.array([10.0, 10.0, 10.0])
+    c, r, g = slice_discs(np.array([[5.0, 5.0, 3.0], [1.0, 1.0, 8.0]]), np.array([0, 1]), box, 3.0)
+    assert len(r) == 1 and abs(r[0] - BEAD_DIAMETER / 2) < 1e-12 and g.tolist() == [0]
+    assert abs(porosity(c, r, box, pixels=400) - (1 - np.pi * r[0] ** 2 / 100)) < 2e-3
+    out, _ = finished_run
+    assert main(["sections", str(out), "--strains", "0,0.3", "--heights", "0.5", "--out", str(tmp_path / "s.png")]) == 0
+    lines = [x for x in capsys.readouterr().out.splitlines() if "pore fraction" in x]
+    assert len(lines) == 2 and all(0 < float(x.split()[-1]) < 1 for x in lines)
+    assert (tmp_path / "s.png").stat().st_size > 5000
+    assert main(["sections", str(tmp_path), "--out", str(tmp_path / "x.png")]) == 2  # not a run folder
