@@ -6,7 +6,8 @@ band of its replicate seeds, and a table of the stress at chosen strains (mean, 
 Reads the sweep's catalog (``SWEEP_DIR/catalog.sqlite``: runs marked done, their folders) and each
 run's frames.csv. Writes ``OUT.png``, ``OUT_curves.csv`` (per point: strain grid [1], mean and sd of
 stress_zz [epsilon/sigma^3] over seeds, n seeds) and ``OUT_summary.csv`` (per point and strain
-0.1 ... 0.7: mean, sd, n). The band is +-1 sd over the seeds; which spread that is (packings and
+0.1 ... 0.7: mean, sd, n) and ``OUT_trend.csv`` (per strain: slope of the runs' stress on the swept
+value with its se, t, p, and Spearman's rho). The band is +-1 sd over the seeds; which spread that is (packings and
 noise, or noise alone) follows from the sweep's seeds: with ``packing_seed`` unset, each seed is
 its own packing.
 """
@@ -62,6 +63,29 @@ def curves(df: pd.DataFrame, grid: np.ndarray) -> pd.DataFrame:
     return pd.concat(out, ignore_index=True)
 
 
+def trend(df: pd.DataFrame, strains, log_x: bool = False) -> pd.DataFrame:
+    """Per strain: how the stress of the single runs depends on the swept value - least-squares slope
+    (of stress on the value, or on its log) with its standard error, t and p, and Spearman's rho."""
+    from scipy import stats
+
+    rows = []
+    for e in strains:
+        xs, ys = [], []
+        for (v, _s), run in df.groupby(["value", "seed"]):
+            run = run.sort_values("strain")
+            if run["strain"].max() >= e:
+                xs.append(np.log(v) if log_x else v)
+                ys.append(float(np.interp(e, run["strain"], run[STRESS])))
+        if len(set(xs)) < 2:
+            continue
+        fit = stats.linregress(xs, ys)
+        rho, p_rho = stats.spearmanr(xs, ys)
+        rows.append({"strain": e, "runs": len(xs), "slope [epsilon/sigma^3 per unit]": fit.slope,
+                     "slope_se": fit.stderr, "t": fit.slope / fit.stderr if fit.stderr else np.nan,
+                     "p_slope": fit.pvalue, "spearman_rho": rho, "p_spearman": p_rho})
+    return pd.DataFrame(rows)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep")
@@ -69,6 +93,9 @@ def main(argv=None):
     ap.add_argument("--unit", default="", help="its unit, for the legend")
     ap.add_argument("--title", default="")
     ap.add_argument("--out", required=True, help="output path without suffix")
+    ap.add_argument("--trend-strains", default="0.1,0.2,0.3,0.4,0.5,0.6,0.7",
+                    help="strains [1] at which the trend of stress with the swept value is tested")
+    ap.add_argument("--log-x", action="store_true", help="test the trend against log(value) (rates)")
     a = ap.parse_args(argv)
     df = load(Path(a.sweep), a.param)
     grid = np.round(np.arange(0.0, df["strain"].max() + 1e-9, 0.01), 4)
@@ -97,8 +124,11 @@ def main(argv=None):
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(f"{out}.png")
+    tr = trend(df, [float(x) for x in a.trend_strains.split(",")], a.log_x)
+    tr.to_csv(f"{out}_trend.csv", index=False)
     print(summ.to_string(index=False))
-    print(f"wrote {out}.png, {out}_curves.csv, {out}_summary.csv")
+    print(tr.to_string(index=False))
+    print(f"wrote {out}.png, {out}_curves.csv, {out}_summary.csv, {out}_trend.csv")
 
 
 if __name__ == "__main__":
