@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from riceomm.engine import EngineSettings
 from riceomm.protocols import compression as C
 from riceomm.protocols.sweep import Protocol
@@ -75,12 +77,19 @@ def one(proto: Path, tmp: Path, name: str, packings: Path, workers: int, threads
     assert (table["status"] == "done").all(), table[["label", "status", "error"]]
     run_walls = table["wall_time [s]"].to_numpy()
     n = len(table)
-    busy = run_walls.sum() / workers  # what the workers spent inside runs, per worker
+    # the engine's own cost: on each worker (host/pid), the gaps between one run's end and the next
+    # one's start, and before the first; the imbalance between workers is not counted as overhead
+    gaps = []
+    for _w, g in table.sort_values("started_at").groupby("host"):
+        ends = g["finished_at"].to_numpy()
+        starts = g["started_at"].to_numpy()
+        gaps += list(starts[1:] - ends[:-1])
+    overhead = float(np.mean(gaps)) if gaps else float("nan")
     return {"workers": workers, "threads_per_run": threads, "runs": n, "wall_s": wall,
             "run_walls_s": [round(float(x), 3) for x in run_walls],
             "runs_per_hour": 3600 * n / wall, "mean_run_s": float(run_walls.mean()),
-            "overhead_per_run_s": (wall - busy) / (n / workers),
-            "overhead_fraction_of_a_run": (wall - busy) / (n / workers) / float(run_walls.mean())}
+            "overhead_per_run_s": overhead, "overhead_fraction_of_a_run": overhead / float(run_walls.mean()),
+            "imbalance_s": float(wall - run_walls.sum() / workers)}
 
 
 def main():
@@ -102,7 +111,8 @@ def main():
         res["configs"].append(r)
         print(f"{workers} worker(s) x {threads} thread(s): {r['runs']} runs in {r['wall_s']:.1f} s = "
               f"{r['runs_per_hour']:.0f} runs/h; mean run {r['mean_run_s']:.1f} s; driver overhead "
-              f"{r['overhead_per_run_s']:.2f} s/run ({100 * r['overhead_fraction_of_a_run']:.1f} % of a run)")
+              f"{r['overhead_per_run_s']:.3f} s/run between runs on a worker ({100 * r['overhead_fraction_of_a_run']:.1f} % "
+              f"of a run); wall minus busy time per worker {r['imbalance_s']:.2f} s")
     by = {(c["workers"], c["threads_per_run"]): c for c in res["configs"]}
     res["parallel_efficiency_2_workers"] = by[(2, 1)]["runs_per_hour"] / (2 * by[(1, 1)]["runs_per_hour"])
     res["two_workers_vs_one_run_on_two_threads"] = by[(2, 1)]["runs_per_hour"] / by[(1, 2)]["runs_per_hour"]

@@ -128,7 +128,8 @@ def execute(task: dict, lock_wait_s: float = 600.0) -> dict:
     failures (a blow-up, bad parameters) come back as failed results and are not retried; an error
     of the machinery propagates so that Dask retries the task on another worker."""
     started = time.time()
-    base = {"run_id": task["run_id"], "started_at": started, "host": socket.gethostname(), "pid": os.getpid()}
+    base = {"run_id": task["run_id"], "started_at": started, "host": f"{socket.gethostname()}/pid{os.getpid()}",
+            "pid": os.getpid()}
     load_plugins(task["plugins"])
     out = Path(task["out_dir"])
     deadline = time.monotonic() + lock_wait_s
