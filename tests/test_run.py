@@ -297,3 +297,13 @@ def test_cross_sections_of_a_run(finished_run, tmp_path, capsys):
     assert len(lines) == 2 and all(0 < float(x.split()[-1]) < 1 for x in lines)
     assert (tmp_path / "s.png").stat().st_size > 5000
     assert main(["sections", str(tmp_path), "--out", str(tmp_path / "x.png")]) == 2  # not a run folder
+
+
+def test_protocol_plot_legends_carry_the_swept_value_and_its_unit():
+    from riceomm.protocols.runner import _point_label
+    from riceomm.protocols.sweep import Protocol
+
+    proto = Protocol("sim1", "quick")
+    label = _point_label(proto, proto.configs(EngineSettings(platform="Reference")))
+    assert label("K10") == "K = 10 epsilon/rad^2" and label("K1000") == "K = 1000 epsilon/rad^2"
+    assert label("unknown-run") == "unknown-run"

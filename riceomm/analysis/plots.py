@@ -22,7 +22,7 @@ def plot_stress_strain(frames, path, title: str = "", legend_title: str = "", la
         ax.plot(df["strain"], df[STRESS], lw=1.4, label=label_of(run) if label_of else run)
     ax.set_xlabel("strain (engineering, compressive positive)")
     ax.set_ylabel(r"stress $\sigma_{zz}$ [$\epsilon/\sigma^3$]")
-    ax.set_xlim(0, max(0.8, float(frames["strain"].max())))
+    ax.set_xlim(0, float(frames["strain"].max()) * 1.02)  # the axis fits the curves
     ax.axhline(0, color="0.6", lw=0.6)
     ax.set_title(title, fontsize=10)
     ax.legend(title=legend_title, fontsize=8, title_fontsize=8)

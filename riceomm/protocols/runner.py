@@ -26,6 +26,7 @@ def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: 
         return run_virtual_protocol(proto, out_root=Path(out_root), engine=engine, seed=seed, overrides=overrides,
                                     only=only, log=log)
     configs = proto.configs(engine, seed, overrides)
+    label_of = _point_label(proto, configs, seed)
     if engine.dt > 0.001 + 1e-12:
         hard = sorted({c.K for c in configs if c.K > 100})
         log(f"note: dt = {engine.dt} tau; benchmarks/equivalence.py shows stiff bonds within seed noise of the "
@@ -50,6 +51,18 @@ def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: 
     frames.to_csv(out / "frames_all.csv", index=False)
     png = plot_stress_strain(frames, out / "stress_strain.png",
                              title=f"{proto.title}\n{proto.name}, scale {scale} (cf. paper {proto.figure})",
-                             legend_title=proto.swept_label())
+                             legend_title=proto.swept_label(), label_of=label_of)
     log(f"wrote {out / 'frames_all.csv'} and {png}")
     return frames
+
+
+def _point_label(proto, configs, seed=None):
+    """Legend text of a run: its swept values with units (``K = 10 epsilon/rad^2``), not its folder name."""
+    from .sweep import UNITS
+
+    labels = {}
+    for cfg, (point, rep) in zip(configs, proto.run_points(seed)):
+        parts = [f"{k} = {v:g}" + (f" {UNITS[k]}" if UNITS.get(k) else "") for k, v in point.items()
+                 if k not in ("total_steps", "output_interval") and isinstance(v, (int, float))]
+        labels[cfg.name] = ", ".join(parts) + (f" (seed {rep})" if rep is not None else "") or cfg.name
+    return lambda run: labels.get(run, run)
