@@ -116,7 +116,10 @@ def test_a_dropped_replicate_is_reported(tmp_path, monkeypatch):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [(d["observable"], d["seed"]) for d in summary["dropped_replicates"]] == \
         [("rice_ball_inflection_strain", 1), ("rice_ball_inflection_strain", 2)]
-    assert "Dropped replicates" in (tmp_path / "report.md").read_text()
+    report = (tmp_path / "report.md").read_text()
+    assert "Dropped replicates" in report
+    assert "## Fitted, not predicted" in report and "W/R 1.4" in report.split("## Fitted, not predicted")[1]
+    assert "<NA>" not in report and "| nan |" not in report
     assert summary["effects_simulated"]["ball"] == ["GrainHardness", "GrainCore", "LJAdhesion"]
     from riceomm.sweeps import Catalog  # the runs went through the sweep engine and its catalog
     table = Catalog(tmp_path).table()

@@ -21,16 +21,22 @@ def plot_sim_vs_measured(res: pd.DataFrame, path) -> Path:
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.8 * rows), dpi=110, squeeze=False)
     for ax, o in zip(axes.ravel(), obs):
         d = res[res["observable"] == o]
+        fitted = (d["role"] == "calibration").to_numpy() if "role" in d else np.zeros(len(d), bool)
+        if fitted.any():  # the calibration anchor is a fit, not a test: marked apart
+            ax.errorbar(d["measured"][fitted], d["simulated"][fitted], xerr=d["sd"][fitted], yerr=d["sim_sd"][fitted],
+                        fmt="*", ms=9, color="tab:green", label="fitted (calibration anchor)")
+        d = d[~fitted]
         bad = d["flag"].to_numpy()
         ax.errorbar(d["measured"][~bad], d["simulated"][~bad], xerr=d["sd"][~bad], yerr=d["sim_sd"][~bad],
                     fmt="o", ms=4, color="tab:blue", label="|z| <= 2")
         ax.errorbar(d["measured"][bad], d["simulated"][bad], xerr=d["sd"][bad], yerr=d["sim_sd"][bad],
                     fmt="s", ms=4, color="tab:red", label="|z| > 2")
-        lo = np.nanmin(np.r_[d["measured"] - d["sd"], d["simulated"] - d["sim_sd"]])
-        hi = np.nanmax(np.r_[d["measured"] + d["sd"], d["simulated"] + d["sim_sd"]])
+        a = res[res["observable"] == o]
+        lo = np.nanmin(np.r_[a["measured"] - a["sd"], a["simulated"] - a["sim_sd"]])
+        hi = np.nanmax(np.r_[a["measured"] + a["sd"], a["simulated"] + a["sim_sd"]])
         pad = 0.05 * (hi - lo if hi > lo else 1.0)
         ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], color="0.5", lw=0.8)
-        unit = d["unit"].iloc[0]
+        unit = a["unit"].iloc[0]
         ax.set_xlabel(f"measured [{unit}]")
         ax.set_ylabel(f"simulated [{unit}]")
         ax.set_title(o, fontsize=9)
@@ -71,14 +77,16 @@ def plot_curve_with_range(frames: pd.DataFrame, strain_range, path, stress_col="
                           inflections=None) -> Path:
     """Stress-strain curves with the measured inflection-strain range shaded."""
     fig, ax = plt.subplots(figsize=(6, 4.2), dpi=110)
-    ax.axvspan(*strain_range, color="tab:orange", alpha=0.2, label="measured inflection strain")
+    ax.axvspan(*strain_range, color="tab:orange", alpha=0.2, label="measured inflection strain (range)")
     for run, df in frames.groupby("run", sort=False):
-        ax.plot(df["strain"], df[stress_col], lw=1.2, label=run)
+        ax.plot(df["strain"], df[stress_col], lw=1.2, label=f"simulated, {run}")
     if inflections is not None:
-        for s in inflections:
-            ax.axvline(s, color="k", lw=0.6, ls=":")
-    ax.set_xlabel("strain")
+        for k, s in enumerate(inflections):
+            ax.axvline(s, color="k", lw=0.6, ls=":", label="simulated inflection points" if k == 0 else None)
+    ax.set_xlim(0, float(frames["strain"].max()) * 1.02 if len(frames) else 1.0)
+    ax.set_xlabel("engineering strain [1]")
     ax.set_ylabel(stress_col)
+    ax.set_title("Rice-ball compression: simulated curves and the measured inflection strain", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)

@@ -31,16 +31,25 @@ def write_report(out_dir, residuals: pd.DataFrame, summary: dict, figures: dict,
     if summary.get("dropped_replicates"):
         lines += ["", "Dropped replicates (not in the statistics): " + "; ".join(
             f"{d['observable']} seed {d['seed']} ({d['why']})" for d in summary["dropped_replicates"])]
+    role = residuals["role"] if "role" in residuals else pd.Series("test", index=residuals.index)
+    anchor = residuals[role == "calibration"]
+    if len(anchor):
+        lines += ["", "## Fitted, not predicted", "",
+                  "These rows set the physical scale (the stress unit) and are left out of the figure of merit:", ""]
+        for _, r in anchor.iterrows():
+            lines.append(f"- {r['observable']} at {r['condition']}: measured {_cell(r['measured'], '.4g')} "
+                         f"{r['unit']}, simulated {_cell(r['simulated'], '.4g')} (fitted)")
     lines += ["", "## Where it fails (|z| > 2)", ""]
-    bad = residuals[residuals["flag"]].sort_values("z", key=abs, ascending=False)
+    bad = residuals[residuals["flag"] & (role == "test")].sort_values("z", key=abs, ascending=False)
     if bad.empty:
         lines.append("Nothing flagged.")
     else:
         lines += ["| observable | table | condition | measured | sd | simulated | sim sd | unit | z |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for _, r in bad.iterrows():
-            lines.append(f"| {r['observable']} | {r.get('table', '')} | {r['condition']} | {r['measured']:.4g} | {r['sd']:.2g} | "
-                         f"{r['simulated']:.4g} | {r['sim_sd']:.2g} | {r['unit']} | {r['z']:+.2f} |")
+            lines.append(f"| {r['observable']} | {_cell(r.get('table'))} | {r['condition']} | {_cell(r['measured'], '.4g')} | "
+                         f"{_cell(r['sd'], '.2g')} | {_cell(r['simulated'], '.4g')} | {_cell(r['sim_sd'], '.2g')} | "
+                         f"{r['unit']} | {_cell(r['z'], '+.2f')} |")
     lines += ["", "## Figures", ""]
     for title, path in figures.items():
         if path:
@@ -48,3 +57,13 @@ def write_report(out_dir, residuals: pd.DataFrame, summary: dict, figures: dict,
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _cell(v, fmt: str = "") -> str:
+    """A table cell: '-' for a missing value (never '<NA>' or 'nan')."""
+    if v is None or v is pd.NA or (isinstance(v, float) and v != v):
+        return "-"
+    try:
+        return format(v, fmt) if fmt else str(v)
+    except (TypeError, ValueError):
+        return str(v)
