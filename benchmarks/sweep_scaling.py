@@ -25,7 +25,7 @@ from riceomm.engine import EngineSettings
 from riceomm.protocols import compression as C
 from riceomm.protocols.sweep import Protocol
 from riceomm.sweeps import Catalog, run_sweep
-from riceomm.sweeps.runner import make_client
+from riceomm.sweeps.runner import close_client, make_client
 
 PROTOCOL = """name = "bench_sweep"
 system = "quick8"
@@ -70,9 +70,7 @@ def one(proto: Path, tmp: Path, name: str, packings: Path, workers: int, threads
     run_sweep(str(proto), out, engine=EngineSettings(platform="CPU"), threads_per_run=threads, client=client,
               progress=False, log=lambda *a: None)
     wall = time.perf_counter() - t0
-    cluster = client.cluster
-    client.close()
-    cluster.close()
+    close_client(client)
     table = Catalog(out).table()
     assert (table["status"] == "done").all(), table[["label", "status", "error"]]
     run_walls = table["wall_time [s]"].to_numpy()

@@ -135,6 +135,10 @@ class EngineSettings:
                 del d[key]
         return d
 
+    def physics_dict(self) -> dict:
+        """The settings that change a result (not where it runs: platform, threads)."""
+        return {k: v for k, v in self.to_dict().items() if k not in ("platform", "threads")}
+
 
 def make_integrator(settings: EngineSettings, friction: float, seed: int) -> openmm.Integrator:
     """The Langevin integrator of ``settings`` (friction [1/tau]): OpenMM's LangevinMiddleIntegrator
@@ -149,12 +153,14 @@ def make_integrator(settings: EngineSettings, friction: float, seed: int) -> ope
 
 
 def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, seed: int,
-                    friction: float | None = None, apparatus=()) -> app.Simulation:
+                    friction: float | None = None, apparatus=(), velocities=None) -> app.Simulation:
     """A Simulation of the assembly with Langevin NVT dynamics, positions and a seeded RNG set.
 
     ``effects``: the model's effects (``Model.effects()``); the updaters of stateful effects are
     attached as the Simulation's first reporters (keep them when setting others). ``apparatus``:
-    OpenMM forces of a test (plates, tethers, walls) added on top of the model."""
+    OpenMM forces of a test (plates, tethers, walls) added on top of the model. ``velocities``
+    [sigma/tau] (n, 3) continue a state; else they are drawn at the set temperature. Stateful
+    effects build their forces from their current state."""
     system = build_system(assembly, effects, bonds=settings.bonds, bond_k=settings.bond_k, lj=settings.lj_kernel(),
                           bonded=settings.bonded_kernel())
     for force in apparatus:
@@ -166,7 +172,9 @@ def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, 
     platform, props = get_platform(settings.platform, settings.threads)
     sim = app.Simulation(build_topology(assembly), system, integrator, platform, props)
     sim.context.setPositions(assembly.positions)
-    if settings.temperature > 0:
+    if velocities is not None:
+        sim.context.setVelocities(velocities)
+    elif settings.temperature > 0:
         sim.context.setVelocitiesToTemperature(units.temperature(settings.temperature), int(seed) % 2**31)
     sim.updaters = [u for e in effects for u in e.updaters(sim, assembly)]
     sim.reporters.extend(sim.updaters)

@@ -99,4 +99,6 @@ def test_calibrate_adds_the_hidden_effect_and_refuses_one_that_soaks_up_nothing(
     assert "refused" in h["decision"].iloc[-1]
     assert (out / "history.png").stat().st_size > 1000
     assert main([*args, "--effects", "Nosuch"]) == 2
+    assert main([*args, "--effects", "MoistureHardness,MoistureHardness"]) == 2
+    assert main([*args, "--effects", "MoistureHardness", "--fit", "K,K"]) == 2
     assert main([*args, "--effects", "MoistureHardness", "--holdout", "water_ratio=9"]) == 2

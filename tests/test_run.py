@@ -94,8 +94,8 @@ def test_done_run_is_reused(finished_run, cache):
                           progress=False)
 
 
-def test_interrupted_run_resumes_where_it_stopped(tmp_path, cache, finished_run, monkeypatch):
-    _, reference = finished_run
+def interrupt_at_step_300(folder, cache, monkeypatch) -> None:
+    """Run small_config() into ``folder`` and stop it (KeyboardInterrupt) as it writes step 300."""
     original = C.FrameReporter.write_frame
 
     def crash(self, step, state):
@@ -105,10 +105,15 @@ def test_interrupted_run_resumes_where_it_stopped(tmp_path, cache, finished_run,
 
     monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
     with pytest.raises(KeyboardInterrupt):
-        C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
+        C.run_compression(small_config(), folder, packing_cache=cache, log=lambda *a: None, progress=False)
+    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
+
+
+def test_interrupted_run_resumes_where_it_stopped(tmp_path, cache, finished_run, monkeypatch):
+    _, reference = finished_run
+    interrupt_at_step_300(tmp_path, cache, monkeypatch)
     part = pd.read_csv(tmp_path / "frames.csv")
     assert part["step"].tolist() == [0, 100, 200]  # what was computed is kept
-    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
     done = C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
     assert done["step"].tolist() == [0, 100, 200, 300, 400]
     assert md.load(str(tmp_path / "trajectory.h5")).n_frames == 5
@@ -259,17 +264,7 @@ def test_a_damaged_checkpoint_is_moved_aside_and_the_run_done_again(tmp_path, ca
     """A truncated or overwritten checkpoint is found by its checksum, not reported as a blow-up: the
     run's files go to damaged-*/ (kept) and the run is made again, equal to the uninterrupted one."""
     _, reference = finished_run
-    original = C.FrameReporter.write_frame
-
-    def crash(self, step, state):
-        if step == 300:
-            raise KeyboardInterrupt
-        return original(self, step, state)
-
-    monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
-    with pytest.raises(KeyboardInterrupt):
-        C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
-    monkeypatch.setattr(C.FrameReporter, "write_frame", original)
+    interrupt_at_step_300(tmp_path, cache, monkeypatch)
     ck = tmp_path / "checkpoint.chk"
     data = ck.read_bytes()
     ck.write_bytes(data[: len(data) // 3] if damage == "truncate" else np.random.default_rng(1).bytes(len(data)))

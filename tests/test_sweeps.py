@@ -22,7 +22,7 @@ from riceomm.protocols.design import Design, DesignError
 from riceomm.protocols.integrity import FolderLock, RunBusyError
 from riceomm.protocols.sweep import Protocol
 from riceomm.sweeps import Catalog, run_sweep
-from riceomm.sweeps.runner import make_client
+from riceomm.sweeps.runner import close_client, make_client
 
 ROOT = Path(__file__).resolve().parents[1]
 FAULTS = ROOT / "tests" / "plugins" / "faults.py"
@@ -62,9 +62,7 @@ def write_protocol(folder: Path, sweep: str, extra: str = "", name="tiny") -> Pa
 def client():
     c = make_client(None, 2)
     yield c
-    cluster = c.cluster
-    c.close()
-    cluster.close()
+    close_client(c)
 
 
 @pytest.fixture(scope="module")

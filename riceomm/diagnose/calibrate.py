@@ -33,7 +33,7 @@ from scipy.stats import qmc
 
 from ..compare.core import CONDITION_COLUMNS
 from ..compare.evaluate import evaluate
-from ..effects import Model
+from ..effects import GrainHardness, LJAdhesion, Model
 from ..effects.registry import get as get_effect
 from ..sweeps.runner import TaskRunner
 
@@ -65,12 +65,16 @@ def split(residuals: pd.DataFrame, holdout: dict | None) -> pd.Series:
 
 def parse_parameters(effects: list[str], fit_base: list[str]) -> list[dict]:
     """The fitted parameters: each effect's strength [0, 5] (x its defaults) and base ones by their bounds."""
+    for what, names in (("--effects", effects), ("--fit", fit_base)):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ValueError(f"{what}: {', '.join(twice)} given twice; name each once")
+    if not effects:
+        raise ValueError("--effects: name at least one effect to add")
     out = []
     for name in effects:
         get_effect(name, "--effects")
         out.append({"name": f"{name}.strength", "effect": name, "low": 0.0, "high": 5.0, "unit": "x defaults"})
-    from ..effects import GrainHardness, LJAdhesion
-
     table = {"K": GrainHardness.parameters["K"], "epsilon": LJAdhesion.parameters["epsilon"]}
     for name in fit_base:
         if name not in table:
@@ -117,22 +121,21 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
     out.mkdir(parents=True, exist_ok=True)
     params = parse_parameters(effects, list(fit_base))
     d = len(params)
-    cache = {}
+    cache = {}  # model key -> Evaluation: each model is simulated once
+
+    def ev_model(m):
+        if m.key() not in cache:
+            folder = out / "runs" / f"model-{m.key()}"
+            runner = TaskRunner(folder, client=client, workers=0 if client is None else None, log=log)
+            cache[m.key()] = evaluate(m, meas, targets, seeds, folder, engine, quick=quick, tau_s=tau_s, log=log,
+                                      runner=runner)
+        return cache[m.key()]
 
     def ev(x):
         m = model_at(base, params, x)
-        if m.key() not in cache:
-            runner = TaskRunner(out / "runs" / f"model-{m.key()}", client=client,
-                                workers=0 if client is None else None, log=log)
-            cache[m.key()] = evaluate(m, meas, targets, seeds, out / "runs" / f"model-{m.key()}", engine, quick=quick,
-                                      tau_s=tau_s, log=log, runner=runner)
-        return m, cache[m.key()]
+        return m, ev_model(m)
 
-    m0 = base
-    runner0 = TaskRunner(out / "runs" / f"model-{m0.key()}", client=client, workers=0 if client is None else None,
-                         log=log)
-    e0 = evaluate(m0, meas, targets, seeds, out / "runs" / f"model-{m0.key()}", engine, quick=quick, tau_s=tau_s,
-                  log=log, runner=runner0)
+    m0, e0 = base, ev_model(base)
     r0 = e0.residuals
     held_mask = split(r0, holdout)
     held = set(condition_groups(r0[held_mask]))
@@ -175,17 +178,17 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
         cov = np.full((d, d), np.nan)
     sd = np.sqrt(np.diag(cov))
     corr = cov / np.outer(sd, sd) if np.all(np.isfinite(sd)) and np.all(sd > 0) else np.full((d, d), np.nan)
-    X, y = np.array(design), np.array(values)
-    k0 = 0 if not base.extra else len(base.extra)  # a current model's own effects were fitted before
+    k0 = len(base.extra)  # a current model's own effects were fitted before
     name0 = "base" if not base.extra else " + ".join(base.names()[3:])
     versions = [_version(name0, m0, e0, train, held, k0),
                 _version(" + ".join(base.names()[3:] + effects + list(fit_base)), m_hat, e_hat, train, held, k0 + d)]
     history = _append_history(out, versions)
     result = {"surrogate": f"quadratic in the fitted parameters, fitted twice: over a seeded Latin hypercube of the "
-                           f"whole box, then of a box a fifth as wide around the best point ({len(X)} simulated "
+                           f"whole box, then of a box a fifth as wide around the best point ({len(cache)} simulated "
                            f"models in all), common random numbers (seeds {list(seeds)})",
               "parameters": [{**p, "value": float(v), "sd": float(s)} for p, v, s in zip(params, x_hat, sd)],
-              "correlation": corr.tolist(), "design": [{"x": x.tolist(), "chi2_train": float(v)} for x, v in zip(X, y)],
+              "correlation": corr.tolist(),
+              "design": [{"x": x.tolist(), "chi2_train": float(v)} for x, v in zip(design, values)],
               "held_out_groups": sorted(held), "training_groups": sorted(train),
               "rule": f"accept when BIC falls by > {BIC_DROP:g} and the held-out chi^2/dof by > {100 * HELD_OUT_DROP:g} %",
               "model": m_hat.to_dict(), "history": history.to_dict(orient="records")}

@@ -13,7 +13,8 @@ from ..effects.cli import add_model_arguments, model_from_args
 from ..engine import EngineSettings
 from ..sweeps.runner import local_client
 from ..platforms import PLATFORM_NAMES
-from ..effects import load_plugins
+from ..effects import Model, load_plugins
+from .calibrate import calibrate_effects
 from .loop import candidate_names, diagnose
 from .synth import blind, synth
 
@@ -166,9 +167,6 @@ def register_calibrate(sub):
 
 
 def run_calibrate(args) -> int:
-    from ..effects import Model
-    from .calibrate import calibrate_effects
-
     load_plugins(args.plugin)
     targets = parse_targets(args.targets)
     if args.seeds < 1:

@@ -36,17 +36,15 @@ def null_chi2(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0) -> np.n
     ybar = r["simulated"].to_numpy(float)
     sm, nm = r["sd"].to_numpy(float), r["n"].to_numpy(float)
     sy, ny = r["sim_sd"].to_numpy(float), r["n_sim"].to_numpy(float).astype(int)
-    out = np.empty(draws)
-    for b in range(draws):
-        meas = ybar + rng.normal(size=len(r)) * sm / np.sqrt(nm)
-        sim_mean, sim_sd = np.empty(len(r)), np.zeros(len(r))
-        for i, (mu, s, n) in enumerate(zip(ybar, sy, ny)):
-            x = mu + s * rng.normal(size=max(n, 1))
-            sim_mean[i] = x.mean()
-            sim_sd[i] = x.std(ddof=1) if n > 1 else 0.0
-        z = standardized_residual(meas, sm, nm, sim_mean, sim_sd, ny)
-        out[b] = float(np.nansum(z ** 2))
-    return out
+    meas = ybar + rng.normal(size=(draws, len(r))) * sm / np.sqrt(nm)  # (draws, rows)
+    sim_mean, sim_sd = np.empty((draws, len(r))), np.zeros((draws, len(r)))
+    for i, (mu, s, n) in enumerate(zip(ybar, sy, ny)):  # every draw of a row at once
+        x = mu + s * rng.normal(size=(draws, max(n, 1)))
+        sim_mean[:, i] = x.mean(axis=1)
+        if n > 1:
+            sim_sd[:, i] = x.std(axis=1, ddof=1)
+    z = standardized_residual(meas, sm, nm, sim_mean, sim_sd, ny)
+    return np.nansum(z ** 2, axis=1)
 
 
 def alarm_from_null(residuals: pd.DataFrame, alpha: float = 0.01, draws: int = 4000, seed: int = 0) -> dict:

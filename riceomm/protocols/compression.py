@@ -191,7 +191,7 @@ class RunConfig:
     def physics_dict(self) -> dict:
         """The part of the config that determines the result (not platform or threads)."""
         d = self.to_dict()
-        d["engine"] = {k: v for k, v in d["engine"].items() if k not in ("platform", "threads")}
+        d["engine"] = self.engine.physics_dict()
         d.pop("name")
         return d
 
@@ -200,7 +200,7 @@ class RunConfig:
              "epsilon": self.packing_epsilon, "cutoff": self.cutoff, "seed": self.packing.seed,
              "method": PACKING_METHOD,
              "effects": [e.to_dict() for e in self.packing_effects()],
-             "engine": {k: v for k, v in self.engine.to_dict().items() if k not in ("platform", "threads")}}
+             "engine": self.engine.physics_dict()}
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -561,12 +561,8 @@ def thermalized_simulation(assembly, effects, config: RunConfig):
                                     f"(potential energy {st['potential']} epsilon); try a smaller dt "
                                     f"(dt={config.engine.dt} tau)")
     del relax
-    sim = make_simulation(GrainAssembly(assembly.grain, st["positions"], st["box"]), effects, config.engine,
-                          config.seed)
-    sim.context.setVelocities(st["velocities"])
-    for e in effects:
-        e.push_state(sim.context)
-    return sim
+    return make_simulation(GrainAssembly(assembly.grain, st["positions"], st["box"]), effects, config.engine,
+                           config.seed, velocities=st["velocities"])
 
 
 def stacked_simulation(sim, grain, effects, config: RunConfig, copies: int):
@@ -577,8 +573,7 @@ def stacked_simulation(sim, grain, effects, config: RunConfig, copies: int):
     for e in effects:
         e.stack_state(copies, box[2] / copies)
     new = make_simulation(GrainAssembly(grain, pos, box), effects, config.engine,
-                          config.seed + 7919 * sim.currentStep)  # sets the box and the positions
-    new.context.setVelocities(vel)
+                          config.seed + 7919 * sim.currentStep, velocities=vel)  # box, positions, velocities
     new.currentStep = sim.currentStep
     return new
 

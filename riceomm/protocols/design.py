@@ -16,11 +16,8 @@ from __future__ import annotations
 import itertools
 import math
 
-import numpy as np
 
 MODES = ("product", "zip", "lhs", "sobol")
-#: Keys of [sweep] that are options of the design, not swept parameters.
-OPTION_KEYS = {"mode", "samples", "design_seed", "log", "seeds", "replicates"}
 
 
 class DesignError(ValueError):
@@ -132,7 +129,3 @@ def point_label(point: dict) -> str:
 
     label = "_".join(f"{k}{fmt(v)}" for k, v in point.items()) or "base"
     return "".join(c if c.isalnum() or c in "._-+" else "-" for c in label)
-
-
-def as_array(points: list[dict], key: str) -> np.ndarray:
-    return np.array([p[key] for p in points], dtype=float)

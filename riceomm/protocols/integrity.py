@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
-import math
 import os
 import shutil
 import time
@@ -130,10 +129,3 @@ def quarantine(folder, names, reason: str, log=print) -> Path | None:
     (dest / "README.txt").write_text(f"moved here by riceomm: {reason}\n")
     log(f"{folder}: {reason}; moved {', '.join(present)} to {dest.name}/ and starting the run again")
     return dest
-
-
-def finite(x) -> bool:
-    try:
-        return math.isfinite(float(x))
-    except (TypeError, ValueError):
-        return False

@@ -65,9 +65,8 @@ def pack(grain: Grain, spec: PackingSpec, effects, settings, log=print):
         e.set_strength(ctx, 1.0)
     st = read_state(ctx, velocities=True)
     sim = make_simulation(GrainAssembly(grain, st["positions"], st["box"]), effects, settings, spec.seed + 1,
-                          friction=5.0)  # the real model only, at the run's thread count
+                          friction=5.0, velocities=st["velocities"])  # the real model only, the run's threads
     ctx = sim.context
-    ctx.setVelocities(st["velocities"])
     relax_steps = int(round(spec.relax_time / settings.dt))
     history = []
     for it in range(spec.max_iterations):

@@ -9,6 +9,7 @@ from pathlib import Path
 from ..engine import EngineSettings
 from ..platforms import PLATFORM_NAMES
 from .catalog import Catalog
+from .runner import run_sweep
 
 STATUS_COLUMNS = ["label", "seed", "status", "attempts", "wall_time [s]", "platform", "threads", "host", "out_dir",
                   "error"]
@@ -48,7 +49,6 @@ def _main(args) -> int:
         return _show(verb, Path(args.target[1]), args.format)
     if len(args.target) != 1:
         raise ValueError(f"sweep takes one protocol, got {args.target}")
-    from .runner import run_sweep
 
     overrides = {}
     if args.steps is not None:

@@ -23,6 +23,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from ..effects import load_plugins
 from ..engine import EngineSettings
 from ..kernels import plugin
 from ..protocols.compression import RUN_FILES
@@ -78,9 +79,11 @@ class SweepProgress:
 
 
 def make_client(scheduler: str | None, workers: int | None):
-    """A Dask client: of a LocalCluster with ``workers`` single-threaded processes, or of ``scheduler``."""
+    """A Dask client: of a LocalCluster with ``workers`` single-threaded processes, or of ``scheduler``.
+    The C++ kernels are built here first, once, not by every worker at once."""
     from distributed import Client, LocalCluster
 
+    plugin.available()
     if scheduler:
         try:
             return Client(scheduler, timeout="20s")
@@ -89,6 +92,14 @@ def make_client(scheduler: str | None, workers: int | None):
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                            dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster)
+
+
+def close_client(client) -> None:
+    """Close a client and, if it started one, its LocalCluster."""
+    cluster = getattr(client, "cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 class local_client:
@@ -102,16 +113,12 @@ class local_client:
 
     def __enter__(self):
         if self.workers or self.scheduler:
-            plugin.available()
             self.client = make_client(self.scheduler, self.workers or None)
         return self.client
 
     def __exit__(self, *exc):
         if self.client is not None:
-            cluster = getattr(self.client, "cluster", None)
-            self.client.close()
-            if cluster is not None:
-                cluster.close()
+            close_client(self.client)
 
 
 class TaskRunner:
@@ -157,7 +164,6 @@ class TaskRunner:
                         _run_here(cat, todo, bar, self.log)
                     else:
                         if self.client is None:
-                            plugin.available()  # build the C++ kernels once here, not in every worker at once
                             self.client, self._own_client = make_client(self.scheduler, self.workers), True
                         _submit_all(self.client, cat, todo, self.retries, bar, self.log)
                 out = []
@@ -171,10 +177,7 @@ class TaskRunner:
 
     def close(self):
         if self._own_client and self.client is not None:
-            cluster = getattr(self.client, "cluster", None)
-            self.client.close()
-            if cluster is not None:
-                cluster.close()
+            close_client(self.client)
             self.client, self._own_client = None, False
 
     def __enter__(self):
@@ -194,8 +197,6 @@ def run_sweep(name: str, out, scale: str = "full", engine: EngineSettings | None
     if threads_per_run < 1:
         raise ValueError(f"--threads-per-run {threads_per_run}: at least one thread is needed")
     out = check_writable_folder(out)
-    from ..effects import load_plugins
-
     load_plugins(plugins)
     proto = Protocol(name, scale)
     if replicates is not None:
@@ -221,14 +222,18 @@ def _run_here(cat: Catalog, todo, bar: SweepProgress, log) -> None:
     try:
         for t in todo:
             cat.mark_submitted(t["run_id"])
-            res = execute(t, lock_wait_s=0.0)
-            if res["status"] == "done":
-                cat.mark_done(t["run_id"], res)
-            else:
-                cat.mark_failed(t["run_id"], res["error"], res)
-            bar.update(t, res, log)
+            _record(cat, t, execute(t, lock_wait_s=0.0), bar, log)
     finally:
         bar.close()
+
+
+def _record(cat: Catalog, task: dict, res: dict, bar: SweepProgress, log) -> None:
+    """A task's result into the catalog and the progress display."""
+    if res["status"] == "done":
+        cat.mark_done(task["run_id"], res)
+    else:
+        cat.mark_failed(task["run_id"], res["error"], res)
+    bar.update(task, res, log)
 
 
 def _submit_all(client, cat: Catalog, todo, retries: int, bar: SweepProgress, log) -> None:
@@ -247,10 +252,6 @@ def _submit_all(client, cat: Catalog, todo, retries: int, bar: SweepProgress, lo
             except Exception as exc:  # the machinery failed after its retries (a worker died each time, ...)
                 res = {"status": "failed", "error": f"{type(exc).__name__}: {exc} (after {retries} retries)",
                        "finished_at": time.time()}
-            if res["status"] == "done":
-                cat.mark_done(t["run_id"], res)
-            else:
-                cat.mark_failed(t["run_id"], res["error"], res)
-            bar.update(t, res, log)
+            _record(cat, t, res, bar, log)
     finally:
         bar.close()

@@ -21,7 +21,7 @@ import numpy as np
 from ..effects import Model, load_plugins
 from ..effects.registry import loaded_plugin_files
 from ..engine import EngineSettings, SimulationBlewUpError
-from ..protocols.compression import RUN_METHOD, RunConfig, run_compression
+from ..protocols.compression import RunConfig, run_compression
 from ..protocols.integrity import FolderLock, RunBusyError, sha256_file
 from ..virtual.registry import _json_clean, run_virtual_point, virtual_runs
 
@@ -35,14 +35,10 @@ def _hash(obj) -> str:
     return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _physics_engine(engine: EngineSettings) -> dict:
-    return {k: v for k, v in engine.to_dict().items() if k not in ("platform", "threads")}
-
-
 def compression_task(cfg: RunConfig, out_dir, packing_cache, sweep: str, label: str, params: dict | None = None,
                      plugins=None) -> dict:
     """A compression run as a task (``params``: what the catalog lists as its parameters)."""
-    return {"run_id": _hash({"method": RUN_METHOD, **cfg.physics_dict()}), "kind": "compression", "sweep": sweep,
+    return {"run_id": _hash(cfg.physics_dict()), "kind": "compression", "sweep": sweep,  # method included
             "label": label, "seed": cfg.seed, "model_key": cfg.model.key(),
             "params": _json_clean({**(params or {}), "seed": cfg.seed, "packing_seed": cfg.packing.seed}),
             "config": cfg.to_dict(), "out_dir": str(out_dir), "packing_cache": str(packing_cache),
@@ -56,7 +52,7 @@ def virtual_task(kind: str, params: dict, model: Model, engine: EngineSettings, 
     kwargs = {k: str(v) for k, v in (kwargs or {}).items()}
     ident = {"kind": kind, "params": clean, "model": model.to_dict(), "kwargs": {k: v for k, v in kwargs.items()
                                                                                  if k != "packing_cache"},
-             "engine": _physics_engine(engine)}
+             "engine": engine.physics_dict()}
     return {"run_id": _hash(ident), "kind": kind, "sweep": sweep, "label": label, "seed": int(params.get("seed", 0)),
             "model_key": model.key(), "params": _json_clean({**(point or {}), "seed": params.get("seed", 0)}),
             "test_params": clean, "model": model.to_dict(), "kwargs": kwargs, "engine": engine.to_dict(),
@@ -159,8 +155,9 @@ def execute(task: dict, lock_wait_s: float = 600.0) -> dict:
                                    for r in rows])
     except (SimulationBlewUpError, ValueError) as exc:
         last = _last_good_frame(out)
-        return {**base, "status": "failed", "finished_at": time.time(), "platform": task.get("platform"),
-                "threads": None, "error": f"{type(exc).__name__}: {exc} [last good frame: {last or 'none written'}]"}
+        asked = task["config"]["engine"] if task["kind"] == "compression" else task["engine"]
+        return {**base, "status": "failed", "finished_at": time.time(), "platform": asked.get("platform"),
+                "threads": asked.get("threads"), "error": f"{type(exc).__name__}: {exc} [last good frame: {last or 'none written'}]"}
     return {**base, "status": "done", "finished_at": time.time(), "platform": eng.platform,
             "threads": eng.threads, "summary": summary, "checksums": checksums(task), "error": None}
 
