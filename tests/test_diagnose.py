@@ -102,3 +102,29 @@ def test_calibrate_adds_the_hidden_effect_and_refuses_one_that_soaks_up_nothing(
     assert main([*args, "--effects", "MoistureHardness,MoistureHardness"]) == 2
     assert main([*args, "--effects", "MoistureHardness", "--fit", "K,K"]) == 2
     assert main([*args, "--effects", "MoistureHardness", "--holdout", "water_ratio=9"]) == 2
+
+
+def test_blind_on_single_grain_curves_names_the_hidden_effect_and_its_drift(tmp_path):
+    """Measured stress-strain curves (single grains at three water ratios, 8 specimens each, correlated
+    along the strain): a hidden MoistureHardness is named first and recovered within its uncertainty,
+    the drift check sees K drift with the water ratio, the error falls to noise; on a null set nothing
+    is added; a hidden effect outside the candidates (wetter grains harder) leaves a misfit."""
+    sets = {"hidden": ["--effect", "MoistureHardness", "--strength", "1.0"], "null": ["--effect", "none"],
+            "outside": ["--plugin", PLUGIN, "--effect", "WetStiffening"]}
+    for name, how in sets.items():
+        assert main(["synth", *how, "--targets", "grain_curve", "--seeds", "1", "--specimens", "8",
+                     "--sd-scale", "0.5", "--out", str(tmp_path / name)]) == 0
+    meas = pd.read_csv(tmp_path / "hidden" / "measurements.csv")
+    assert set(meas["observable"]) == {"grain_compression_stress"} and meas["specimen"].nunique() == 8
+    assert main(["blind", *(str(tmp_path / n) for n in sets), "--plugin", PLUGIN,
+                 "--candidates", "MoistureHardness,SoftSurfaceLayer", "--out", str(tmp_path / "blind")]) == 0
+    s = json.loads((tmp_path / "blind" / "blind.json").read_text())
+    cases = {Path(c["dataset"]).name: c for c in s["cases"]}
+    hidden = cases["hidden"]
+    assert hidden["named"] == "MoistureHardness" and hidden["alarm"]
+    assert abs(hidden["strength_recovered"] - 1.0) < 3 * hidden["strength_sd"] + 0.05, hidden
+    assert hidden["chi2_per_dof_after"] < 2.0 < hidden["chi2_per_dof_before"]
+    drift = pd.read_csv(tmp_path / "blind" / "set0" / "drift.csv").set_index(["parameter", "variable"])
+    assert drift.loc[("K", "water_ratio"), "p_value"] < 0.01
+    assert not cases["null"]["alarm"] and cases["null"]["named"] is None
+    assert cases["outside"]["alarm"] and cases["outside"]["named"] is None

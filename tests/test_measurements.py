@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from riceomm.measurements import (
+    CURVE_OBSERVABLES,
     OBSERVABLES,
     REQUIRED_COLUMNS,
     MeasurementFileError,
@@ -90,7 +91,8 @@ def test_adhesion_recorded_in_newton_with_reason(paper):
 
 
 def test_every_observable_used_and_units_match(paper):
-    assert set(paper["observable"]) == set(OBSERVABLES)
+    # the paper prints no curve as numbers: the curve observables are for users' files
+    assert set(paper["observable"]) == set(OBSERVABLES) - set(CURVE_OBSERVABLES)
     for obs, unit in zip(paper["observable"], paper["unit"]):
         assert OBSERVABLES[obs][0] == unit
 

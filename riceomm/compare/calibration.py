@@ -21,6 +21,17 @@ def grain_modulus(model: Model, water_ratio: float, engine: EngineSettings) -> f
     return apparent_modulus(single_grain_compression(grain, model, np.linspace(0, 0.1, 6), engine=engine))
 
 
+@lru_cache(maxsize=256)
+def grain_curve(model: Model, water_ratio: float, strains: tuple, engine: EngineSettings) -> list[tuple]:
+    """(strain, stress [epsilon/sigma^3]) of the model's grain at ``water_ratio`` compressed through
+    ``strains`` (quasi-static from strain 0, deterministic: cached like :func:`grain_modulus`)."""
+    grain = build_grain(GrainSpec(water_ratio=float(water_ratio)))
+    path = np.unique(np.concatenate([np.linspace(0, max(strains), 1 + int(np.ceil(max(strains) / 0.02))), strains]))
+    curve = single_grain_compression(grain, model, path, engine=engine)
+    stress = np.interp(strains, curve["strain"], curve["stress [epsilon/sigma^3]"])
+    return list(zip(strains, stress.tolist()))
+
+
 def calibrate(model: Model | None = None, spec: GrainSpec = GrainSpec(), tau_s: float = 0.1,
               engine: EngineSettings | None = None, modulus_kpa: float | None = None) -> PhysicalScale:
     """The scale whose stress unit [kPa] makes the simulated single-grain modulus of ``model`` (every

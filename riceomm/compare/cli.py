@@ -12,7 +12,7 @@ from ..engine import EngineSettings
 from ..sweeps.runner import TaskRunner, local_client
 from ..measurements import load_measurements, load_paper_measurements
 from ..platforms import PLATFORM_NAMES
-from .evaluate import TARGETS, evaluate
+from .evaluate import TARGETS, evaluate, targets_for
 from .plots import plot_curve_with_range, plot_residual_map, plot_sim_vs_measured
 from .report import write_report
 
@@ -33,14 +33,24 @@ def register(sub):
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES, help="OpenMM platform")
     p.add_argument("--workers", type=int, default=0,
                    help="Dask LocalCluster workers for the simulations (default 0: in this process)")
-    p.add_argument("--targets", default="modulus,ball,adhesion,molding",
-                   help="comma-separated virtual tests to run: modulus (grain modulus, Fig. 2), ball (rice-ball "
-                        "inflection strain), adhesion (Table 2), molding (Tables 3-6)")
+    p.add_argument("--targets", default="auto", help=TARGETS_HELP)
     p.set_defaults(func=run)
     return p
 
 
-def parse_targets(text: str) -> list[str]:
+TARGETS_HELP = ("comma-separated virtual tests to run: modulus (grain modulus, Fig. 2), ball (rice-ball inflection "
+                "strain), adhesion (Table 2), molding (Tables 3-6), ball_curve (rice-ball stress-strain curve), "
+                "grain_curve (single-grain stress-strain curve); 'auto' (default): every test whose observables "
+                "the measurements hold")
+
+
+def parse_targets(text: str, meas: pd.DataFrame | None = None) -> list[str]:
+    """``--targets`` as a list; 'auto' needs the measurements ``meas``."""
+    if text.strip() == "auto" and meas is not None:
+        targets = targets_for(meas)
+        if not targets:
+            raise ValueError("--targets auto: the measurements hold no observable that a virtual test simulates")
+        return targets
     targets = [t for t in text.split(",") if t]
     unknown = sorted(set(targets) - set(TARGETS))
     if unknown or not targets:
@@ -57,12 +67,14 @@ def load_measurement_frames(files, no_paper: bool) -> pd.DataFrame:
 
 
 def run(args) -> int:
-    targets = parse_targets(args.targets)
+    if args.targets.strip() != "auto":
+        parse_targets(args.targets)  # refused before anything is read
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
     model = model_from_args(args)
     engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
     meas = load_measurement_frames(args.file, args.no_paper)
+    targets = parse_targets(args.targets, meas)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with local_client(args.workers) as client:

@@ -12,7 +12,13 @@ with Welch-Satterthwaite degrees of freedom; ``z`` is the normal quantile of the
 probability (:math:`z = \Phi^{-1}(F_t(t))`), so that under "model = truth" z ~ N(0, 1) even
 for n = 5 replicates. Values the paper prints without sd (sd below the last printed digit) get
 the rounding uncertainty of the last digit, half a unit; ranges (low, high) become
-mean = midpoint, sd = quarter width (the range read as +-2 sd), n = 1.
+mean = midpoint, sd = quarter width (the range read as +-2 sd), n = 1. Raw values of specimens
+(rows with a ``specimen``) become mean, sd and n per point.
+
+A curve (rows of a curve observable, one per strain) is scored as a whole: its residuals are
+correlated, and :mod:`riceomm.compare.noise` whitens them (``zw``; ``z`` stays the marginal,
+point-by-point value for plots). The figure of merit sums ``zw^2``: for single values the Welch
+z, for a curve :math:`r^T \Sigma^{-1} r`.
 """
 
 from __future__ import annotations
@@ -21,7 +27,13 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-CONDITION_COLUMNS = ["water_ratio", "fill_mass_g", "speed_mm_s", "preload_mN"]
+from ..measurements import CURVE_OBSERVABLES, MeasurementFileError
+from .noise import CurveBlock, NoiseModel, kernel_covariance
+
+#: Conditions of a measurement (``strain``: the point of a curve) [1, g, mm/s, mN, 1].
+CONDITION_COLUMNS = ["water_ratio", "fill_mass_g", "speed_mm_s", "preload_mN", "strain"]
+#: The conditions that pick a curve (all but the strain along it).
+CURVE_CONDITIONS = CONDITION_COLUMNS[:-1]
 FLAG_Z = 2.0
 
 
@@ -41,9 +53,39 @@ def standardized_residual(meas_mean, meas_sd, meas_n, sim_mean, sim_sd, sim_n):
     return np.where(se > 0, z, np.nan)
 
 
+def _specimen_groups(m: pd.DataFrame):
+    for c in CONDITION_COLUMNS:
+        if c not in m:
+            m[c] = np.nan
+    spec = m["specimen"].fillna("").astype(str) if "specimen" in m else pd.Series("", index=m.index)
+    return m[spec != ""], m[spec == ""]
+
+
+def pool_specimens(measurements: pd.DataFrame) -> pd.DataFrame:
+    """Rows of specimens (one value each) pooled into mean, sd and n per observable and condition."""
+    raw, rest = _specimen_groups(measurements.copy())
+    if raw.empty:
+        return rest
+    rows = []
+    keys = ["observable", "dataset", *CONDITION_COLUMNS]
+    for _, g in raw.groupby(keys, sort=False, dropna=False):
+        r = g.iloc[0].copy()
+        if len(g) < 2:
+            raise MeasurementFileError(f"{r['dataset']}: {r['observable']} at {_condition_label(r)}: one specimen "
+                                       f"({r['specimen']}) gives no spread; give at least two, or mean, sd and n")
+        r["mean"], r["sd"], r["n"] = g["mean"].mean(), g["mean"].std(ddof=1), len(g)
+        r["specimen"], r["statistic"], r["sd_reported"] = "", "mean", True
+        rows.append(r)
+    out = pd.concat([rest, pd.DataFrame(rows)], ignore_index=True)
+    for c in ("table", "n", "decimals"):
+        if c in out:
+            out[c] = pd.to_numeric(out[c].astype(object).where(out[c].notna(), np.nan), errors="coerce")
+    return out
+
+
 def measured_table(measurements: pd.DataFrame) -> pd.DataFrame:
-    """One row per observable and condition: mean, sd, n used for scoring (ranges folded in)."""
-    m = measurements.copy()
+    """One row per observable and condition: mean, sd, n used for scoring (ranges and specimens folded in)."""
+    m = pool_specimens(measurements)
     stat = m["statistic"] if "statistic" in m else pd.Series("mean", index=m.index)
     rows = []
     plain = m[~stat.isin(["range_low", "range_high"])].copy()
@@ -68,23 +110,33 @@ def measured_table(measurements: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def _key(df):
-    return df[CONDITION_COLUMNS].astype(float).fillna(-1.0).round(6).apply(tuple, axis=1)
+def _key(df, columns=CONDITION_COLUMNS):
+    return df[columns].astype(float).fillna(-1.0).round(6).apply(tuple, axis=1)
 
 
 def compare(measurements: pd.DataFrame, simulated: pd.DataFrame) -> pd.DataFrame:
-    """Residual table.
+    """The residual table of :func:`residual_table` (without its noise model)."""
+    return residual_table(measurements, simulated)[0]
+
+
+def residual_table(measurements: pd.DataFrame, simulated: pd.DataFrame) -> tuple[pd.DataFrame, NoiseModel]:
+    """Residual table and its noise model.
 
     simulated : long DataFrame with ``observable``, condition columns, ``value`` (one row per
-        replicate seed) in the same unit as the measurement.
-    Returns columns ``observable, table, condition, <conditions>, measured, sd, n, simulated, sim_sd,
-    n_sim, unit, z, flag`` (flag = |z| > 2), one row per matched observable and condition.
+        replicate seed, with its ``seed``) in the same unit as the measurement.
+    Returns columns ``observable, table, condition, curve, <conditions>, measured, sd, n, simulated,
+    sim_sd, n_sim, unit, z, zw, rw, flag``, one row per matched observable and condition: ``z`` the
+    marginal standardized residual (flag = |z| > 2), ``zw`` the whitened one (= z off curves) whose
+    squares sum to the chi^2, ``rw`` the whitened residual that the score test uses (r / se off
+    curves), and the :class:`~riceomm.compare.noise.NoiseModel` that gives ``rw``.
     """
     meas = measured_table(measurements)
     sim = simulated.copy()
     for c in CONDITION_COLUMNS:
         if c not in sim:
             sim[c] = np.nan
+    if "seed" not in sim:
+        sim["seed"] = 0
     sim["_k"] = _key(sim)
     agg = sim.groupby(["observable", "_k"])["value"].agg(["mean", "std", "count"]).reset_index()
     meas["_k"] = _key(meas)
@@ -92,32 +144,94 @@ def compare(measurements: pd.DataFrame, simulated: pd.DataFrame) -> pd.DataFrame
     z = standardized_residual(j["mean_x"], j["sd_used"], j["n_used"], j["mean_y"], j["std"].fillna(0), j["count"])
     out = pd.DataFrame({
         "observable": j["observable"], "table": j["table"] if "table" in j else "",
-        "condition": j.apply(_condition_label, axis=1),
+        "condition": j.apply(_condition_label, axis=1), "curve": "",
         **{c: j[c] for c in CONDITION_COLUMNS},
         "measured": j["mean_x"], "sd": j["sd_used"], "n": j["n_used"],
         "simulated": j["mean_y"], "sim_sd": j["std"].fillna(0.0), "n_sim": j["count"],
         "unit": j["unit"], "z": z,
-    })
+    }).reset_index(drop=True)
+    out["n"] = out["n"].astype(float)
+    var = out["sd"] ** 2 / out["n"] + np.where(out["n_sim"] > 1, out["sim_sd"] ** 2 / out["n_sim"], 0.0)
+    noise = NoiseModel(var=dict(zip(zip(out["observable"], out["condition"]), var.astype(float))))
+    raw, _ = _specimen_groups(measurements.copy())
+    for idx in _curves(out):
+        block = _curve_block(out.loc[idx], sim, raw)
+        noise.curves.append(block)
+        out.loc[idx, "curve"] = f"{out.loc[idx[0], 'observable']} at {_condition_label(out.loc[idx[0]], False)}"
+        out.loc[idx, "z"] = (out.loc[idx, "simulated"] - out.loc[idx, "measured"]) / np.sqrt(np.diag(block.cov))
+    keys = list(zip(out["observable"], out["condition"]))
+    out["rw"] = noise.whiten(keys, out["simulated"] - out["measured"])
+    out["zw"] = np.where(out["curve"] != "", out["rw"], out["z"])
     out["flag"] = out["z"].abs() > FLAG_Z
-    return out.reset_index(drop=True)
+    return out, noise
 
 
-def _condition_label(r) -> str:
+def _curves(res: pd.DataFrame):
+    """Row-index lists (strain increasing) of each curve in a residual table."""
+    c = res[res["observable"].isin(CURVE_OBSERVABLES) & res["strain"].notna()]
+    for _, g in c.groupby(["observable", _key(c, CURVE_CONDITIONS)], sort=False):
+        yield list(g.sort_values("strain").index)
+
+
+def _replicates(rows: pd.DataFrame, by: str, strains) -> np.ndarray:
+    """(replicates, strains) matrix of ``value``/``mean`` of ``rows`` (one column per strain, in
+    ``strains`` order); replicates missing a strain are left out."""
+    col = "value" if "value" in rows else "mean"
+    keyed = rows.assign(_s=rows["strain"].astype(float).round(6))
+    wide = keyed.pivot_table(index=by, columns="_s", values=col, aggfunc="mean")
+    wide = wide.reindex(columns=np.round(np.asarray(strains, dtype=float), 6))
+    return wide.dropna().to_numpy(float)
+
+
+def _curve_block(rows: pd.DataFrame, sim: pd.DataFrame, raw: pd.DataFrame) -> CurveBlock:
+    """Covariance pieces of one curve of the residual table (rows in strain order)."""
+    first = rows.iloc[0]
+    strains = rows["strain"].to_numpy(float)
+
+    def same_curve(df):
+        sel = df["observable"] == first["observable"]
+        for c in CURVE_CONDITIONS:
+            v = first[c]
+            sel &= df[c].isna() if pd.isna(v) else np.isclose(df[c].astype(float), float(v), atol=1e-9)
+        return df[sel]
+
+    ys = _replicates(same_curve(sim), "seed", strains)
+    cov_sim, l_sim = kernel_covariance(ys, strains)
+    spec = same_curve(raw) if len(raw) else raw
+    if len(spec):
+        xs = _replicates(spec, "specimen", strains)
+        if len(xs) < 2:
+            raise MeasurementFileError(f"{first['observable']} at {_condition_label(first, False)}: fewer than two "
+                                       f"specimens give every strain of the curve; give each specimen at every strain")
+        cov_meas, l_meas = kernel_covariance(xs, strains)
+        n_meas, from_specimens = float(len(xs)), True
+    else:
+        # mean and sd only: independent points, the mean's variance sd^2/n each
+        cov_meas = np.diag(rows["sd"].to_numpy(float) ** 2 / rows["n"].to_numpy(float))
+        l_meas, n_meas, from_specimens = float("nan"), 1.0, False
+    return CurveBlock(keys=list(zip(rows["observable"], rows["condition"])), strain=strains, cov_sim=cov_sim,
+                      n_sim=len(ys), cov_meas=cov_meas, n_meas=n_meas, specimens=from_specimens,
+                      length_sim=l_sim, length_meas=l_meas)
+
+
+def _condition_label(r, with_strain: bool = True) -> str:
     parts = []
-    for c, u in (("water_ratio", "W/R"), ("fill_mass_g", "g"), ("speed_mm_s", "mm/s"), ("preload_mN", "mN")):
+    for c, u in (("water_ratio", "W/R"), ("fill_mass_g", "g"), ("speed_mm_s", "mm/s"), ("preload_mN", "mN"),
+                 ("strain", "strain")):
         v = r.get(c)
-        if v is not None and not pd.isna(v):
-            parts.append(f"W/R {v:g}" if c == "water_ratio" else f"{v:g} {u}")
+        if v is not None and not pd.isna(v) and (with_strain or c != "strain"):
+            parts.append(f"W/R {v:g}" if c == "water_ratio" else (f"strain {v:g}" if c == "strain" else f"{v:g} {u}"))
     return ", ".join(parts) or "-"
 
 
 def summarize(residuals: pd.DataFrame) -> dict:
-    """Figure of merit: chi^2 per degree of freedom (sum z^2 / N), overall and per observable."""
-    r = residuals.dropna(subset=["z"])
-    per = {obs: {"chi2_per_dof": float((g["z"] ** 2).mean()), "n": int(len(g)), "n_flagged": int(g["flag"].sum())}
+    """Figure of merit: chi^2 per degree of freedom (sum zw^2 / N: curves whitened), overall and per observable."""
+    col = "zw" if "zw" in residuals else "z"
+    r = residuals.dropna(subset=[col])
+    per = {obs: {"chi2_per_dof": float((g[col] ** 2).mean()), "n": int(len(g)), "n_flagged": int(g["flag"].sum())}
            for obs, g in r.groupby("observable")}
     n = len(r)
-    chi2 = float((r["z"] ** 2).sum())
+    chi2 = float((r[col] ** 2).sum())
     lo, hi = (stats.chi2.ppf([0.005, 0.995], n) / n).tolist() if n else (np.nan, np.nan)
     return {"chi2_per_dof": chi2 / n if n else float("nan"), "dof": n, "chi2_per_dof_99pct_range": [lo, hi],
             "n_flagged": int(r["flag"].sum()), "per_observable": per}

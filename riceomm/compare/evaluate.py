@@ -12,10 +12,26 @@ from ..effects import Model
 from ..physical import PhysicalScale
 from ..sweeps.runner import TaskRunner
 from .calibration import calibrate
-from .core import compare, summarize
-from .simulate import simulate_adhesion, simulate_ball_inflection, simulate_modulus, simulate_molding
+from .core import residual_table, summarize
+from .noise import NoiseModel
+from .simulate import (simulate_adhesion, simulate_ball_curve, simulate_ball_inflection, simulate_grain_curve,
+                       simulate_modulus, simulate_molding)
 
-TARGETS = ("modulus", "ball", "adhesion", "molding")
+#: Targets: the grain modulus, the ball's inflection point, the pull-off force, the moulded ball's voids and
+#: contacts, and the two curves (rice-ball and single-grain stress against strain).
+TARGETS = ("modulus", "ball", "adhesion", "molding", "ball_curve", "grain_curve")
+#: The measured observables each target scores (``auto`` picks the targets whose observables are measured).
+TARGET_OBSERVABLES = {"modulus": ("grain_apparent_modulus",),
+                      "ball": ("rice_ball_inflection_strain_low", "rice_ball_inflection_strain_high"),
+                      "adhesion": ("grain_adhesion_force",),
+                      "molding": ("rice_ball_void_fraction", "rice_ball_coordination_number"),
+                      "ball_curve": ("rice_ball_stress",), "grain_curve": ("grain_compression_stress",)}
+
+
+def targets_for(meas: pd.DataFrame) -> list[str]:
+    """The targets that have measurements to score in ``meas``, in :data:`TARGETS` order."""
+    have = set(meas["observable"])
+    return [t for t in TARGETS if have & set(TARGET_OBSERVABLES[t])]
 
 
 @dataclass
@@ -31,6 +47,7 @@ class Evaluation:
     scale: PhysicalScale
     seeds: list
     ball: pd.DataFrame = field(default_factory=pd.DataFrame)
+    noise: NoiseModel = field(default_factory=NoiseModel)
 
 
 def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, quick: bool = True,
@@ -53,6 +70,14 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
         got, ball, simulated["ball"] = simulate_ball_inflection(model, scale, None, seeds, out, engine, log, quick=quick,
                                                               runner=runner)
         rows += got
+    for name, obs, sim_fn, kw in (("ball_curve", "rice_ball_stress", simulate_ball_curve, {"quick": quick, "runner": runner}),
+                                  ("grain_curve", "grain_compression_stress", simulate_grain_curve, {})):
+        cond = meas[meas["observable"] == obs]
+        if name in targets and len(cond):
+            got, simulated[name] = sim_fn(model, scale, cond, seeds, out, engine, log, **kw)
+            rows += got
+        elif name in targets:
+            raise ValueError(f"--targets {name}: the measurements have no {obs!r} rows (a curve: one row per strain)")
     if "adhesion" in targets:
         cond = meas[meas["observable"] == "grain_adhesion_force"]
         if quick:  # the reference grain shape only
@@ -77,7 +102,7 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
     for _, d in dropped.iterrows():
         log(f"dropped replicate: {d['observable']} seed {d['seed']}: {d['dropped']}")
     sim = sim[sim["dropped"].isna()].drop(columns="dropped") if "dropped" in sim else sim
-    res = compare(meas, sim)
+    res, noise = residual_table(meas, sim)
     # the calibration anchor is a fit, not a test: kept in the table, left out of the figure of merit
     anchor = (res["observable"] == "grain_apparent_modulus") & (res["water_ratio"] == 1.4)
     res["role"] = ["calibration" if a else "test" for a in anchor]
@@ -86,4 +111,4 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
     summary["effects_simulated"] = simulated
     summary["dropped_replicates"] = [{"observable": d["observable"], "seed": int(d["seed"]), "why": d["dropped"]}
                                      for _, d in dropped.iterrows()]
-    return Evaluation(model, res, sim, summary, scale, list(seeds), ball)
+    return Evaluation(model, res, sim, summary, scale, list(seeds), ball, noise)

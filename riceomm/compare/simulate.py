@@ -12,6 +12,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from ..analysis.curves import cubic_fit_inflection
@@ -21,7 +22,7 @@ from ..engine import SimulationBlewUpError
 from ..protocols.compression import CompressionSpec, RunConfig
 from ..protocols.sweep import load_system
 from ..sweeps.tasks import compression_task, virtual_task
-from .calibration import grain_modulus
+from .calibration import grain_curve, grain_modulus
 
 
 def recorded_effects(record: Path) -> list[str]:
@@ -51,23 +52,42 @@ def _run(runner, tasks, what: str) -> list[dict]:
     return results
 
 
-def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True, runner=None):
-    """Inflection strain of the rice-ball compression curve (the core protocol), per seed."""
+def ball_compression(quick: bool) -> CompressionSpec:
+    """The rice-ball compression of the ball targets: quick (8 grains, 0.2 /tau, to strain 0.5) or the
+    paper's (27 grains, 0.005 /tau, to strain 0.8)."""
+    if quick:
+        return CompressionSpec(compression_rate=0.2, total_steps=3500, output_interval=125, max_strain=0.5)
+    return CompressionSpec(compression_rate=0.005, total_steps=400_000, output_interval=1000, max_strain=0.8)
+
+
+def ball_runs(model: Model, water_ratio: float, seeds, out_dir, engine, quick=True, runner=None) -> list[pd.DataFrame]:
+    """Frames of the rice-ball compression of ``model`` with grains of ``water_ratio``, one per seed
+    (the runs of every ball target: made once, reused through the catalog)."""
     grain, packing = load_system("quick8" if quick else "paper27")
-    comp = CompressionSpec(compression_rate=0.2, total_steps=3500, output_interval=250, max_strain=0.5) if quick \
-        else CompressionSpec(compression_rate=0.005, total_steps=400_000, output_interval=1000, max_strain=0.8)
+    grain = replace(grain, water_ratio=float(water_ratio))
+    comp = ball_compression(quick)
+    wr = "" if water_ratio == 1.4 else f"-wr{water_ratio:g}"
     tasks = []
     for seed in seeds:
         cfg = RunConfig(name=f"seed{seed}", model=model, seed=seed, grain=grain, packing=replace(packing, seed=seed),
                         compression=comp, engine=engine)
-        tasks.append(compression_task(cfg, Path(out_dir) / "ball" / f"model-{model.key()}" / cfg.name,
-                                      Path(out_dir) / "packings", "compare:ball", f"ball-{model.key()}"))
+        tasks.append(compression_task(cfg, Path(out_dir) / f"ball{wr}" / f"model-{model.key()}" / cfg.name,
+                                      Path(out_dir) / "packings", "compare:ball", f"ball{wr}-{model.key()}"))
     _run(runner, tasks, "rice-ball compression")
-    rows, frames, used = [], [], []
-    for seed, t in zip(seeds, tasks):
+    frames = []
+    for t in tasks:
         run_dir = Path(t["out_dir"])
-        df = pd.read_csv(run_dir / "frames.csv")
         used = recorded_effects(run_dir / "run.json")
+        if used != model.names():
+            raise RuntimeError(f"{run_dir}: the run simulated {used}, not the model's {model.names()}")
+        frames.append(pd.read_csv(run_dir / "frames.csv"))
+    return frames
+
+
+def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True, runner=None):
+    """Inflection strain of the rice-ball compression curve (the core protocol), per seed."""
+    rows, frames = [], []
+    for seed, df in zip(seeds, ball_runs(model, 1.4, seeds, out_dir, engine, quick, runner)):
         df["stress [kPa]"] = scale.stress_kPa(df["stress_zz [epsilon/sigma^3]"])
         frames.append(df)
         ip = cubic_fit_inflection(df["strain"], df["stress [kPa]"])
@@ -78,7 +98,41 @@ def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, en
             continue
         rows.append({"observable": "rice_ball_inflection_strain", "value": ip[0], "unit": "1", "seed": seed})
         rows.append({"observable": "rice_ball_inflection_stress", "value": ip[1], "unit": "kPa", "seed": seed})
-    return rows, pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(), used
+    return rows, pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(), model.names()
+
+
+def _curve_points(conditions: pd.DataFrame, top: float, what: str):
+    """(water ratio, sorted strains) per curve of ``conditions`` (water ratio 1.4 where empty)."""
+    c = conditions.assign(water_ratio=conditions["water_ratio"].fillna(1.4))
+    for wr, g in c.groupby("water_ratio"):
+        strains = np.sort(g["strain"].astype(float).unique())
+        if strains.max() > top + 1e-9:
+            raise ValueError(f"{what}: measured strain {strains.max():g} beyond the simulated test's {top:g}")
+        yield float(wr), strains
+
+
+def simulate_ball_curve(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True, runner=None):
+    """Rice-ball stress [kPa] at the measured strains (``rice_ball_stress`` rows), per water ratio and seed:
+    the compression's stress_zz, linearly interpolated between frames."""
+    rows = []
+    top = ball_compression(quick).max_strain
+    for wr, strains in _curve_points(conditions, top, "rice_ball_stress"):
+        for seed, df in zip(seeds, ball_runs(model, wr, seeds, out_dir, engine, quick, runner)):
+            stress = np.interp(strains, df["strain"], scale.stress_kPa(df["stress_zz [epsilon/sigma^3]"]))
+            rows += [{"observable": "rice_ball_stress", "water_ratio": wr, "strain": float(e), "value": float(v),
+                      "unit": "kPa", "seed": seed} for e, v in zip(strains, stress)]
+    return rows, model.names()
+
+
+def simulate_grain_curve(model: Model, scale, conditions, seeds, out_dir, engine, log):
+    """Single-grain compression stress [kPa] at the measured strains per water ratio (quasi-static:
+    deterministic, one replicate)."""
+    rows = []
+    for wr, strains in _curve_points(conditions, 0.8, "grain_compression_stress"):
+        curve = grain_curve(model, wr, tuple(np.round(strains, 9)), engine)
+        rows += [{"observable": "grain_compression_stress", "water_ratio": wr, "strain": float(e),
+                  "value": float(scale.stress_kPa(v)), "unit": "kPa", "seed": 0} for e, v in curve]
+    return rows, model.names()
 
 
 def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,

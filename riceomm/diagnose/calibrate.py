@@ -42,8 +42,11 @@ HISTORY = "history.csv"
 
 
 def condition_groups(residuals: pd.DataFrame) -> pd.Series:
-    """A label per row: observable and its conditions (the unit a holdout keeps together)."""
-    return residuals["observable"] + " @ " + residuals["condition"].astype(str)
+    """A label per row: observable and its conditions, or its curve (the unit a holdout keeps together)."""
+    label = residuals["observable"] + " @ " + residuals["condition"].astype(str)
+    if "curve" in residuals:
+        label = label.where(residuals["curve"] == "", "curve " + residuals["curve"].astype(str))
+    return label
 
 
 def split(residuals: pd.DataFrame, holdout: dict | None) -> pd.Series:
@@ -95,7 +98,8 @@ def model_at(base: Model, params: list[dict], x) -> Model:
 
 
 def _chi2(res: pd.DataFrame, rows: pd.Series) -> tuple[float, int]:
-    z = res.loc[rows, "z"].dropna()
+    """chi^2 and its count over ``rows`` (whole curves: their whitened residuals)."""
+    z = res.loc[rows, "zw" if "zw" in res else "z"].dropna()
     return float((z ** 2).sum()), int(len(z))
 
 

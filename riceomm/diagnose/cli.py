@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..compare.cli import load_measurement_frames, parse_targets
+from ..compare.cli import TARGETS_HELP, load_measurement_frames, parse_targets
 from ..effects.cli import add_model_arguments, model_from_args
 from ..engine import EngineSettings
 from ..sweeps.runner import local_client
@@ -30,12 +30,14 @@ def register(sub):
     p.add_argument("--no-paper", action="store_true", help="use only --file measurements")
     p.add_argument("--candidates", default="all", help="'all' (every registered effect but the base ones) or NAME,...")
     p.add_argument("--step", type=float, default=1.0, help="trial strength of each candidate (its defaults x step)")
-    p.add_argument("--targets", default="modulus,ball,adhesion,molding", help="compare targets to simulate")
+    p.add_argument("--targets", default="auto", help=TARGETS_HELP)
     p.add_argument("--seeds", type=int, default=3, help="replicate seeds (the same for every model)")
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
     p.add_argument("--no-refit", action="store_true", help="rank only")
+    p.add_argument("--no-drift", action="store_true",
+                   help="skip the drift check (K and epsilon refitted per condition group: two more models)")
     p.add_argument("--workers", type=int, default=0,
                    help="Dask LocalCluster workers for the simulations (default 0: in this process)")
     p.add_argument("--format", default="text", choices=["text", "json"])
@@ -45,7 +47,8 @@ def register(sub):
 
 
 def run(args) -> int:
-    targets = parse_targets(args.targets)
+    if args.targets.strip() != "auto":
+        parse_targets(args.targets)  # refused before anything is read
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
     if not args.step > 0:
@@ -53,18 +56,16 @@ def run(args) -> int:
     model = model_from_args(args)
     names = candidate_names(args.candidates)
     meas = load_measurement_frames(args.file, args.no_paper)
+    targets = parse_targets(args.targets, meas)
     out = Path(args.out)
     log = print if args.format == "text" else (lambda *a: None)
     engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
     with local_client(args.workers) as client:
         result = diagnose(model, meas, names, targets, list(range(1, args.seeds + 1)), out, engine,
                           quick=args.scale == "quick", tau_s=args.tau_s, step=args.step, refit=not args.no_refit,
-                          log=log, client=client)
+                          log=log, client=client, drift=not args.no_drift)
     alarm, ranking = result["alarm"], pd.DataFrame(result["ranking"])
     lo, hi = alarm["range_99pct_if_model_is_right"]
-    out.mkdir(parents=True, exist_ok=True)
-    ranking.to_csv(out / "ranking.csv", index=False)
-    (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     if args.format == "json":
         print(json.dumps(result, indent=1, default=float))
         return 0
@@ -77,6 +78,11 @@ def run(args) -> int:
         print(f"refit {r['candidate']} at strength {r['strength']:.3g}: chi^2/dof {r['chi2_per_dof_before']:.3g} -> "
               f"{r['chi2_per_dof_after']:.3g} (predicted {r['chi2_per_dof_after_predicted']:.3g})")
         print(pd.DataFrame(r["held_out"]).to_string(index=False))
+    drift = pd.DataFrame(result.get("drift", []))
+    if len(drift):
+        print("drift check (base parameters refitted per condition group; slope of the fitted shift):")
+        print(drift[["parameter", "unit", "variable", "variable_unit", "n_groups", "slope", "slope_sd", "p_value"]]
+              .to_string(index=False))
     print(f"verdict: {result['verdict']}")
     print(f"wrote {out / 'diagnosis.json'} and {out / 'ranking.csv'}")
     return 0
@@ -91,6 +97,8 @@ def register_synth(sub):
     p.add_argument("--seeds", type=int, default=3, help="replicate seeds of the truth simulation")
     p.add_argument("--sd-scale", type=float, default=1.0, help="measurement sd as a multiple of the paper's relative sd")
     p.add_argument("--data-seed", type=int, default=1, help="seed of the measurement noise")
+    p.add_argument("--specimens", type=int, default=5,
+                   help="specimens per curve of a deterministic test (grain_curve); a stochastic curve has one per seed")
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
     p.add_argument("--out", required=True, help="folder for measurements.csv and truth.json")
@@ -98,13 +106,14 @@ def register_synth(sub):
 
 
 def run_synth(args) -> int:
-    if args.seeds < 1 or not args.sd_scale >= 0:
-        raise ValueError(f"--seeds {args.seeds} must be >= 1 and --sd-scale {args.sd_scale} >= 0")
+    if args.seeds < 1 or not args.sd_scale >= 0 or args.specimens < 2:
+        raise ValueError(f"--seeds {args.seeds} must be >= 1, --sd-scale {args.sd_scale} >= 0 and "
+                         f"--specimens {args.specimens} >= 2")
     model = model_from_args(args)
     truth = model if args.effect == "none" else model.with_effects({"type": args.effect, "strength": args.strength})
     rows = synth(truth, parse_targets(args.targets), list(range(1, args.seeds + 1)), Path(args.out),
                  EngineSettings(platform=args.platform), quick=args.scale == "quick", sd_scale=args.sd_scale,
-                 data_seed=args.data_seed)
+                 data_seed=args.data_seed, specimens=args.specimens)
     print(f"wrote {len(rows)} synthetic measurements to {Path(args.out) / 'measurements.csv'} (truth: truth.json)")
     return 0
 
@@ -114,7 +123,7 @@ def register_blind(sub):
     p.add_argument("datasets", nargs="+", help="folders written by `synth`")
     p.add_argument("--plugin", action="append", default=[], metavar="FILE.py", help="load a user's effects file")
     p.add_argument("--candidates", default="all")
-    p.add_argument("--targets", default="modulus")
+    p.add_argument("--targets", default="auto", help="as diagnose's; 'auto': per dataset, what it measured")
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
@@ -131,7 +140,8 @@ def run_blind(args) -> int:
             raise ValueError(f"{d}: not a synth folder (measurements.csv and truth.json)")
     engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
     with local_client(args.workers) as client:
-        s = blind(args.datasets, candidate_names(args.candidates), parse_targets(args.targets),
+        s = blind(args.datasets, candidate_names(args.candidates),
+                  args.targets.strip() if args.targets.strip() == "auto" else parse_targets(args.targets),
                   list(range(1, args.seeds + 1)), Path(args.out), engine, quick=args.scale == "quick", client=client)
     print(pd.DataFrame(s["cases"])[["kind", "hidden", "verdict", "correct"]].to_string(index=False))
     print(f"identification accuracy {s['identification_accuracy']}, false-alarm rate {s['false_alarm_rate']}, "
@@ -154,7 +164,7 @@ def register_calibrate(sub):
                    help="hold out the rows with this condition (default: every third condition group)")
     p.add_argument("--model", default=None, metavar="FILE.json", help="the current model (default: the base model)")
     p.add_argument("--plugin", action="append", default=[], metavar="FILE.py", help="load a user's effects file")
-    p.add_argument("--targets", default="modulus", help="compare targets to simulate")
+    p.add_argument("--targets", default="auto", help=TARGETS_HELP)
     p.add_argument("--seeds", type=int, default=3, help="replicate seeds (the same for every model)")
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
@@ -168,7 +178,8 @@ def register_calibrate(sub):
 
 def run_calibrate(args) -> int:
     load_plugins(args.plugin)
-    targets = parse_targets(args.targets)
+    if args.targets.strip() != "auto":
+        parse_targets(args.targets)  # refused before anything is read
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
     effects = [e for e in args.effects.split(",") if e]
@@ -196,6 +207,7 @@ def run_calibrate(args) -> int:
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"--model {args.model}: {exc}") from None
     meas = load_measurement_frames(args.file, args.no_paper)
+    targets = parse_targets(args.targets, meas)
     engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
     with local_client(args.workers) as client:
         r = calibrate_effects(base, meas, effects, targets, list(range(1, args.seeds + 1)), Path(args.out), engine,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from scipy import stats
@@ -10,12 +11,30 @@ from ..compare.evaluate import evaluate
 from ..sweeps.runner import TaskRunner
 from ..effects import BASE_EFFECTS, Model, available
 from .score import candidate_scores, held_out_check, sensitivity_rows
-from .why import alarm_from_null, plot_residuals, residual_trends
+import numpy as np
+
+from .why import (alarm_from_null, max_score_null, null_draws, parameter_drift, plot_residuals, residual_trends,
+                  scored_rows)
 
 #: Effects that are never candidates: the base model's own and the packing helper.
 NOT_CANDIDATES = set(BASE_EFFECTS) | {"SoftRepulsion"}
-#: Significance of the alarm's and the ranking's tests (after the Bonferroni correction).
+#: Significance of the alarm's and the ranking's tests (after correction).
 ALPHA = 0.01
+#: Draws of the simulated null.
+NULL_DRAWS = 4000
+#: Secant steps of the refit beyond the linearised strength (each one more simulated model; it stops when
+#: a step moves the strength by less than a quarter of its sd).
+REFIT_STEPS = 2
+#: Relative step of K and epsilon for the drift check.
+DRIFT_STEP = 0.1
+
+
+def raw_sensitivity(base, moved, step: float) -> np.ndarray:
+    """(rows,) change of each test row's simulated mean per unit strength [row unit], in the order of
+    the base's test rows (NaN where the moved model lacks the row)."""
+    r = scored_rows(base)
+    m = dict(zip(zip(moved["observable"], moved["condition"]), moved["simulated"]))
+    return np.array([(m.get(k, np.nan) - y) / step for k, y in zip(zip(r["observable"], r["condition"]), r["simulated"])])
 
 
 def candidate_names(text: str = "all") -> list[str]:
@@ -49,10 +68,13 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
 
 
 def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, quick: bool = True,
-             tau_s: float = 0.1, step: float = 1.0, refit: bool = True, log=print, client=None) -> dict:
+             tau_s: float = 0.1, step: float = 1.0, refit: bool = True, log=print, client=None,
+             drift: bool = True) -> dict:
     """Run the diagnosis of ``model`` on the measurements ``meas`` into ``out_dir``; returns the result dict
-    (alarm, ranking, refit, verdict), JSON-able. Simulations go through the sweep engine: on the Dask
-    ``client`` (in parallel) or in this process, each model's runs in the catalog of its folder."""
+    (alarm, ranking, drift, refit, verdict), JSON-able. Simulations go through the sweep engine: on the Dask
+    ``client`` (in parallel) or in this process, each model's runs in the catalog of its folder.
+    ``drift``: also simulate the model with K and epsilon each raised by :data:`DRIFT_STEP` (relative) and
+    refit them per condition group (``drift.csv``, ``drift_groups.csv``)."""
     out = Path(out_dir)
 
     def ev(m, folder):
@@ -63,38 +85,72 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     base = ev(model, "base")
     s0 = base.summary
     lo, hi = s0["chi2_per_dof_99pct_range"]
-    sim_null = alarm_from_null(base.residuals, ALPHA)
-    alarm = {"chi2_per_dof": s0["chi2_per_dof"], "dof": s0["dof"], "range_99pct_if_model_is_right": [lo, hi],
-             "p_value_textbook": float(stats.chi2.sf(s0["chi2_per_dof"] * s0["dof"], s0["dof"])) if s0["dof"] else 1.0,
-             "p_value": sim_null["p_value_simulated"], "alarm": sim_null["alarm"], "simulated_null": sim_null,
-             "null": "simulated (the model as the truth, its measurement and replicate noise drawn; "
-                     "riceomm/diagnose/why.py); the textbook chi^2 range is kept for reference"}
     out.mkdir(parents=True, exist_ok=True)
     base.residuals.to_csv(out / "residuals.csv", index=False)
     trends = residual_trends(base.residuals)
     trends.to_csv(out / "why.csv", index=False)
     plot_residuals(base.residuals, out / "why.png")
+    if drift:
+        shifted = {p: ev(model.replace(**{p: getattr(model, p) * (1 + DRIFT_STEP)}), f"drift-{p}").residuals
+                   for p in ("K", "epsilon")}
+        groups, drifts = parameter_drift(base.residuals, shifted,
+                                         {p: getattr(model, p) * DRIFT_STEP for p in shifted},
+                                         {"K": "epsilon/rad^2", "epsilon": "epsilon"})
+        groups.to_csv(out / "drift_groups.csv", index=False)
+        drifts.to_csv(out / "drift.csv", index=False)
     moved = {}
     for name in candidates:
         moved[name] = ev(model.with_effects({"type": name, "strength": step}), f"candidate-{name}").residuals
-    ranking = candidate_scores(base.residuals, moved, {n: step for n in candidates})
+    ranking = candidate_scores(base.residuals, moved, {n: step for n in candidates}, base.noise)
+    null = null_draws(base.residuals, NULL_DRAWS, 0, base.noise,
+                      {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()})
+    lm_null = max_score_null(null)
+    ranking["p_value_corrected"] = [float((1 + np.sum(lm_null >= lm)) / (1 + len(lm_null))) for lm in ranking["LM"]]
+    omnibus = alarm_from_null(base.residuals, ALPHA / 2, noise=base.noise, null=null)
+    directed = float(ranking["p_value_corrected"].min()) if len(ranking) else 1.0
+    alarm = {"chi2_per_dof": s0["chi2_per_dof"], "dof": s0["dof"], "range_99pct_if_model_is_right": [lo, hi],
+             "p_value_textbook": float(stats.chi2.sf(s0["chi2_per_dof"] * s0["dof"], s0["dof"])) if s0["dof"] else 1.0,
+             "p_value": min(1.0, 2 * min(omnibus["p_value_simulated"], directed)),
+             "p_value_omnibus": omnibus["p_value_simulated"], "p_value_best_candidate": directed,
+             "simulated_null": omnibus,
+             "null": "simulated (the model as the truth, its measurement and replicate noise drawn; "
+                     "riceomm/diagnose/why.py); two tests, Bonferroni over both: the omnibus chi^2 (any misfit) "
+                     "and the largest candidate score (a misfit along a candidate); the textbook chi^2 range is "
+                     "kept for reference"}
+    alarm["alarm"] = bool(alarm["p_value"] < ALPHA)
     result = {"model": {"key": model.key(), **model.to_dict()}, "targets": list(targets), "seeds": list(seeds),
               "alarm": alarm, "ranking": ranking.to_dict(orient="records"),
               "trends": trends.to_dict(orient="records")}
+    if drift:
+        result["drift"] = drifts.to_dict(orient="records")
     best = ranking.iloc[0]
     if refit and best["LM"] > 0:
-        rows = sensitivity_rows(base.residuals, moved[best["candidate"]], step)
-        fitted = model.with_effects({"type": best["candidate"], "strength": float(best["strength_hat"]) * step})
-        after = ev(fitted, f"refit-{best['candidate']}")
-        result["refit"] = {"candidate": best["candidate"], "strength": float(best["strength_hat"]) * step,
+        rows = sensitivity_rows(base.residuals, moved[best["candidate"]], step, base.noise)
+        name, strength, sd = best["candidate"], float(best["strength_hat"]), float(best["strength_sd"])
+        fitted = model.with_effects({"type": name, "strength": strength})
+        after, path = ev(fitted, f"refit-{name}"), [strength]
+        for _ in range(REFIT_STEPS):  # secant (Gauss-Newton) steps from the linearised strength
+            sec = sensitivity_rows(base.residuals, after.residuals, strength, base.noise)
+            r_now = sec["r"] + strength * sec["J"]  # whitened residual at the strength
+            h = float((sec["J"] ** 2).sum())
+            new = max(0.0, strength - float((sec["J"] * r_now).sum()) / h) if h > 0 else strength
+            if abs(new - strength) < 0.25 * sd or new == 0.0:
+                break
+            strength, sd = new, float(1 / np.sqrt(h))
+            fitted = model.with_effects({"type": name, "strength": strength})
+            after = ev(fitted, f"refit-{name}-{len(path)}")
+            path.append(strength)
+        result["refit"] = {"candidate": name, "strength": strength, "strength_sd": sd, "strength_path": path,
                            "model": fitted.to_dict(), "chi2_per_dof_before": s0["chi2_per_dof"],
                            "chi2_per_dof_after": after.summary["chi2_per_dof"],
                            "chi2_per_dof_after_predicted": float(best["chi2_after_predicted"]) / max(1, s0["dof"]),
                            "held_out": held_out_check(rows).to_dict(orient="records")}
         left = after.residuals[(after.residuals["role"] == "test") & (after.residuals["z"].abs() > 2)]
         result["refit"]["remaining"] = left[["observable", "condition", "z"]].to_dict(orient="records")
-        after_null = alarm_from_null(after.residuals, ALPHA)
+        after_null = alarm_from_null(after.residuals, ALPHA, noise=after.noise, draws=NULL_DRAWS)
         result["refit"]["p_value_after_simulated"] = after_null["p_value_simulated"]
         result["refit"]["misfit_remains"] = after_null["alarm"]
     result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi)
+    ranking.to_csv(out / "ranking.csv", index=False)
+    (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     return result

@@ -1,9 +1,17 @@
 """Synthetic measurements from a model with a hidden effect, and the blind test of the diagnosis on them.
 
 ``synth`` simulates a truth model (the base model plus one effect at a strength, or none) on the
-conditions of the paper's measurements, adds measurement noise like the paper's (its relative sd per
-row, scaled by ``sd_scale``, divided by sqrt(n)), and writes ``measurements.csv`` in the documented
-format; the truth goes to ``truth.json``, which ``blind`` reads only after the diagnosis is made.
+conditions of a template (default: the paper's measurements, and :func:`curve_template` for the
+curve targets), and writes ``measurements.csv`` in the documented format; the truth goes to
+``truth.json``, which ``blind`` reads only after the diagnosis is made.
+
+Noise. A single value gets measurement noise like the paper's (its relative sd per row, scaled by
+``sd_scale``, divided by sqrt(n)); where the truth's own replicates scatter (packings), the stated
+sd also carries that scatter (sd^2 = sd_instrument^2 + n s_truth^2 / n_truth), so that the stated
+standard error is the data's. A curve is written as specimens, one per truth seed (a deterministic
+test: ``specimens`` of its one curve, default :data:`MIN_SPECIMENS`): the seed's curve times a specimen factor 1 + d (d ~ N(0, SPECIMEN_SD x
+sd_scale), grain-to-grain or ball-to-ball variation that the model does not simulate) plus
+independent instrument noise (INSTRUMENT_SD x sd_scale of the value per point).
 """
 
 from __future__ import annotations
@@ -14,39 +22,93 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..compare.evaluate import evaluate
+from ..compare.evaluate import evaluate, targets_for
 from ..effects import Model
-from ..measurements import load_measurements, load_paper_measurements
+from ..measurements import combine, load_measurements, load_paper_measurements, validate
 from .loop import diagnose
 
 MEASUREMENTS, TRUTH = "measurements.csv", "truth.json"
 #: The truth is simulated with seeds 1001..1000+N: its replicate noise is independent of the model's
 #: in the diagnosis (seeds 1..N), as a real sample's is; with the same seeds the null would be too easy.
 TRUTH_SEED_OFFSET = 1000
-CONDITIONS = ["water_ratio", "fill_mass_g", "speed_mm_s", "preload_mN"]
+CONDITIONS = ["water_ratio", "fill_mass_g", "speed_mm_s", "preload_mN", "strain"]
+#: Specimen-to-specimen sd of a curve (relative): the paper's grain-modulus sd at W/R 1.4, 9.2 / 70 kPa.
+SPECIMEN_SD = 9.2 / 70.0
+#: Instrument noise per point of a curve (relative).
+INSTRUMENT_SD = 0.02
+MIN_SPECIMENS = 5
+#: The curves of the default template: observable -> (water ratios, strains).
+CURVE_GRID = {"ball_curve": ("rice_ball_stress", (1.4,), np.round(np.arange(0.05, 0.451, 0.05), 3)),
+              "grain_curve": ("grain_compression_stress", (1.2, 1.4, 1.6), np.round(np.arange(0.02, 0.301, 0.04), 3))}
+
+
+def curve_template(targets) -> pd.DataFrame:
+    """Condition rows (mean 0: a template, not data) of the curve targets among ``targets``."""
+    rows = [{"observable": obs, "water_ratio": wr, "strain": float(e), "mean": 0.0, "sd": np.nan, "n": np.nan,
+             "unit": "kPa", "table": np.nan, "fill_mass_g": np.nan, "speed_mm_s": np.nan, "preload_mN": np.nan,
+             "statistic": "mean"}
+            for t, (obs, wrs, strains) in CURVE_GRID.items() if t in targets for wr in wrs for e in strains]
+    return validate(pd.DataFrame(rows), source="riceomm synth curve template") if rows else pd.DataFrame()
 
 
 def synth(truth: Model, targets, seeds, out_dir, engine, quick: bool = True, sd_scale: float = 1.0,
-          data_seed: int = 1, log=print) -> pd.DataFrame:
-    """Write ``measurements.csv`` (the truth model's observables with noise) and ``truth.json`` into ``out_dir``."""
+          data_seed: int = 1, log=print, template: pd.DataFrame | None = None,
+          specimens: int = MIN_SPECIMENS) -> pd.DataFrame:
+    """Write ``measurements.csv`` (the truth model's observables with noise) and ``truth.json`` into ``out_dir``.
+
+    ``template``: measurement rows whose conditions are simulated (their values unused); default the
+    paper's measurements and the curve grid :data:`CURVE_GRID` of the curve targets. ``specimens``:
+    specimens per curve of a deterministic test (a stochastic one has one per truth seed)."""
     out = Path(out_dir)
     seeds = [TRUTH_SEED_OFFSET + int(s) for s in seeds]  # independent of the diagnosis' seeds 1..N
-    ev = evaluate(truth, load_paper_measurements(), targets, seeds, out / "truth-simulation", engine, quick=quick,
-                  log=log)
-    r = ev.residuals
+    if template is None:
+        curves = curve_template(targets)
+        template = load_paper_measurements() if curves.empty else combine(load_paper_measurements(), curves)
+    ev = evaluate(truth, template, targets, seeds, out / "truth-simulation", engine, quick=quick, log=log)
+    rng = np.random.default_rng(data_seed)
+    r = ev.residuals[ev.residuals["curve"] == ""]
     rel_sd = (r["sd"] / r["measured"].abs()).where(r["measured"] != 0, 0.0) * sd_scale
-    sd = (rel_sd * r["simulated"].abs()).where(rel_sd * r["simulated"].abs() > 0, r["sd"] * sd_scale)
+    sd_instr = (rel_sd * r["simulated"].abs()).where(rel_sd * r["simulated"].abs() > 0, r["sd"] * sd_scale)
     n = r["n"].fillna(1).clip(lower=1)
-    noise = np.random.default_rng(data_seed).normal(0.0, 1.0, len(r)) * sd / np.sqrt(n)
+    sd = np.sqrt(sd_instr ** 2 + np.where(r["n_sim"] > 1, n * r["sim_sd"] ** 2 / r["n_sim"], 0.0))
+    noise = rng.normal(0.0, 1.0, len(r)) * sd_instr / np.sqrt(n)
     rows = pd.DataFrame({"observable": r["observable"], "table": "", **{c: r[c] for c in CONDITIONS},
                          "mean": r["simulated"] + noise, "sd": sd, "n": n.astype(int), "unit": r["unit"],
-                         "source": "riceomm synth", "dataset": "synthetic"})
+                         "specimen": "", "source": "riceomm synth", "dataset": "synthetic"})
+    rows = pd.concat([rows, _curve_specimens(ev, sd_scale, rng, specimens)], ignore_index=True)
     out.mkdir(parents=True, exist_ok=True)
     rows.to_csv(out / MEASUREMENTS, index=False)
     (out / TRUTH).write_text(json.dumps({"model": truth.to_dict(), "hidden": truth.extra, "targets": list(targets),
                                          "seeds": list(seeds), "sd_scale": sd_scale, "data_seed": data_seed},
                                         indent=1) + "\n")
     return rows
+
+
+def _curve_specimens(ev, sd_scale: float, rng, specimens: int) -> pd.DataFrame:
+    """Specimen rows of every curve of the truth's evaluation (see module doc)."""
+    sim = ev.simulated.reindex(columns=[*ev.simulated.columns, *[c for c in CONDITIONS if c not in ev.simulated]])
+    curves = ev.residuals[ev.residuals["curve"] != ""]
+    out = []
+    for _, pts in curves.groupby("curve", sort=False):
+        first = pts.iloc[0]
+        sel = sim["observable"] == first["observable"]
+        for c in CONDITIONS[:-1]:
+            sel &= sim[c].isna() if pd.isna(first[c]) else np.isclose(sim[c].astype(float), float(first[c]))
+        wide = sim[sel].pivot_table(index="seed", columns="strain", values="value").dropna()
+        curves_k = list(wide.to_numpy(float))
+        if len(curves_k) == 1 and sim.loc[sel, "seed"].nunique() == 1:  # deterministic test: one curve
+            curves_k = curves_k * specimens
+        elif len(curves_k) < 2:
+            raise ValueError(f"synth: {first['curve']}: one truth seed gives one specimen; use --seeds >= 2")
+        for k, y in enumerate(curves_k, start=1):
+            factor = 1.0 + rng.normal(0.0, SPECIMEN_SD * sd_scale)
+            vals = y * factor + rng.normal(0.0, 1.0, len(y)) * INSTRUMENT_SD * sd_scale * np.abs(y)
+            for e, v in zip(wide.columns, vals):
+                out.append({"observable": first["observable"], "table": "",
+                            **{c: first[c] for c in CONDITIONS[:-1]}, "strain": float(e), "mean": float(v),
+                            "sd": np.nan, "n": 1, "unit": first["unit"], "specimen": f"specimen{k}",
+                            "source": "riceomm synth", "dataset": "synthetic"})
+    return pd.DataFrame(out)
 
 
 def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = True, log=print, client=None) -> dict:
@@ -57,7 +119,8 @@ def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = T
     for k, d in enumerate(datasets):
         d = Path(d)
         meas = load_measurements(d / MEASUREMENTS)
-        result = diagnose(Model(), meas, candidates, targets, seeds, out / f"set{k}", engine, quick=quick, log=log,
+        used = targets_for(meas) if targets == "auto" else targets
+        result = diagnose(Model(), meas, candidates, used, seeds, out / f"set{k}", engine, quick=quick, log=log,
                           client=client)
         truth = json.loads((d / TRUTH).read_text())  # read only now
         hidden = truth["hidden"][0] if truth["hidden"] else None
@@ -69,6 +132,7 @@ def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = T
                       "correct": bool(correct), "alarm": result["alarm"]["alarm"],
                       "strength_true": (hidden or {}).get("strength", 0.0) if hidden else 0.0,
                       "strength_recovered": result.get("refit", {}).get("strength") if named else None,
+                      "strength_sd": result.get("refit", {}).get("strength_sd") if named else None,
                       "chi2_per_dof_before": result["alarm"]["chi2_per_dof"],
                       "chi2_per_dof_after": result.get("refit", {}).get("chi2_per_dof_after")})
         log(f"blind set {k} ({kind}): {result['verdict']} -> {'right' if correct else 'WRONG'}")
@@ -80,7 +144,8 @@ def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = T
     summary = {"cases": cases, "identification_accuracy": rate("in library"),
                "false_alarm_rate": (1 - rate("null")) if rate("null") is not None else None,
                "outside_library_flagged": rate("outside library"),
-               "candidates": list(candidates), "targets": list(targets), "seeds": list(seeds)}
+               "candidates": list(candidates), "targets": targets if targets == "auto" else list(targets),
+               "seeds": list(seeds)}
     out.mkdir(parents=True, exist_ok=True)
     (out / "blind.json").write_text(json.dumps(summary, indent=1, default=float) + "\n")
     return summary

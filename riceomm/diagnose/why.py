@@ -6,7 +6,10 @@ drawn from N(ybar, s_m^2/n_m), and the model's n_y replicates from N(ybar, s_y^2
 estimated from those n_y draws, as the comparison does), and the z-scores are computed with the
 very function the comparison uses (riceomm.compare.core.standardized_residual); B such sets give
 the distribution of sum z^2 that the alarm compares with. It carries what the textbook chi^2 does
-not: replicate sds estimated from few seeds, and rounding-only measurement sds.
+not: replicate sds estimated from few seeds, and rounding-only measurement sds. A curve is drawn
+whole: n_y replicate curves from its fitted covariance (and the specimens, where the measurement
+gave them), the covariance estimated again from the draws as the comparison estimates it, and the
+whitened residual's squares summed.
 
 Trends (``residual_trends``): for each observable and controlled variable (water ratio [1], fill
 mass [g], speed [mm/s], preload [mN]) with at least three distinct values, the least-squares slope
@@ -21,47 +24,133 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from scipy import stats
+from scipy.linalg import solve_triangular
 
 from ..compare.core import CONDITION_COLUMNS, standardized_residual
+from ..compare.noise import CurveBlock, kernel_covariance
 
-UNITS = {"water_ratio": "1", "fill_mass_g": "g", "speed_mm_s": "mm/s", "preload_mN": "mN"}
+UNITS = {"water_ratio": "1", "fill_mass_g": "g", "speed_mm_s": "mm/s", "preload_mN": "mN", "strain": "1"}
+#: Draws of a curve's null (each re-estimates its covariance: slower than a single row's).
+CURVE_DRAWS = 1000
 
 
-def null_chi2(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0) -> np.ndarray:
-    """``draws`` values of sum z^2 over the test rows with the model as the truth (see module doc)."""
-    r = residuals[(residuals.get("role", "test") == "test")].dropna(subset=["z"])
-    if r.empty:
-        return np.zeros(draws)
+def scored_rows(residuals: pd.DataFrame) -> pd.DataFrame:
+    """The rows that score the model: role 'test' (all rows without a role column), z known."""
+    r = residuals[residuals["role"] == "test"] if "role" in residuals else residuals
+    return r.dropna(subset=["z"])
+
+
+def _curve_draws(block: CurveBlock, draws: int, rng, vectors) -> tuple[np.ndarray, list]:
+    """A curve with the model as the truth: whitened residuals (draws, p) and each raw vector (p,) of
+    ``vectors`` whitened by the same draw's covariance estimate."""
+    p = len(block.strain)
+    jitter = 1e-12 * np.eye(p)
+    ly = np.linalg.cholesky(block.cov_sim + jitter * max(np.trace(block.cov_sim), 1e-300)) if block.n_sim > 1 else None
+    lm = np.linalg.cholesky(block.cov_meas + jitter * max(np.trace(block.cov_meas), 1e-300))
+    nm = int(round(block.n_meas))
+    w, wv = np.empty((draws, p)), [np.empty((draws, p)) for _ in vectors]
+    for d in range(draws):
+        if ly is not None:
+            ys = rng.normal(size=(block.n_sim, p)) @ ly.T
+            cov_y, ybar = kernel_covariance(ys, block.strain)[0], ys.mean(axis=0)
+        else:
+            cov_y, ybar = block.cov_sim, np.zeros(p)
+        if block.specimens:
+            xs = rng.normal(size=(nm, p)) @ lm.T
+            cov_m, mbar = kernel_covariance(xs, block.strain)[0], xs.mean(axis=0)
+        else:
+            cov_m, mbar = block.cov_meas, lm @ rng.normal(size=p)
+        chol = CurveBlock(block.keys, block.strain, cov_y, block.n_sim, cov_m, block.n_meas, block.specimens).cholesky()
+        w[d] = solve_triangular(chol, ybar - mbar, lower=True)
+        for out, v in zip(wv, vectors):
+            out[d] = solve_triangular(chol, v, lower=True)
+    return w, wv
+
+
+def null_draws(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0, noise=None, vectors=None) -> dict:
+    """The model as the truth (see module doc), ``draws`` times over the test rows of ``residuals``:
+    ``chi2`` (draws,) the figure of merit (sum zw^2); ``w`` (draws, rows) the whitened residuals the
+    score test uses; ``v`` {name: (draws, rows)}: each raw vector of ``vectors`` {name: (rows,) in the
+    rows' units} whitened by the same draw's noise estimate. ``noise``: the comparison's noise model
+    (its curves drawn whole; curve draws are capped at :data:`CURVE_DRAWS` and repeated)."""
+    r = scored_rows(residuals).reset_index(drop=True)
+    vectors = {k: np.asarray(v, dtype=float) for k, v in (vectors or {}).items()}
     rng = np.random.default_rng(seed)
-    ybar = r["simulated"].to_numpy(float)
-    sm, nm = r["sd"].to_numpy(float), r["n"].to_numpy(float)
-    sy, ny = r["sim_sd"].to_numpy(float), r["n_sim"].to_numpy(float).astype(int)
-    meas = ybar + rng.normal(size=(draws, len(r))) * sm / np.sqrt(nm)  # (draws, rows)
-    sim_mean, sim_sd = np.empty((draws, len(r))), np.zeros((draws, len(r)))
-    for i, (mu, s, n) in enumerate(zip(ybar, sy, ny)):  # every draw of a row at once
-        x = mu + s * rng.normal(size=(draws, max(n, 1)))
-        sim_mean[:, i] = x.mean(axis=1)
-        if n > 1:
-            sim_sd[:, i] = x.std(axis=1, ddof=1)
-    z = standardized_residual(meas, sm, nm, sim_mean, sim_sd, ny)
-    return np.nansum(z ** 2, axis=1)
+    chi2, w = np.zeros(draws), np.full((draws, len(r)), np.nan)
+    v = {k: np.full((draws, len(r)), np.nan) for k in vectors}
+    where = {k: i for i, k in enumerate(zip(r["observable"], r["condition"]))}
+    in_curve = np.zeros(len(r), dtype=bool)
+    for block in (noise.curves if noise is not None else []):
+        idx = [where.get(k) for k in block.keys]
+        if any(i is None for i in idx) or not np.all(np.isfinite(block.cov)):
+            continue
+        bw, bv = _curve_draws(block, min(draws, CURVE_DRAWS), rng, [x[idx] for x in vectors.values()])
+        w[:, idx] = np.resize(bw, (draws, len(idx)))
+        for k, x in zip(vectors, bv):
+            v[k][:, idx] = np.resize(x, (draws, len(idx)))
+        chi2 += (w[:, idx] ** 2).sum(axis=1)
+        in_curve[idx] = True
+    single = np.flatnonzero(~in_curve)
+    if len(single):
+        q = r.iloc[single]
+        ybar = q["simulated"].to_numpy(float)
+        sm, nm = q["sd"].to_numpy(float), q["n"].to_numpy(float)
+        sy, ny = q["sim_sd"].to_numpy(float), q["n_sim"].to_numpy(float).astype(int)
+        meas = ybar + rng.normal(size=(draws, len(q))) * sm / np.sqrt(nm)  # (draws, rows)
+        sim_mean, sim_sd = np.empty((draws, len(q))), np.zeros((draws, len(q)))
+        for i, (mu, s, n) in enumerate(zip(ybar, sy, ny)):  # every draw of a row at once
+            x = mu + s * rng.normal(size=(draws, max(n, 1)))
+            sim_mean[:, i] = x.mean(axis=1)
+            if n > 1:
+                sim_sd[:, i] = x.std(axis=1, ddof=1)
+        z = standardized_residual(meas, sm, nm, sim_mean, sim_sd, ny)
+        chi2 += np.nansum(z ** 2, axis=1)
+        se = np.sqrt(sm ** 2 / nm + np.where(ny > 1, sim_sd ** 2 / np.maximum(ny, 1), 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w[:, single] = (sim_mean - meas) / se
+            for k, x in vectors.items():
+                v[k][:, single] = x[single] / se
+    return {"chi2": chi2, "w": w, "v": v, "rows": r}
 
 
-def alarm_from_null(residuals: pd.DataFrame, alpha: float = 0.01, draws: int = 4000, seed: int = 0) -> dict:
-    """The alarm against the simulated null: observed sum z^2, the null's 1 - alpha quantile, p-value."""
-    r = residuals[(residuals.get("role", "test") == "test")].dropna(subset=["z"])
-    chi2 = float((r["z"] ** 2).sum())
-    null = null_chi2(residuals, draws, seed)
-    p = float((1 + np.sum(null >= chi2)) / (1 + len(null)))
-    return {"chi2": chi2, "dof": int(len(r)), "null_quantile": float(np.quantile(null, 1 - alpha)),
-            "p_value_simulated": p, "alarm": bool(p < alpha), "draws": draws,
+def null_chi2(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0, noise=None) -> np.ndarray:
+    """``draws`` values of sum zw^2 over the test rows with the model as the truth (see module doc)."""
+    return null_draws(residuals, draws, seed, noise)["chi2"]
+
+
+def max_score_null(null: dict) -> np.ndarray:
+    """(draws,) the largest one-sided LM statistic over the candidates in ``null['v']`` (their raw
+    sensitivities whitened per draw) under the null: the max-statistic (Westfall-Young) reference
+    that corrects the ranking for the number of candidates and for the noise estimated from few
+    replicates."""
+    best = np.zeros(len(null["chi2"]))
+    for jw in null["v"].values():
+        ok = np.isfinite(jw) & np.isfinite(null["w"])
+        g = np.where(ok, jw * null["w"], 0.0).sum(axis=1)
+        h = np.where(ok, jw ** 2, 0.0).sum(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lm = np.where((g < 0) & (h > 0), g * g / h, 0.0)
+        best = np.maximum(best, lm)
+    return best
+
+
+def alarm_from_null(residuals: pd.DataFrame, alpha: float = 0.01, draws: int = 4000, seed: int = 0,
+                    noise=None, null: dict | None = None) -> dict:
+    """The alarm against the simulated null: observed sum zw^2, the null's 1 - alpha quantile, p-value."""
+    r = scored_rows(residuals)
+    col = "zw" if "zw" in r else "z"
+    chi2 = float((r[col] ** 2).sum())
+    null_chi = (null or null_draws(residuals, draws, seed, noise))["chi2"]
+    p = float((1 + np.sum(null_chi >= chi2)) / (1 + len(null_chi)))
+    return {"chi2": chi2, "dof": int(len(r)), "null_quantile": float(np.quantile(null_chi, 1 - alpha)),
+            "p_value_simulated": p, "alarm": bool(p < alpha), "draws": len(null_chi),
             "null": "simulated: the model as the truth, measurement and replicate noise drawn, z as compare computes "
                     "it (riceomm/diagnose/why.py)"}
 
 
 def residual_trends(residuals: pd.DataFrame) -> pd.DataFrame:
     """Slope of z against each controlled variable, per observable (rows with >= 3 distinct values)."""
-    r = residuals[(residuals.get("role", "test") == "test")].dropna(subset=["z"])
+    r = scored_rows(residuals)
     rows = []
     for obs, g in r.groupby("observable"):
         for c in CONDITION_COLUMNS:
@@ -88,7 +177,7 @@ def plot_residuals(residuals: pd.DataFrame, path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    r = residuals[(residuals.get("role", "test") == "test")].dropna(subset=["z"])
+    r = scored_rows(residuals)
     cols = [c for c in CONDITION_COLUMNS if r[c].astype(float).nunique() >= 2]
     if not cols:
         return None
@@ -109,3 +198,64 @@ def plot_residuals(residuals: pd.DataFrame, path) -> Path | None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def parameter_drift(base: pd.DataFrame, moved: dict, steps: dict, units: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The drift check: each base parameter refitted per condition group.
+
+    ``moved`` {parameter: residual table of the model with the parameter moved by ``steps[parameter]``
+    [its unit, ``units``]}. For every controlled variable with >= 3 values among the test rows, the
+    rows are grouped by its value and the parameter's shift that best fits each group alone is
+    estimated (linearised, weighted by 1/var of each row; rows taken one by one, so a curve's
+    correlation is not used: the sds are a lower bound there). A parameter whose fitted shift trends
+    with a condition is absorbing a missing effect that depends on it.
+
+    Returns (groups, trends): ``groups`` one row per parameter, variable and value with the fitted
+    shift and its sd [parameter unit]; ``trends`` one row per parameter and variable: the weighted
+    slope of shift on the variable [parameter unit per variable unit], its sd, z and p-value, and the
+    chi^2/dof of the groups about a constant (a drift that is not linear shows there)."""
+    r = scored_rows(base)
+    var = r["sd"] ** 2 / r["n"] + np.where(r["n_sim"] > 1, r["sim_sd"] ** 2 / r["n_sim"], 0.0)
+    res = (r["simulated"] - r["measured"]).to_numpy(float)
+    groups, trends = [], []
+    for par, m in moved.items():
+        jm = dict(zip(zip(m["observable"], m["condition"]), m["simulated"]))
+        jac = np.array([(jm.get(k, np.nan) - y) / steps[par]
+                        for k, y in zip(zip(r["observable"], r["condition"]), r["simulated"])])
+        ok = np.isfinite(jac) & (var.to_numpy(float) > 0)
+        for c in CONDITION_COLUMNS:
+            x = r[c].astype(float).to_numpy()
+            use = ok & np.isfinite(x)
+            values = np.unique(np.round(x[use], 9))
+            if len(values) < 3:
+                continue
+            rows = []
+            for v in values:
+                g = use & np.isclose(x, v)
+                w = 1.0 / var.to_numpy(float)[g]
+                h = float((w * jac[g] ** 2).sum())
+                if h <= 0:
+                    continue
+                shift = -float((w * jac[g] * res[g]).sum()) / h
+                rows.append({"parameter": par, "unit": units[par], "variable": c, "variable_unit": UNITS[c],
+                             "value": float(v), "shift": shift, "shift_sd": float(1 / np.sqrt(h)),
+                             "n_rows": int(g.sum())})
+            groups += rows
+            if len(rows) < 3:
+                continue
+            xs = np.array([q["value"] for q in rows])
+            ys = np.array([q["shift"] for q in rows])
+            wt = 1.0 / np.array([q["shift_sd"] for q in rows]) ** 2
+            xm = (wt * xs).sum() / wt.sum()
+            sxx = (wt * (xs - xm) ** 2).sum()
+            slope = float((wt * (xs - xm) * (ys - (wt * ys).sum() / wt.sum())).sum() / sxx)
+            sd = float(1 / np.sqrt(sxx))
+            mean = (wt * ys).sum() / wt.sum()
+            trends.append({"parameter": par, "unit": units[par], "variable": c, "variable_unit": UNITS[c],
+                           "n_groups": len(rows), "slope": slope, "slope_sd": sd, "z": slope / sd,
+                           "p_value": float(2 * stats.norm.sf(abs(slope / sd))),
+                           "chi2_per_dof_about_constant": float((wt * (ys - mean) ** 2).sum() / (len(rows) - 1))})
+    cols_g = ["parameter", "unit", "variable", "variable_unit", "value", "shift", "shift_sd", "n_rows"]
+    cols_t = ["parameter", "unit", "variable", "variable_unit", "n_groups", "slope", "slope_sd", "z", "p_value",
+              "chi2_per_dof_about_constant"]
+    return pd.DataFrame(groups, columns=cols_g), pd.DataFrame(trends, columns=cols_t)

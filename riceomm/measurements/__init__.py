@@ -12,6 +12,7 @@ judgement calls: ``data/README.md`` in this package.
 
 from .dataset import (
     CONDITION_COLUMNS,
+    CURVE_OBSERVABLES,
     OBSERVABLES,
     OPTIONAL_COLUMNS,
     REQUIRED_COLUMNS,
@@ -28,7 +29,7 @@ from .dataset import (
 )
 
 __all__ = [
-    "CONDITION_COLUMNS", "OBSERVABLES", "OPTIONAL_COLUMNS", "REQUIRED_COLUMNS", "STATISTICS",
+    "CONDITION_COLUMNS", "CURVE_OBSERVABLES", "OBSERVABLES", "OPTIONAL_COLUMNS", "REQUIRED_COLUMNS", "STATISTICS",
     "MeasurementFileError", "combine", "get_range", "load_all", "load_measurements",
     "load_paper_measurements", "paper_csv_path", "select", "validate",
 ]

@@ -9,6 +9,13 @@ under one set of conditions.  Columns (units are fixed by the column name or giv
 ``fill_mass_g``         cooked rice filled into the 40 mm x 20 mm mould, g
 ``speed_mm_s``          compression (moulding) speed of the rice ball, mm/s
 ``preload_mN``          precompression load of the grain adhesion test, mN
+``strain``              (optional) engineering strain of a point of a compression curve, 1; required
+                        for the curve observables (:data:`CURVE_OBSERVABLES`), empty elsewhere. Rows of
+                        one curve observable that share all other conditions form one curve.
+``specimen``            (optional) the specimen (rice ball, grain) a single value comes from: rows with
+                        a specimen are raw values (``sd`` empty, ``n`` empty or 1); the comparison
+                        takes mean, sd, n and, along a curve, the correlation between strains from
+                        the specimens.
 ``mean``                the value, in ``unit``
 ``sd``                  standard deviation, in ``unit``; empty (NaN) when none is printed, never 0
 ``n``                   number of replicates; empty when the paper does not state it
@@ -47,6 +54,8 @@ OBSERVABLES: dict[str, tuple[str, str]] = {
     "rice_ball_coordination_number": ("1", "contacts per grain in the rice ball (X-ray CT)"),
     "polished_rice_moisture_content": ("% w/w", "moisture content of polished rice before cooking"),
     "cooked_rice_moisture_content": ("% w/w", "moisture content of cooked rice"),
+    "rice_ball_stress": ("kPa", "compressive stress of a rice ball at a strain (texture analyser curve)"),
+    "grain_compression_stress": ("kPa", "compressive stress of one cooked grain between plates at a strain"),
     "rice_ball_inflection_strain_low": ("1", "lower bound of the inflection-point strain of rice balls"),
     "rice_ball_inflection_strain_high": ("1", "upper bound of the inflection-point strain of rice balls"),
     "molding_stress_low": ("kPa", "lower bound of the stress during compression moulding"),
@@ -61,9 +70,11 @@ OBSERVABLES: dict[str, tuple[str, str]] = {
 
 REQUIRED_COLUMNS = ("observable", "table", "water_ratio", "fill_mass_g", "speed_mm_s",
                     "preload_mN", "mean", "sd", "n", "unit")
-OPTIONAL_COLUMNS = ("sd_reported", "statistic", "decimals", "significance_group", "source",
+OPTIONAL_COLUMNS = ("strain", "specimen", "sd_reported", "statistic", "decimals", "significance_group", "source",
                     "note", "dataset")
 CONDITION_COLUMNS = ("water_ratio", "fill_mass_g", "speed_mm_s", "preload_mN")
+#: Observables measured as curves: each row is one point, at its ``strain``.
+CURVE_OBSERVABLES = ("rice_ball_stress", "grain_compression_stress")
 STATISTICS = ("mean", "value", "range_low", "range_high")
 _TRUE = {"true", "1", "yes", "y", "t"}
 _FALSE = {"false", "0", "no", "n", "f"}
@@ -128,6 +139,20 @@ def _check_row(r, where):
     for c in CONDITION_COLUMNS:
         if r[c] < 0:
             raise MeasurementFileError(f"{where(c)}: negative condition {r[c]:g}")
+    curve = obs in CURVE_OBSERVABLES
+    if curve and math.isnan(r["strain"]):
+        raise MeasurementFileError(f"{where('strain')}: {obs!r} is a curve: each row needs its strain")
+    if not curve and not math.isnan(r["strain"]):
+        raise MeasurementFileError(f"{where('strain')}: strain {r['strain']:g} given for {obs!r}, which is not a "
+                                   f"curve (curves: {', '.join(CURVE_OBSERVABLES)})")
+    if not (math.isnan(r["strain"]) or 0 <= r["strain"] < 1):
+        raise MeasurementFileError(f"{where('strain')}: strain {r['strain']:g} outside [0, 1)")
+    if r["specimen"]:
+        if not math.isnan(r["sd"]):
+            raise MeasurementFileError(f"{where('sd')}: a specimen's row is one value: sd must be empty "
+                                       f"(the spread comes from the specimens)")
+        if not (math.isnan(r["n"]) or r["n"] == 1):
+            raise MeasurementFileError(f"{where('n')}: a specimen's row is one value: n {r['n']:g} must be empty or 1")
     if r["table"] < 1:
         raise MeasurementFileError(f"{where('table')}: table number {r['table']:g} < 1")
     if r["decimals"] < 0:
@@ -169,14 +194,14 @@ def validate(df: pd.DataFrame, source: str = "<dataframe>", lines=None) -> pd.Da
         raise MeasurementFileError(f"{source}: header (line 1), column '{dup[0]}': duplicated column")
     if lines is not None and len(lines) != len(df):
         lines = None
-    numeric = ("table", *CONDITION_COLUMNS, "mean", "sd", "n", "decimals")
+    numeric = ("table", *CONDITION_COLUMNS, "strain", "mean", "sd", "n", "decimals")
     out = []
     for i, rec in enumerate(df.to_dict("records"), start=1):
         def where(col, _i=i):
             return _where(source, _i, lines, col)
         r = {c: _number(rec.get(c), where(c), integer=c in ("table", "n", "decimals"))
              for c in numeric}
-        for c in ("observable", "unit", "significance_group", "source", "note", "dataset"):
+        for c in ("observable", "unit", "specimen", "significance_group", "source", "note", "dataset"):
             r[c] = _text(rec.get(c))
         r["statistic"] = _text(rec.get("statistic")) or "mean"
         _check_row(r, where)
@@ -187,7 +212,7 @@ def validate(df: pd.DataFrame, source: str = "<dataframe>", lines=None) -> pd.Da
     res = pd.DataFrame(out, columns=known)
     for c in ("table", "n", "decimals"):
         res[c] = pd.array([None if math.isnan(x) else int(x) for x in res[c]], dtype="Int64")
-    for c in (*CONDITION_COLUMNS, "mean", "sd"):
+    for c in (*CONDITION_COLUMNS, "strain", "mean", "sd"):
         res[c] = res[c].astype(float)
     res["sd_reported"] = res["sd_reported"].astype(bool)
     for c in [c for c in df.columns if c not in known]:
@@ -196,7 +221,7 @@ def validate(df: pd.DataFrame, source: str = "<dataframe>", lines=None) -> pd.Da
 
 
 #: What identifies a measurement: two rows alike in all of these are one measurement given twice.
-IDENTITY = ("observable", "table", *CONDITION_COLUMNS, "statistic", "dataset")
+IDENTITY = ("observable", "table", *CONDITION_COLUMNS, "strain", "specimen", "statistic", "dataset")
 
 
 def _check_duplicates(rows, source, lines) -> None:

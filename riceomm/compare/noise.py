@@ -1,0 +1,151 @@
+r"""Noise along a measured curve: the covariance of its residuals and their whitening.
+
+The points of one stress-strain curve are not independent: a stiffer packing (or specimen) is
+stiffer at every strain. Between replicates (simulated seeds, or measured specimens) the deviations
+at strains :math:`\varepsilon_i, \varepsilon_j` are modelled as
+
+.. math::
+
+    C_{ij} = s_i s_j \left[\lambda \exp(-|\varepsilon_i - \varepsilon_j| / \ell) + (1 - \lambda)\,\delta_{ij}\right]
+
+with :math:`s_i` the sd at each strain (the sample sds smoothed along the strain: a quadratic fit
+of :math:`\log s` in strain, so that a few replicates do not give one point a tiny sd), the correlation length :math:`\ell` (strain units)
+and the correlated share :math:`\lambda` chosen by maximum likelihood on a grid (an
+Ornstein-Uhlenbeck correlation with a nugget: two parameters, so that three seeds suffice; a sample
+covariance of 3 replicates at 10 strains is singular). :math:`\lambda \le` :data:`MAX_SHARE`
+bounds the smallest eigenvalue of the correlation, so that a few replicates cannot make the
+whitening amplify point-to-point wiggles without limit; the simulated null of the alarm uses the
+same estimator, so the bound costs power, never validity. The
+residual of a curve's mean, :math:`r = \bar y - \bar m`, has covariance
+:math:`\Sigma = C_y / n_y + C_m / n_m`; a measured curve given as mean and sd only (no specimens)
+contributes :math:`\mathrm{diag}(s_m^2)/n_m`. With :math:`\Sigma = L L^T` the whitened residual
+:math:`w = L^{-1} r` has independent unit components under "model = truth", and
+:math:`\sum w^2 = r^T \Sigma^{-1} r` is the curve's chi^2.
+
+Units: covariances in the observable's unit squared, strains and lengths dimensionless.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+#: Correlation lengths [strain] and correlated shares tried by the maximum-likelihood choice.
+LENGTHS = np.geomspace(3e-3, 10.0, 13)
+SHARES = (0.0, 0.3, 0.6, 0.8, 0.9)
+MAX_SHARE = max(SHARES)
+#: Relative jitter added to the diagonal before the Cholesky factorisation.
+JITTER = 1e-9
+
+
+def correlation(strain, length: float, share: float = 1.0) -> np.ndarray:
+    """(p, p) correlation share * exp(-|de|/length) + (1 - share) I of the strains ``strain`` (p,)."""
+    e = np.asarray(strain, dtype=float)
+    return share * np.exp(-np.abs(e[:, None] - e[None, :]) / length) + (1 - share) * np.eye(len(e))
+
+
+def smooth_sd(sd, strain) -> np.ndarray:
+    """Sample sds (p,) along a curve smoothed: exp of a least-squares polynomial (degree <= 2, at most
+    a third of the points) of log sd in strain; zeros stay zero (a deterministic point)."""
+    sd, e = np.asarray(sd, dtype=float), np.asarray(strain, dtype=float)
+    live = sd > 0
+    deg = min(2, int(live.sum()) // 3)
+    if deg < 1:
+        return sd
+    coef = np.polyfit(e[live], np.log(sd[live]), deg)
+    out = np.zeros_like(sd)
+    out[live] = np.exp(np.polyval(coef, e[live]))
+    return out
+
+
+@lru_cache(maxsize=64)
+def _grid(strain: tuple):
+    """Per (length, share) of the grid: the correlation, its inverse and log-determinant."""
+    out = []
+    for length in LENGTHS:
+        for share in SHARES:
+            r = correlation(strain, length, share) + JITTER * np.eye(len(strain))
+            sign, logdet = np.linalg.slogdet(r)
+            out.append((length, share, r, np.linalg.inv(r), logdet))
+    return out
+
+
+def kernel_covariance(x: np.ndarray, strain) -> tuple[np.ndarray, float]:
+    """Covariance (p, p) of one replicate of a curve from ``x`` (n replicates, p strains), and the
+    correlation length [strain] chosen (NaN: no correlated share); zeros for n < 2 (nothing to estimate)."""
+    x = np.asarray(x, dtype=float)
+    n, p = x.shape
+    if n < 2:
+        return np.zeros((p, p)), float("nan")
+    s = smooth_sd(x.std(axis=0, ddof=1), strain)
+    live = s > 0
+    cov = np.zeros((p, p))
+    if not live.any():
+        return cov, float("nan")
+    u = (x[:, live] - x[:, live].mean(axis=0)) / s[live]
+    scatter = u.T @ u  # (q, q)
+    e = tuple(np.round(np.asarray(strain, dtype=float)[live], 9))
+    best, best_ll = None, -np.inf
+    for length, share, r, r_inv, logdet in _grid(e):
+        ll = -0.5 * ((n - 1) * logdet + float((r_inv * scatter).sum()))
+        if ll > best_ll:
+            best, best_ll = (length, share, r), ll
+    length, share, r = best
+    cov[np.ix_(live, live)] = s[live, None] * s[None, live] * r
+    return cov, float(length) if share > 0 else float("nan")
+
+
+@dataclass
+class CurveBlock:
+    """One curve of a comparison: its row keys in strain order and the pieces of its covariance."""
+
+    keys: list            # (observable, condition) per point, strain increasing
+    strain: np.ndarray    # (p,) [1]
+    cov_sim: np.ndarray   # (p, p) covariance of one simulated replicate [unit^2]
+    n_sim: int
+    cov_meas: np.ndarray  # (p, p) covariance of one specimen, or diag(sd^2) without specimens [unit^2]
+    n_meas: float
+    specimens: bool       # cov_meas estimated from specimens (True) or a diagonal of sds (False)
+    length_sim: float = float("nan")
+    length_meas: float = float("nan")
+
+    @property
+    def cov(self) -> np.ndarray:
+        """Covariance (p, p) of the residual of the curve's means [unit^2]."""
+        return self.cov_sim / max(self.n_sim, 1) + self.cov_meas / self.n_meas
+
+    def cholesky(self) -> np.ndarray:
+        c = self.cov
+        return np.linalg.cholesky(c + JITTER * max(float(np.trace(c)) / len(c), 1e-300) * np.eye(len(c)))
+
+
+@dataclass
+class NoiseModel:
+    """Whitening of a residual table: per-row variances for single values, a :class:`CurveBlock`
+    per curve. Built by :func:`riceomm.compare.core.residual_table`; reused to put another model's
+    residuals (a candidate's) into the same coordinates, so that their difference is a sensitivity."""
+
+    var: dict = field(default_factory=dict)     # (observable, condition) -> variance of the residual [unit^2]
+    curves: list = field(default_factory=list)  # CurveBlock
+
+    def whiten(self, keys, residual) -> np.ndarray:
+        """Whitened residuals (dimensionless) of ``residual`` [unit] at the row ``keys``; NaN where a key
+        is unknown to this model or a curve is incomplete."""
+        keys = [tuple(k) for k in keys]
+        residual = np.asarray(residual, dtype=float)
+        out = np.full(len(keys), np.nan)
+        where = {k: i for i, k in enumerate(keys)}
+        in_curve = set()
+        for b in self.curves:
+            idx = [where.get(k) for k in b.keys]
+            in_curve.update(b.keys)
+            if any(i is None for i in idx) or not np.all(np.isfinite(b.cov)):
+                continue
+            out[idx] = solve_triangular(b.cholesky(), residual[idx], lower=True)
+        for k, i in where.items():
+            if k not in in_curve and self.var.get(k, 0) > 0:
+                out[i] = residual[i] / np.sqrt(self.var[k])
+        return out

@@ -1,0 +1,125 @@
+"""Curves as measurements: the file format (strain, specimens), the covariance estimator along a
+curve, the whitened chi^2 against a direct r^T Sigma^-1 r, the simulated null (its false-alarm
+rate), and the score test in whitened coordinates on a linear toy with correlated noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from riceomm.compare.core import measured_table, residual_table, summarize
+from riceomm.compare.noise import correlation, kernel_covariance, smooth_sd
+from riceomm.diagnose.score import candidate_scores
+from riceomm.diagnose.why import max_score_null, null_draws
+from riceomm.measurements import MeasurementFileError, validate
+
+STRAINS = np.round(np.arange(0.05, 0.46, 0.05), 3)
+
+
+def curve_rows(values, obs="rice_ball_stress", wr=1.4, specimen=None, sd=None, n=None):
+    return [{"observable": obs, "table": np.nan, "water_ratio": wr, "fill_mass_g": np.nan, "speed_mm_s": np.nan,
+             "preload_mN": np.nan, "strain": e, "mean": v, "sd": np.nan if sd is None else sd[i],
+             "n": np.nan if n is None else n, "unit": "kPa", "specimen": specimen or "",
+             "statistic": "value" if specimen else "mean"} for i, (e, v) in enumerate(zip(STRAINS, values))]
+
+
+def sim_rows(curves, obs="rice_ball_stress", wr=1.4):
+    return pd.DataFrame([{"observable": obs, "water_ratio": wr, "strain": e, "value": v, "unit": "kPa", "seed": k}
+                         for k, y in enumerate(curves, start=1) for e, v in zip(STRAINS, y)])
+
+
+def test_curve_rows_are_validated_with_row_and_column_named():
+    ok = validate(pd.DataFrame(curve_rows(np.arange(9.0), specimen="ball1")))
+    assert ok["strain"].tolist() == STRAINS.tolist() and (ok["specimen"] == "ball1").all()
+    bad = pd.DataFrame(curve_rows(np.arange(9.0), sd=[1.0] * 9, n=5))
+    bad.loc[3, "strain"] = np.nan
+    with pytest.raises(MeasurementFileError, match=r"data row 4.*'strain'.*curve"):
+        validate(bad)
+    bad = pd.DataFrame(curve_rows(np.arange(9.0), sd=[1.0] * 9, n=5))
+    bad.loc[2, "strain"] = 1.2
+    with pytest.raises(MeasurementFileError, match=r"data row 3.*strain 1.2 outside"):
+        validate(bad)
+    spec = pd.DataFrame(curve_rows(np.arange(9.0), specimen="ball1"))
+    spec.loc[0, "sd"] = 0.3
+    with pytest.raises(MeasurementFileError, match=r"data row 1.*'sd'.*specimen"):
+        validate(spec)
+    mod = pd.DataFrame([{"observable": "grain_apparent_modulus", "table": np.nan, "water_ratio": 1.4,
+                         "fill_mass_g": np.nan, "speed_mm_s": np.nan, "preload_mN": np.nan, "strain": 0.1,
+                         "mean": 70, "sd": 9, "n": 5, "unit": "kPa"}])
+    with pytest.raises(MeasurementFileError, match=r"'strain'.*not a curve"):
+        validate(mod)
+
+
+def test_specimens_are_pooled_into_mean_sd_and_n():
+    rng = np.random.default_rng(3)
+    x = rng.normal(10, 2, size=(4, len(STRAINS)))
+    m = validate(pd.DataFrame(sum((curve_rows(row, specimen=f"b{k}") for k, row in enumerate(x)), [])))
+    t = measured_table(m).sort_values("strain")
+    assert np.allclose(t["mean"], x.mean(axis=0)) and np.allclose(t["sd"], x.std(axis=0, ddof=1))
+    assert (t["n"] == 4).all()
+    one = validate(pd.DataFrame(curve_rows(x[0], specimen="b0")))
+    with pytest.raises(MeasurementFileError, match="one specimen"):
+        measured_table(one)
+
+
+def test_kernel_covariance_recovers_a_known_correlation():
+    rng = np.random.default_rng(0)
+    sd = np.linspace(1, 3, len(STRAINS))
+    cov = sd[:, None] * sd[None, :] * correlation(STRAINS, 0.2, 0.8)
+    x = rng.normal(size=(4000, len(STRAINS))) @ np.linalg.cholesky(cov).T
+    est, length = kernel_covariance(x, STRAINS)
+    assert np.abs(est - cov).max() < 0.1 * cov.max() and 0.1 < length < 0.4
+    assert np.allclose(kernel_covariance(x[:1], STRAINS)[0], 0)  # one replicate: nothing to estimate
+    assert np.allclose(smooth_sd(np.exp(0.3 + 2 * STRAINS), STRAINS), np.exp(0.3 + 2 * STRAINS))
+
+
+def _curve_case(rng, shift=0.0, n_spec=6, n_seeds=4):
+    truth = 20 * STRAINS + 5 * STRAINS ** 2
+    cov = np.outer(0.1 * truth, 0.1 * truth) * correlation(STRAINS, 0.3, 0.9)
+    lo = np.linalg.cholesky(cov)
+    spec = truth + shift * STRAINS + rng.normal(size=(n_spec, len(STRAINS))) @ lo.T
+    seeds = truth + rng.normal(size=(n_seeds, len(STRAINS))) @ lo.T
+    meas = validate(pd.DataFrame(sum((curve_rows(row, specimen=f"b{k}") for k, row in enumerate(spec)), [])))
+    return meas, sim_rows(seeds)
+
+
+def test_whitened_chi2_is_the_quadratic_form_of_the_curve_covariance():
+    meas, sim = _curve_case(np.random.default_rng(1), shift=3.0)
+    res, noise = residual_table(meas, sim)
+    (block,) = noise.curves
+    r = (res.set_index("strain").loc[STRAINS, "simulated"] - res.set_index("strain").loc[STRAINS, "measured"]).to_numpy()
+    direct = float(r @ np.linalg.solve(block.cov, r))
+    assert (res["zw"] ** 2).sum() == pytest.approx(direct, rel=1e-6)
+    assert summarize(res)["chi2_per_dof"] == pytest.approx(direct / len(STRAINS), rel=1e-6)
+    assert res["curve"].nunique() == 1 and block.n_sim == 4 and block.n_meas == 6 and block.specimens
+
+
+def test_the_simulated_null_holds_its_false_alarm_rate_on_curves():
+    """Data drawn from the model itself, 150 times: the alarm at alpha 0.05 fires at about 5 %."""
+    rng = np.random.default_rng(7)
+    alarms = []
+    for k in range(150):
+        meas, sim = _curve_case(rng)
+        res, noise = residual_table(meas, sim)
+        null = null_draws(res, 200, seed=k, noise=noise)
+        alarms.append((1 + np.sum(null["chi2"] >= (res["zw"] ** 2).sum())) / 201 < 0.05)
+    rate = float(np.mean(alarms))
+    print("false-alarm rate at alpha 0.05:", rate)
+    assert 0.01 < rate < 0.10, rate  # binomial sd at 5 %: 1.8 %
+
+
+def test_score_test_in_whitened_coordinates_finds_a_missing_curve_shift():
+    """The measurements carry a shift of 3 x (strain); a candidate that adds strain x s to the model has
+    its LM far above the null's max-statistic and its strength near 3; one that moves the curve the
+    other way gets LM = 0."""
+    meas, sim = _curve_case(np.random.default_rng(2), shift=3.0, n_spec=8, n_seeds=6)
+    base, noise = residual_table(meas, sim)
+    up = residual_table(meas, sim.assign(value=sim["value"] + 1.0 * sim["strain"]))[0]
+    down = residual_table(meas, sim.assign(value=sim["value"] - 1.0 * sim["strain"]))[0]
+    t = candidate_scores(base, {"up": up, "down": down}, {"up": 1.0, "down": 1.0}, noise).set_index("candidate")
+    assert t.loc["up", "strength_hat"] == pytest.approx(3.0, abs=1.5)
+    assert t.loc["down", "LM"] == 0.0
+    vec = {"up": base["strain"].to_numpy(float), "down": -base["strain"].to_numpy(float)}
+    lm_null = max_score_null(null_draws(base, 2000, 0, noise, vec))
+    assert t.loc["up", "LM"] > np.quantile(lm_null, 0.99)
