@@ -74,14 +74,18 @@ def test_kernel_covariance_recovers_a_known_correlation():
     assert np.allclose(smooth_sd(np.exp(0.3 + 2 * STRAINS), STRAINS), np.exp(0.3 + 2 * STRAINS))
 
 
-def _curve_case(rng, shift=0.0, n_spec=6, n_seeds=4):
-    truth = 20 * STRAINS + 5 * STRAINS ** 2
-    cov = np.outer(0.1 * truth, 0.1 * truth) * correlation(STRAINS, 0.3, 0.9)
-    lo = np.linalg.cholesky(cov)
-    spec = truth + shift * STRAINS + rng.normal(size=(n_spec, len(STRAINS))) @ lo.T
-    seeds = truth + rng.normal(size=(n_seeds, len(STRAINS))) @ lo.T
-    meas = validate(pd.DataFrame(sum((curve_rows(row, specimen=f"b{k}") for k, row in enumerate(spec)), [])))
-    return meas, sim_rows(seeds)
+def _curve_case(rng, shift=0.0, n_spec=6, n_seeds=4, water_ratios=(1.4,)):
+    """Curves at ``water_ratios`` (scales 1, 1.5, 2, ...) with one relative scatter: specimens and seeds."""
+    meas, sims = [], []
+    for k, wr in enumerate(water_ratios):
+        truth = (1 + 0.5 * k) * (20 * STRAINS + 5 * STRAINS ** 2)
+        cov = np.outer(0.1 * truth, 0.1 * truth) * correlation(STRAINS, 0.3, 0.9)
+        lo = np.linalg.cholesky(cov)
+        spec = truth + shift * STRAINS + rng.normal(size=(n_spec, len(STRAINS))) @ lo.T
+        seeds = truth + rng.normal(size=(n_seeds, len(STRAINS))) @ lo.T
+        meas += sum((curve_rows(row, wr=wr, specimen=f"b{j}") for j, row in enumerate(spec)), [])
+        sims.append(sim_rows(seeds, wr=wr))
+    return validate(pd.DataFrame(meas)), pd.concat(sims, ignore_index=True)
 
 
 def test_whitened_chi2_is_the_quadratic_form_of_the_curve_covariance():
@@ -95,18 +99,37 @@ def test_whitened_chi2_is_the_quadratic_form_of_the_curve_covariance():
     assert res["curve"].nunique() == 1 and block.n_sim == 4 and block.n_meas == 6 and block.specimens
 
 
-def test_the_simulated_null_holds_its_false_alarm_rate_on_curves():
-    """Data drawn from the model itself, 150 times: the alarm at alpha 0.05 fires at about 5 %."""
+def test_curves_of_one_protocol_share_a_relative_scatter():
+    """Three curves at the same strains: one pooled coefficient-of-variation profile and correlation,
+    so each curve's covariance is the pooled relative one times its own mean; the chi^2 is still the
+    quadratic form of the covariance used."""
+    meas, sim = _curve_case(np.random.default_rng(5), water_ratios=(1.2, 1.4, 1.6))
+    res, noise = residual_table(meas, sim)
+    assert len(noise.curves) == 3 and {b.pool_meas for b in noise.curves} == {0}
+    rel = [b.cov_meas / np.outer(b.level, b.level) for b in noise.curves]
+    assert np.allclose(rel[0], rel[1]) and np.allclose(rel[0], rel[2])
+    total = 0.0
+    for b in noise.curves:
+        rows = res.set_index(["observable", "condition"]).loc[b.keys]
+        r = (rows["simulated"] - rows["measured"]).to_numpy()
+        total += float(r @ np.linalg.solve(b.cov, r))
+    assert (res["zw"] ** 2).sum() == pytest.approx(total, rel=1e-6)
+
+
+@pytest.mark.parametrize("water_ratios", [(1.4,), (1.2, 1.4, 1.6)])
+def test_the_simulated_null_holds_its_false_alarm_rate_on_curves(water_ratios):
+    """Data drawn from the model itself, 120 times: the alarm at alpha 0.05 fires at about 5 %, for one
+    curve and for three whose scatter is pooled."""
     rng = np.random.default_rng(7)
     alarms = []
-    for k in range(150):
-        meas, sim = _curve_case(rng)
+    for k in range(120):
+        meas, sim = _curve_case(rng, water_ratios=water_ratios)
         res, noise = residual_table(meas, sim)
         null = null_draws(res, 200, seed=k, noise=noise)
         alarms.append((1 + np.sum(null["chi2"] >= (res["zw"] ** 2).sum())) / 201 < 0.05)
     rate = float(np.mean(alarms))
     print("false-alarm rate at alpha 0.05:", rate)
-    assert 0.01 < rate < 0.10, rate  # binomial sd at 5 %: 1.8 %
+    assert 0.01 < rate < 0.11, rate  # binomial sd at 5 %: 2 %
 
 
 def test_score_test_in_whitened_coordinates_finds_a_missing_curve_shift():

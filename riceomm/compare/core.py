@@ -28,7 +28,7 @@ import pandas as pd
 from scipy import stats
 
 from ..measurements import CURVE_OBSERVABLES, MeasurementFileError
-from .noise import CurveBlock, NoiseModel, kernel_covariance
+from .noise import CurveBlock, NoiseModel, kernel_covariance, pool_blocks
 
 #: Conditions of a measurement (``strain``: the point of a curve) [1, g, mm/s, mN, 1].
 CONDITION_COLUMNS = ["water_ratio", "fill_mass_g", "speed_mm_s", "preload_mN", "strain"]
@@ -154,9 +154,10 @@ def residual_table(measurements: pd.DataFrame, simulated: pd.DataFrame) -> tuple
     var = out["sd"] ** 2 / out["n"] + np.where(out["n_sim"] > 1, out["sim_sd"] ** 2 / out["n_sim"], 0.0)
     noise = NoiseModel(var=dict(zip(zip(out["observable"], out["condition"]), var.astype(float))))
     raw, _ = _specimen_groups(measurements.copy())
-    for idx in _curves(out):
-        block = _curve_block(out.loc[idx], sim, raw)
-        noise.curves.append(block)
+    curves = list(_curves(out))
+    noise.curves = [_curve_block(out.loc[idx], sim, raw) for idx in curves]
+    pool_blocks(noise.curves)
+    for idx, block in zip(curves, noise.curves):
         out.loc[idx, "curve"] = f"{out.loc[idx[0], 'observable']} at {_condition_label(out.loc[idx[0]], False)}"
         out.loc[idx, "z"] = (out.loc[idx, "simulated"] - out.loc[idx, "measured"]) / np.sqrt(np.diag(block.cov))
     keys = list(zip(out["observable"], out["condition"]))
@@ -206,12 +207,13 @@ def _curve_block(rows: pd.DataFrame, sim: pd.DataFrame, raw: pd.DataFrame) -> Cu
         cov_meas, l_meas = kernel_covariance(xs, strains)
         n_meas, from_specimens = float(len(xs)), True
     else:
-        # mean and sd only: independent points, the mean's variance sd^2/n each
+        xs = None
+    if xs is None:  # mean and sd only: independent points, the mean's variance sd^2/n each
         cov_meas = np.diag(rows["sd"].to_numpy(float) ** 2 / rows["n"].to_numpy(float))
         l_meas, n_meas, from_specimens = float("nan"), 1.0, False
     return CurveBlock(keys=list(zip(rows["observable"], rows["condition"])), strain=strains, cov_sim=cov_sim,
                       n_sim=len(ys), cov_meas=cov_meas, n_meas=n_meas, specimens=from_specimens,
-                      length_sim=l_sim, length_meas=l_meas)
+                      length_sim=l_sim, length_meas=l_meas, x_sim=ys, x_meas=xs)
 
 
 def _condition_label(r, with_strain: bool = True) -> str:

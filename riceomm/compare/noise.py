@@ -15,7 +15,11 @@ Ornstein-Uhlenbeck correlation with a nugget: two parameters, so that three seed
 covariance of 3 replicates at 10 strains is singular). :math:`\lambda \le` :data:`MAX_SHARE`
 bounds the smallest eigenvalue of the correlation, so that a few replicates cannot make the
 whitening amplify point-to-point wiggles without limit; the simulated null of the alarm uses the
-same estimator, so the bound costs power, never validity. The
+same estimator, so the bound costs power, never validity. Curves of one observable measured at the
+same strains (one protocol: a water-ratio series, say) share one relative scatter
+(:func:`pooled_covariances`: their coefficient-of-variation profile and correlation pooled, with
+the degrees of freedom of all their specimens; five specimens per curve alone give heavy tails).
+The
 residual of a curve's mean, :math:`r = \bar y - \bar m`, has covariance
 :math:`\Sigma = C_y / n_y + C_m / n_m`; a measured curve given as mean and sd only (no specimens)
 contributes :math:`\mathrm{diag}(s_m^2)/n_m`. With :math:`\Sigma = L L^T` the whitened residual
@@ -35,7 +39,7 @@ from scipy.linalg import solve_triangular
 
 #: Correlation lengths [strain] and correlated shares tried by the maximum-likelihood choice.
 LENGTHS = np.geomspace(3e-3, 10.0, 13)
-SHARES = (0.0, 0.3, 0.6, 0.8, 0.9)
+SHARES = (0.0, 0.3, 0.6, 0.8, 0.9, 0.95, 0.98)
 MAX_SHARE = max(SHARES)
 #: Relative jitter added to the diagonal before the Cholesky factorisation.
 JITTER = 1e-9
@@ -73,29 +77,52 @@ def _grid(strain: tuple):
     return out
 
 
-def kernel_covariance(x: np.ndarray, strain) -> tuple[np.ndarray, float]:
-    """Covariance (p, p) of one replicate of a curve from ``x`` (n replicates, p strains), and the
-    correlation length [strain] chosen (NaN: no correlated share); zeros for n < 2 (nothing to estimate)."""
-    x = np.asarray(x, dtype=float)
-    n, p = x.shape
-    if n < 2:
-        return np.zeros((p, p)), float("nan")
-    s = smooth_sd(x.std(axis=0, ddof=1), strain)
-    live = s > 0
+def _fit(dev: np.ndarray, dof: int, strain) -> tuple[np.ndarray, float]:
+    """Covariance (p, p) from centred deviations ``dev`` (rows, p) with ``dof`` degrees of freedom."""
+    p = dev.shape[1]
     cov = np.zeros((p, p))
+    if dof < 1:
+        return cov, float("nan")
+    s = smooth_sd(np.sqrt((dev ** 2).sum(axis=0) / dof), strain)
+    live = s > 0
     if not live.any():
         return cov, float("nan")
-    u = (x[:, live] - x[:, live].mean(axis=0)) / s[live]
+    u = dev[:, live] / s[live]
     scatter = u.T @ u  # (q, q)
     e = tuple(np.round(np.asarray(strain, dtype=float)[live], 9))
     best, best_ll = None, -np.inf
     for length, share, r, r_inv, logdet in _grid(e):
-        ll = -0.5 * ((n - 1) * logdet + float((r_inv * scatter).sum()))
+        ll = -0.5 * (dof * logdet + float((r_inv * scatter).sum()))
         if ll > best_ll:
             best, best_ll = (length, share, r), ll
     length, share, r = best
     cov[np.ix_(live, live)] = s[live, None] * s[None, live] * r
     return cov, float(length) if share > 0 else float("nan")
+
+
+def kernel_covariance(x: np.ndarray, strain) -> tuple[np.ndarray, float]:
+    """Covariance (p, p) of one replicate of a curve from ``x`` (n replicates, p strains), and the
+    correlation length [strain] chosen (NaN: no correlated share); zeros for n < 2 (nothing to estimate)."""
+    x = np.asarray(x, dtype=float)
+    return _fit(x - x.mean(axis=0), x.shape[0] - 1, strain)
+
+
+def pooled_covariances(xs: list, strain, levels: list | None = None) -> tuple[list, float]:
+    """Covariances of several curves measured at the same ``strain`` (p,), ``xs`` a list of (n_c, p)
+    replicate matrices, from one relative scatter: the deviations of every curve divided by its mean
+    (a coefficient-of-variation profile and a correlation common to the curves, estimated with
+    sum(n_c - 1) degrees of freedom), scaled back by each curve's |mean| or, given, its ``levels``
+    (the model's curve: a variance scaled by the measured values would weight low measurements more
+    and bias a fit low, as Neyman's chi^2 does). Points with a zero mean fall back to the curve's own
+    (absolute) estimate."""
+    xs = [np.asarray(x, dtype=float) for x in xs]
+    means = [x.mean(axis=0) for x in xs]
+    if any(np.any(m == 0) for m in means) or len(xs) < 2:
+        return [kernel_covariance(x, strain)[0] for x in xs], float("nan")
+    dev = np.concatenate([(x - m) / np.abs(m) for x, m in zip(xs, means)])
+    rel, length = _fit(dev, sum(len(x) - 1 for x in xs), strain)
+    levels = means if levels is None else [np.asarray(v, dtype=float) for v in levels]
+    return [rel * np.abs(m)[:, None] * np.abs(m)[None, :] for m in levels], length
 
 
 @dataclass
@@ -111,6 +138,18 @@ class CurveBlock:
     specimens: bool       # cov_meas estimated from specimens (True) or a diagonal of sds (False)
     length_sim: float = float("nan")
     length_meas: float = float("nan")
+    x_sim: np.ndarray | None = None   # (n_sim, p) the simulated replicates [unit]
+    x_meas: np.ndarray | None = None  # (n_meas, p) the specimens, if given [unit]
+    pool_sim: int = -1                # blocks with one pool id share one relative scatter (-1: alone)
+    pool_meas: int = -1
+
+    @property
+    def level(self) -> np.ndarray:
+        """(p,) the model's curve [unit] (the specimens' mean where nothing was simulated): the scale of a
+        pooled relative scatter."""
+        if self.x_sim is not None and len(self.x_sim):
+            return self.x_sim.mean(axis=0)
+        return self.x_meas.mean(axis=0) if self.x_meas is not None else np.zeros(len(self.strain))
 
     @property
     def cov(self) -> np.ndarray:
@@ -120,6 +159,25 @@ class CurveBlock:
     def cholesky(self) -> np.ndarray:
         c = self.cov
         return np.linalg.cholesky(c + JITTER * max(float(np.trace(c)) / len(c), 1e-300) * np.eye(len(c)))
+
+
+def pool_blocks(blocks: list) -> None:
+    """Give curves of one observable at the same strains one relative scatter (see module doc):
+    their ``cov_sim`` (where each has >= 2 replicates) and ``cov_meas`` (where each has specimens) are
+    replaced by the pooled estimates, and their ``pool_*`` ids set."""
+    for side in ("sim", "meas"):
+        groups = {}
+        for b in blocks:
+            x = getattr(b, f"x_{side}")
+            if x is not None and len(x) >= 2:
+                groups.setdefault((b.keys[0][0], tuple(np.round(b.strain, 9))), []).append(b)
+        for pool, members in enumerate(g for g in groups.values() if len(g) >= 2):
+            covs, length = pooled_covariances([getattr(b, f"x_{side}") for b in members], members[0].strain,
+                                              [b.level for b in members])
+            for b, c in zip(members, covs):
+                setattr(b, f"cov_{side}", c)
+                setattr(b, f"length_{side}", length)
+                setattr(b, f"pool_{side}", pool)
 
 
 @dataclass

@@ -69,18 +69,24 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
 
 def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, quick: bool = True,
              tau_s: float = 0.1, step: float = 1.0, refit: bool = True, log=print, client=None,
-             drift: bool = True) -> dict:
+             drift: bool = True, sim_dir=None) -> dict:
     """Run the diagnosis of ``model`` on the measurements ``meas`` into ``out_dir``; returns the result dict
     (alarm, ranking, drift, refit, verdict), JSON-able. Simulations go through the sweep engine: on the Dask
     ``client`` (in parallel) or in this process, each model's runs in the catalog of its folder.
     ``drift``: also simulate the model with K and epsilon each raised by :data:`DRIFT_STEP` (relative) and
-    refit them per condition group (``drift.csv``, ``drift_groups.csv``)."""
+    refit them per condition group (``drift.csv``, ``drift_groups.csv``).
+    ``sim_dir``: the simulations' folder and catalog (default ``out_dir/simulations``): runs are keyed
+    by model, condition and seed, so diagnoses that share it (``blind``'s data sets) share their runs."""
     out = Path(out_dir)
+    sims = Path(sim_dir) if sim_dir is not None else out / "simulations"
+    runner = TaskRunner(sims, client=client, workers=0 if client is None else None, log=log)
 
     def ev(m, folder):
-        runner = TaskRunner(out / folder, client=client, workers=0 if client is None else None, log=log)
-        return evaluate(m, meas, targets, seeds, out / folder, engine, quick=quick, tau_s=tau_s, log=log,
-                        runner=runner)
+        e = evaluate(m, meas, targets, seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)
+        (out / folder).mkdir(parents=True, exist_ok=True)
+        e.residuals.to_csv(out / folder / "residuals.csv", index=False)
+        e.simulated.to_csv(out / folder / "simulated.csv", index=False)
+        return e
 
     base = ev(model, "base")
     s0 = base.summary

@@ -121,7 +121,7 @@ def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = T
         meas = load_measurements(d / MEASUREMENTS)
         used = targets_for(meas) if targets == "auto" else targets
         result = diagnose(Model(), meas, candidates, used, seeds, out / f"set{k}", engine, quick=quick, log=log,
-                          client=client)
+                          client=client, sim_dir=out / "simulations")
         truth = json.loads((d / TRUTH).read_text())  # read only now
         hidden = truth["hidden"][0] if truth["hidden"] else None
         named = result["refit"]["candidate"] if "explains it" in result["verdict"] else None

@@ -27,7 +27,7 @@ from scipy import stats
 from scipy.linalg import solve_triangular
 
 from ..compare.core import CONDITION_COLUMNS, standardized_residual
-from ..compare.noise import CurveBlock, kernel_covariance
+from ..compare.noise import CurveBlock, kernel_covariance, pooled_covariances
 
 UNITS = {"water_ratio": "1", "fill_mass_g": "g", "speed_mm_s": "mm/s", "preload_mN": "mN", "strain": "1"}
 #: Draws of a curve's null (each re-estimates its covariance: slower than a single row's).
@@ -40,31 +40,49 @@ def scored_rows(residuals: pd.DataFrame) -> pd.DataFrame:
     return r.dropna(subset=["z"])
 
 
-def _curve_draws(block: CurveBlock, draws: int, rng, vectors) -> tuple[np.ndarray, list]:
-    """A curve with the model as the truth: whitened residuals (draws, p) and each raw vector (p,) of
-    ``vectors`` whitened by the same draw's covariance estimate."""
-    p = len(block.strain)
-    jitter = 1e-12 * np.eye(p)
-    ly = np.linalg.cholesky(block.cov_sim + jitter * max(np.trace(block.cov_sim), 1e-300)) if block.n_sim > 1 else None
-    lm = np.linalg.cholesky(block.cov_meas + jitter * max(np.trace(block.cov_meas), 1e-300))
-    nm = int(round(block.n_meas))
-    w, wv = np.empty((draws, p)), [np.empty((draws, p)) for _ in vectors]
+def _curve_draws(blocks: list, draws: int, rng, vectors: list) -> list:
+    """Curves with the model as the truth, drawn together (curves that share a relative scatter are
+    estimated together, as the comparison estimates them): per block, whitened residuals (draws, p)
+    and its raw vectors (``vectors[i]``: a list of (p,)) whitened by the same draw's estimate."""
+    def chol(c):
+        return np.linalg.cholesky(c + 1e-12 * max(np.trace(c), 1e-300) * np.eye(len(c)))
+
+    ly = [chol(b.cov_sim) if b.n_sim > 1 else None for b in blocks]
+    lm = [chol(b.cov_meas) for b in blocks]
+    out = [(np.empty((draws, len(b.strain))), [np.empty((draws, len(b.strain))) for _ in v])
+           for b, v in zip(blocks, vectors)]
+
+    def estimate(xs, members, pooled, level):
+        if pooled and len(members) >= 2:
+            return pooled_covariances([xs[i] for i in members], blocks[members[0]].strain,
+                                      [level[i] for i in members])[0]
+        return [kernel_covariance(xs[i], blocks[i].strain)[0] for i in members]
+
+    # the truth's curve (the model's mean; the pooled estimate is relative, so the level matters)
+    mu = [b.level for b in blocks]
     for d in range(draws):
-        if ly is not None:
-            ys = rng.normal(size=(block.n_sim, p)) @ ly.T
-            cov_y, ybar = kernel_covariance(ys, block.strain)[0], ys.mean(axis=0)
-        else:
-            cov_y, ybar = block.cov_sim, np.zeros(p)
-        if block.specimens:
-            xs = rng.normal(size=(nm, p)) @ lm.T
-            cov_m, mbar = kernel_covariance(xs, block.strain)[0], xs.mean(axis=0)
-        else:
-            cov_m, mbar = block.cov_meas, lm @ rng.normal(size=p)
-        chol = CurveBlock(block.keys, block.strain, cov_y, block.n_sim, cov_m, block.n_meas, block.specimens).cholesky()
-        w[d] = solve_triangular(chol, ybar - mbar, lower=True)
-        for out, v in zip(wv, vectors):
-            out[d] = solve_triangular(chol, v, lower=True)
-    return w, wv
+        ys = [m + rng.normal(size=(b.n_sim, len(b.strain))) @ l.T if l is not None else None
+              for b, l, m in zip(blocks, ly, mu)]
+        xs = [m + rng.normal(size=(int(round(b.n_meas)), len(b.strain))) @ l.T if b.specimens else None
+              for b, l, m in zip(blocks, lm, mu)]
+        level = [y.mean(axis=0) if y is not None else m for y, m in zip(ys, mu)]  # the model's curve, as compared
+        cov_y = [b.cov_sim for b in blocks]
+        cov_m = [b.cov_meas for b in blocks]
+        sim_members = [i for i, y in enumerate(ys) if y is not None]
+        meas_members = [i for i, x in enumerate(xs) if x is not None]
+        for i, c in zip(sim_members, estimate(ys, sim_members, all(blocks[i].pool_sim >= 0 for i in sim_members), level)):
+            cov_y[i] = c
+        for i, c in zip(meas_members, estimate(xs, meas_members,
+                                               all(blocks[i].pool_meas >= 0 for i in meas_members), level)):
+            cov_m[i] = c
+        for i, b in enumerate(blocks):
+            ybar = ys[i].mean(axis=0) if ys[i] is not None else mu[i]
+            mbar = xs[i].mean(axis=0) if xs[i] is not None else mu[i] + lm[i] @ rng.normal(size=len(b.strain))
+            c = CurveBlock(b.keys, b.strain, cov_y[i], b.n_sim, cov_m[i], b.n_meas, b.specimens).cholesky()
+            out[i][0][d] = solve_triangular(c, ybar - mbar, lower=True)
+            for o, v in zip(out[i][1], vectors[i]):
+                o[d] = solve_triangular(c, v, lower=True)
+    return out
 
 
 def null_draws(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0, noise=None, vectors=None) -> dict:
@@ -80,16 +98,21 @@ def null_draws(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0, noise=
     v = {k: np.full((draws, len(r)), np.nan) for k in vectors}
     where = {k: i for i, k in enumerate(zip(r["observable"], r["condition"]))}
     in_curve = np.zeros(len(r), dtype=bool)
+    groups = {}  # curves drawn together: one observable at one strain grid
     for block in (noise.curves if noise is not None else []):
         idx = [where.get(k) for k in block.keys]
         if any(i is None for i in idx) or not np.all(np.isfinite(block.cov)):
             continue
-        bw, bv = _curve_draws(block, min(draws, CURVE_DRAWS), rng, [x[idx] for x in vectors.values()])
-        w[:, idx] = np.resize(bw, (draws, len(idx)))
-        for k, x in zip(vectors, bv):
-            v[k][:, idx] = np.resize(x, (draws, len(idx)))
-        chi2 += (w[:, idx] ** 2).sum(axis=1)
-        in_curve[idx] = True
+        groups.setdefault((block.keys[0][0], tuple(np.round(block.strain, 9))), []).append((block, idx))
+    for members in groups.values():
+        drawn = _curve_draws([b for b, _ in members], min(draws, CURVE_DRAWS), rng,
+                             [[x[idx] for x in vectors.values()] for _, idx in members])
+        for (_, idx), (bw, bv) in zip(members, drawn):
+            w[:, idx] = np.resize(bw, (draws, len(idx)))
+            for k, x in zip(vectors, bv):
+                v[k][:, idx] = np.resize(x, (draws, len(idx)))
+            chi2 += (w[:, idx] ** 2).sum(axis=1)
+            in_curve[idx] = True
     single = np.flatnonzero(~in_curve)
     if len(single):
         q = r.iloc[single]
