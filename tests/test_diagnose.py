@@ -128,3 +128,28 @@ def test_blind_on_single_grain_curves_names_the_hidden_effect_and_its_drift(tmp_
     assert drift.loc[("K", "water_ratio"), "p_value"] < 0.01
     assert not cases["null"]["alarm"] and cases["null"]["named"] is None
     assert cases["outside"]["alarm"] and cases["outside"]["named"] is None
+
+
+def test_calibrate_fits_the_stress_scale_instead_of_the_anchor(tmp_path):
+    """Grain moduli 30 % above the base model's at every water ratio (another rice, or a load cell off by
+    30 %). The anchored unit (the paper's 70 kPa at W/R 1.4) leaves every row off; --fit stress_scale
+    recovers the factor within its sd, scores the anchor row like the others, and the training and
+    held-out errors fall to noise."""
+    assert main(["synth", "--effect", "none", "--targets", "modulus", "--seeds", "1", "--sd-scale", "0.2",
+                 "--out", str(tmp_path / "data")]) == 0
+    f = tmp_path / "data" / "measurements.csv"
+    d = pd.read_csv(f)
+    d["mean"] *= 1.3
+    d["sd"] *= 1.3
+    d.to_csv(f, index=False)
+    out = tmp_path / "cal"
+    assert main(["calibrate", "--file", str(f), "--no-paper", "--seeds", "1", "--fit", "stress_scale",
+                 "--holdout", "water_ratio=1.6", "--out", str(out)]) == 0
+    r = json.loads((out / "calibration.json").read_text())
+    (p,) = r["parameters"]
+    assert p["name"] == "stress_scale" and 0 < p["sd"] < 0.1 and abs(p["value"] - 1.3) < 3 * p["sd"], p
+    assert "grain_apparent_modulus @ W/R 1.4" in r["training_groups"]  # the anchor row is scored now
+    h = pd.DataFrame(r["history"])
+    assert h["chi2_per_dof_train"].iloc[0] > 50 and h["chi2_per_dof_train"].iloc[1] < 3
+    assert h["chi2_per_dof_held_out"].iloc[1] < 3 < h["chi2_per_dof_held_out"].iloc[0]
+    assert main(["calibrate", "--file", str(f), "--no-paper", "--out", str(out / "x")]) == 2  # nothing to fit

@@ -14,6 +14,16 @@ Held-out conditions: by default whole condition groups (a unique set of the cont
 of an observable) are split reproducibly, every third group in sorted order held out; or
 ``holdout`` = {column: value} holds out the rows with that condition.
 
+The physical scale. By default the stress unit is anchored: it makes the simulated grain modulus at
+water ratio 1.4 equal the measured 70 kPa (riceomm.compare.calibration), and that row is left out
+of the score. Under the anchor, anything that scales every stress alike (a K that is simply higher,
+an effect that stiffens all grains by one factor) is absorbed into the unit: it is unidentifiable
+from kPa and N observables and shows only through dimensionless ones (void fraction, coordination,
+inflection strain) or through how stresses change with a condition. ``--fit stress_scale`` fits a
+factor on the anchored unit with the other parameters (bounds 0.5-2; no new simulation: every kPa
+and N value is multiplied) and then scores the anchor row like any other. The time unit (tau = 0.1
+s by default, ``--tau-s``) maps speeds to rates inside the simulations and stays stated, not fitted.
+
 Information criteria with the Gaussian likelihood of the z-scores: AIC = chi^2 + 2 k,
 BIC = chi^2 + k ln n (training rows n, fitted parameters k).
 **Acceptance rule** (stated, applied to each new version against the last accepted one): BIC falls
@@ -24,6 +34,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +42,7 @@ import pandas as pd
 from scipy import optimize
 from scipy.stats import qmc
 
-from ..compare.core import CONDITION_COLUMNS
+from ..compare.core import CONDITION_COLUMNS, residual_table
 from ..compare.evaluate import evaluate
 from ..effects import GrainHardness, LJAdhesion, Model
 from ..effects.registry import get as get_effect
@@ -39,6 +50,20 @@ from ..sweeps.runner import TaskRunner
 
 BIC_DROP, HELD_OUT_DROP = 10.0, 0.20
 HISTORY = "history.csv"
+#: The fitted stress scale: a factor on the anchored stress unit (and so on every kPa and N value).
+SCALE = "stress_scale"
+STRESS_UNITS = ("kPa", "N")
+
+
+def rescaled(ev, meas, factor: float):
+    """``ev`` (an Evaluation) with every stress-unit value (kPa, N) times ``factor`` and every row scored:
+    with the unit fitted, the modulus anchor is a measurement like the others."""
+    sim = ev.simulated.copy()
+    stress = sim["unit"].isin(STRESS_UNITS)
+    sim.loc[stress, "value"] = sim.loc[stress, "value"] * factor
+    res, noise = residual_table(meas, sim)
+    res["role"] = "test"
+    return replace(ev, residuals=res, simulated=sim, noise=noise)
 
 
 def condition_groups(residuals: pd.DataFrame) -> pd.Series:
@@ -72,16 +97,20 @@ def parse_parameters(effects: list[str], fit_base: list[str]) -> list[dict]:
         twice = sorted({n for n in names if names.count(n) > 1})
         if twice:
             raise ValueError(f"{what}: {', '.join(twice)} given twice; name each once")
-    if not effects:
-        raise ValueError("--effects: name at least one effect to add")
+    if not effects and not fit_base:
+        raise ValueError("--effects/--fit: name at least one effect to add or one parameter to fit")
     out = []
     for name in effects:
         get_effect(name, "--effects")
         out.append({"name": f"{name}.strength", "effect": name, "low": 0.0, "high": 5.0, "unit": "x defaults"})
     table = {"K": GrainHardness.parameters["K"], "epsilon": LJAdhesion.parameters["epsilon"]}
     for name in fit_base:
+        if name == SCALE:
+            out.append({"name": SCALE, "effect": None, "scale": True, "low": 0.5, "high": 2.0,
+                        "unit": "x the anchored stress unit"})
+            continue
         if name not in table:
-            raise ValueError(f"--fit {name}: only K and epsilon can be fitted with the effects")
+            raise ValueError(f"--fit {name}: only K, epsilon and {SCALE} can be fitted with the effects")
         p = table[name]
         lo = p.low if p.low is not None else 0.0
         hi = p.high if p.high is not None and math.isfinite(p.high) else 10 * p.default
@@ -91,7 +120,7 @@ def parse_parameters(effects: list[str], fit_base: list[str]) -> list[dict]:
 
 
 def model_at(base: Model, params: list[dict], x) -> Model:
-    kw = {p["name"]: float(v) for p, v in zip(params, x) if p["effect"] is None}
+    kw = {p["name"]: float(v) for p, v in zip(params, x) if p["effect"] is None and not p.get("scale")}
     m = base.replace(**kw) if kw else base
     extra = [{"type": p["effect"], "strength": float(v)} for p, v in zip(params, x) if p["effect"]]
     return m.with_effects(*extra) if extra else m
@@ -137,9 +166,12 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
 
     def ev(x):
         m = model_at(base, params, x)
-        return m, ev_model(m)
+        e = ev_model(m)
+        f = [float(v) for p, v in zip(params, x) if p.get("scale")]
+        return m, (rescaled(e, meas, f[0]) if f else e)
 
-    m0, e0 = base, ev_model(base)
+    x0 = np.array([0.0 if p["effect"] else (1.0 if p.get("scale") else getattr(base, p["name"])) for p in params])
+    m0, e0 = base, ev(x0)[1]
     r0 = e0.residuals
     held_mask = split(r0, holdout)
     held = set(condition_groups(r0[held_mask]))
@@ -147,7 +179,6 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
     if not train:
         raise ValueError("no training rows left: every test condition is held out")
     lo, hi = np.array([p["low"] for p in params]), np.array([p["high"] for p in params])
-    x0 = np.array([0.0 if p["effect"] else getattr(base, p["name"]) for p in params])
     design, values = [], []
 
     def chi2_train(x):
@@ -184,8 +215,10 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
     corr = cov / np.outer(sd, sd) if np.all(np.isfinite(sd)) and np.all(sd > 0) else np.full((d, d), np.nan)
     k0 = len(base.extra)  # a current model's own effects were fitted before
     name0 = "base" if not base.extra else " + ".join(base.names()[3:])
+    f_hat = [float(v) for p, v in zip(params, x_hat) if p.get("scale")]
     versions = [_version(name0, m0, e0, train, held, k0),
-                _version(" + ".join(base.names()[3:] + effects + list(fit_base)), m_hat, e_hat, train, held, k0 + d)]
+                _version(" + ".join(base.names()[3:] + effects + list(fit_base)), m_hat, e_hat, train, held, k0 + d,
+                         f_hat[0] if f_hat else 1.0)]
     history = _append_history(out, versions)
     result = {"surrogate": f"quadratic in the fitted parameters, fitted twice: over a seeded Latin hypercube of the "
                            f"whole box, then of a box a fifth as wide around the best point ({len(cache)} simulated "
@@ -195,7 +228,8 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
               "design": [{"x": x.tolist(), "chi2_train": float(v)} for x, v in zip(design, values)],
               "held_out_groups": sorted(held), "training_groups": sorted(train),
               "rule": f"accept when BIC falls by > {BIC_DROP:g} and the held-out chi^2/dof by > {100 * HELD_OUT_DROP:g} %",
-              "model": m_hat.to_dict(), "history": history.to_dict(orient="records")}
+              "model": m_hat.to_dict(), "stress_scale": f_hat[0] if f_hat else 1.0,
+              "history": history.to_dict(orient="records")}
     (out / "calibration.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     _plot_history(history, out / "history.png")
     return result
@@ -206,11 +240,13 @@ def _rows(res: pd.DataFrame, groups: set) -> pd.Series:
     return (res["role"] == "test") & condition_groups(res).isin(groups)
 
 
-def _version(name, model, ev, train, held, k) -> dict:
+def _version(name, model, ev, train, held, k, stress_scale: float = 1.0) -> dict:
     r = ev.residuals
     c_tr, n_tr = _chi2(r, _rows(r, train))
     c_ho, n_ho = _chi2(r, _rows(r, held))
-    return {"version": name, "model_key": model.key(), "effects": ",".join(model.names()[3:]) or "-",
+    key = model.key() if stress_scale == 1.0 else f"{model.key()}-stress{stress_scale:.6g}"
+    return {"version": name, "model_key": key, "stress_scale": stress_scale,
+            "effects": ",".join(model.names()[3:]) or "-",
             "k": k, "n_train": n_tr, "chi2_train": c_tr, "chi2_per_dof_train": c_tr / max(n_tr, 1),
             "n_held_out": n_ho, "chi2_per_dof_held_out": c_ho / n_ho if n_ho else float("nan"),
             "AIC": c_tr + 2 * k, "BIC": c_tr + k * math.log(max(n_tr, 1)), "model": json.dumps(model.to_dict())}

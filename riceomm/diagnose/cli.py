@@ -158,8 +158,9 @@ def register_calibrate(sub):
                                    "by > 10 and the held-out chi^2/dof by > 20 %.")
     p.add_argument("--file", action="append", default=[], help="measurement CSV file(s)")
     p.add_argument("--no-paper", action="store_true", help="use only --file measurements")
-    p.add_argument("--effects", required=True, help="effects to add and fit: NAME[,NAME]")
-    p.add_argument("--fit", default="", help="base parameters fitted with them: K, epsilon (comma-separated)")
+    p.add_argument("--effects", default="", help="effects to add and fit: NAME[,NAME] (none: fit --fit alone)")
+    p.add_argument("--fit", default="", help="base parameters fitted with them: K, epsilon, stress_scale (a factor "
+                                              "on the anchored stress unit; the anchor row is then scored)")
     p.add_argument("--holdout", action="append", default=[], metavar="CONDITION=VALUE",
                    help="hold out the rows with this condition (default: every third condition group)")
     p.add_argument("--model", default=None, metavar="FILE.json", help="the current model (default: the base model)")
