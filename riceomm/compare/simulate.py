@@ -53,19 +53,26 @@ def _run(runner, tasks, what: str) -> list[dict]:
 
 
 def ball_compression(quick: bool) -> CompressionSpec:
-    """The rice-ball compression of the ball targets: quick (8 grains, 0.2 /tau, to strain 0.5) or the
-    paper's (27 grains, 0.005 /tau, to strain 0.8)."""
+    """The rice-ball compression of the ball targets: quick (8 grains, 0.02 /tau, to true strain 0.5:
+    engineering 0.39) or the paper's (27 grains, 0.005 /tau, to true strain 0.8).
+
+    The quick rate is the fastest that is faithful: ``benchmarks/faithfulness.py`` measured the quick
+    curve against the paper-size one (27 grains, 0.005 /tau, 3 seeds each) within |z| <= 1.3 at
+    engineering strains 0.05-0.35 at 0.02 /tau (kinetic temperature 1.1-2.2 x the set one), while
+    the former 0.2 /tau was 3-7 times stiffer (z 2.6-4.8) at 2.4-14 x the set temperature."""
     if quick:
-        return CompressionSpec(compression_rate=0.2, total_steps=3500, output_interval=125, max_strain=0.5)
+        return CompressionSpec(compression_rate=0.02, total_steps=25_000, output_interval=500, max_strain=0.5)
     return CompressionSpec(compression_rate=0.005, total_steps=400_000, output_interval=1000, max_strain=0.8)
 
 
-def ball_runs(model: Model, water_ratio: float, seeds, out_dir, engine, quick=True, runner=None) -> list[pd.DataFrame]:
+def ball_runs(model: Model, water_ratio: float, seeds, out_dir, engine, quick=True, runner=None,
+              compression: CompressionSpec | None = None) -> list[pd.DataFrame]:
     """Frames of the rice-ball compression of ``model`` with grains of ``water_ratio``, one per seed
-    (the runs of every ball target: made once, reused through the catalog)."""
+    (the runs of every ball target: made once, reused through the catalog); ``compression`` replaces
+    :func:`ball_compression` (the faithfulness benchmark)."""
     grain, packing = load_system("quick8" if quick else "paper27")
     grain = replace(grain, water_ratio=float(water_ratio))
-    comp = ball_compression(quick)
+    comp = compression or ball_compression(quick)
     wr = "" if water_ratio == 1.4 else f"-wr{water_ratio:g}"
     tasks = []
     for seed in seeds:
@@ -107,17 +114,22 @@ def _curve_points(conditions: pd.DataFrame, top: float, what: str):
     for wr, g in c.groupby("water_ratio"):
         strains = np.sort(g["strain"].astype(float).unique())
         if strains.max() > top + 1e-9:
-            raise ValueError(f"{what}: measured strain {strains.max():g} beyond the simulated test's {top:g}")
+            raise ValueError(f"{what}: measured engineering strain {strains.max():g} beyond the simulated test's "
+                             f"{top:.3g}")
         yield float(wr), strains
 
 
 def simulate_ball_curve(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True, runner=None):
-    """Rice-ball stress [kPa] at the measured strains (``rice_ball_stress`` rows), per water ratio and seed:
-    the compression's stress_zz, linearly interpolated between frames."""
+    """Rice-ball stress [kPa] at the measured engineering strains (``rice_ball_stress`` rows), per water ratio
+    and seed: the compression's stress_zz, linearly interpolated between frames. The compression's
+    ``max_strain`` is a true (log) strain: the quick test reaches engineering strain 1 - exp(-0.5) = 0.39."""
     rows = []
-    top = ball_compression(quick).max_strain
+    top = 1.0 - np.exp(-ball_compression(quick).max_strain)
     for wr, strains in _curve_points(conditions, top, "rice_ball_stress"):
         for seed, df in zip(seeds, ball_runs(model, wr, seeds, out_dir, engine, quick, runner)):
+            if strains.max() > df["strain"].max() + 1e-3:
+                raise SimulationBlewUpError(f"rice_ball_stress: the compression of seed {seed} ended at engineering "
+                                            f"strain {df['strain'].max():.3g}, short of the measured {strains.max():g}")
             stress = np.interp(strains, df["strain"], scale.stress_kPa(df["stress_zz [epsilon/sigma^3]"]))
             rows += [{"observable": "rice_ball_stress", "water_ratio": wr, "strain": float(e), "value": float(v),
                       "unit": "kPa", "seed": seed} for e, v in zip(strains, stress)]

@@ -38,7 +38,7 @@ SPECIMEN_SD = 9.2 / 70.0
 INSTRUMENT_SD = 0.02
 MIN_SPECIMENS = 5
 #: The curves of the default template: observable -> (water ratios, strains).
-CURVE_GRID = {"ball_curve": ("rice_ball_stress", (1.4,), np.round(np.arange(0.05, 0.451, 0.05), 3)),
+CURVE_GRID = {"ball_curve": ("rice_ball_stress", (1.4,), np.round(np.arange(0.05, 0.351, 0.05), 3)),
               "grain_curve": ("grain_compression_stress", (1.2, 1.4, 1.6), np.round(np.arange(0.02, 0.301, 0.04), 3))}
 
 
