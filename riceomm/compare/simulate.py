@@ -78,7 +78,8 @@ def ball_runs(model: Model, water_ratio: float, seeds, out_dir, engine, quick=Tr
     for seed in seeds:
         cfg = RunConfig(name=f"seed{seed}", model=model, seed=seed, grain=grain, packing=replace(packing, seed=seed),
                         compression=comp, engine=engine)
-        tasks.append(compression_task(cfg, Path(out_dir) / f"ball{wr}" / f"model-{model.key()}" / cfg.name,
+        setting = f"{'quick' if quick else 'full'}-rate{comp.compression_rate:g}"  # a new setting, a new folder
+        tasks.append(compression_task(cfg, Path(out_dir) / f"ball{wr}" / f"model-{model.key()}" / setting / cfg.name,
                                       Path(out_dir) / "packings", "compare:ball", f"ball{wr}-{model.key()}"))
     _run(runner, tasks, "rice-ball compression")
     frames = []
