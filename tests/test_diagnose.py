@@ -47,6 +47,12 @@ def test_bad_inputs_of_the_loop_commands(tmp_path):
     assert main(["blind", str(tmp_path), "--out", str(tmp_path / "b")]) == 2          # not a synth folder
     assert main(["diagnose", "--candidates", "Nosuch", "--targets", "modulus"]) == 2
     assert main(["diagnose", "--step", "0", "--targets", "modulus"]) == 2
+    assert main(["diagnose", "--targets", "grain_curve"]) == 2        # the paper has no curve to score
+    assert main(["synth", "--effect", "none", "--targets", "grain_curve", "--specimens", "1",
+                 "--out", str(tmp_path / "s")]) == 2
+    assert main(["synth", "--effect", "none", "--targets", "ball_curve", "--seeds", "1",
+                 "--out", str(tmp_path / "s1")]) == 2               # one packing is one specimen
+    assert main(["calibrate", "--no-paper", "--out", str(tmp_path / "c")]) == 2  # nothing to fit, no data
 
 
 def test_score_test_on_a_linear_toy():

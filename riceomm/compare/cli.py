@@ -12,7 +12,7 @@ from ..engine import EngineSettings
 from ..sweeps.runner import TaskRunner, local_client
 from ..measurements import load_measurements, load_paper_measurements
 from ..platforms import PLATFORM_NAMES
-from .evaluate import TARGETS, evaluate, targets_for
+from .evaluate import TARGET_OBSERVABLES, TARGETS, evaluate, targets_for
 from .plots import plot_curve_with_range, plot_residual_map, plot_sim_vs_measured
 from .report import write_report
 
@@ -55,6 +55,12 @@ def parse_targets(text: str, meas: pd.DataFrame | None = None) -> list[str]:
     unknown = sorted(set(targets) - set(TARGETS))
     if unknown or not targets:
         raise ValueError(f"--targets: unknown {unknown or targets}; choose from {', '.join(TARGETS)}")
+    if meas is not None:
+        have = set(meas["observable"])
+        for t in targets:
+            if not have & set(TARGET_OBSERVABLES[t]):
+                raise ValueError(f"--targets {t}: the measurements hold no {' or '.join(TARGET_OBSERVABLES[t])} "
+                                 f"rows to score it against")
     return targets
 
 

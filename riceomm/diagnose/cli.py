@@ -109,6 +109,8 @@ def run_synth(args) -> int:
     if args.seeds < 1 or not args.sd_scale >= 0 or args.specimens < 2:
         raise ValueError(f"--seeds {args.seeds} must be >= 1, --sd-scale {args.sd_scale} >= 0 and "
                          f"--specimens {args.specimens} >= 2")
+    if "ball_curve" in parse_targets(args.targets) and args.seeds < 2:
+        raise ValueError(f"--seeds {args.seeds}: a ball curve's specimens are the truth's packings; use --seeds >= 2")
     model = model_from_args(args)
     truth = model if args.effect == "none" else model.with_effects({"type": args.effect, "strength": args.strength})
     rows = synth(truth, parse_targets(args.targets), list(range(1, args.seeds + 1)), Path(args.out),

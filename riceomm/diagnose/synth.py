@@ -96,7 +96,7 @@ def _curve_specimens(ev, sd_scale: float, rng, specimens: int) -> pd.DataFrame:
             sel &= sim[c].isna() if pd.isna(first[c]) else np.isclose(sim[c].astype(float), float(first[c]))
         wide = sim[sel].pivot_table(index="seed", columns="strain", values="value").dropna()
         curves_k = list(wide.to_numpy(float))
-        if len(curves_k) == 1 and sim.loc[sel, "seed"].nunique() == 1:  # deterministic test: one curve
+        if set(sim.loc[sel, "seed"]) == {0}:  # a deterministic test (seed 0): one curve for every specimen
             curves_k = curves_k * specimens
         elif len(curves_k) < 2:
             raise ValueError(f"synth: {first['curve']}: one truth seed gives one specimen; use --seeds >= 2")
