@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from riceomm.diagnose.loop import candidate_names
-from riceomm.diagnose.synth import blind, synth
+from riceomm.diagnose.synth import blind, score_case, summarize_cases, synth
 from riceomm.effects import Model, load_plugins
 from riceomm.engine import EngineSettings
 from riceomm.sweeps.runner import local_client
@@ -79,6 +79,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--draw-seed", type=int, default=2026)
     ap.add_argument("--workers", type=int, default=0)
+    ap.add_argument("--rescore", action="store_true",
+                    help="score the sets already diagnosed in --work (an interrupted run) without simulating")
     ap.add_argument("--work", default="runs/blind", help="data sets, diagnoses and runs (reused on a rerun)")
     ap.add_argument("--results", default=f"benchmarks/results/blind-{time.strftime('%Y-%m-%d')}",
                     help="stem of the .json and .png written")
@@ -104,10 +106,16 @@ def main():
             synth(truth, targets, seeds, d, engine, data_seed=100 + k, log=lambda *x: None)
         datasets.append(d)
         print(f"data set {name}: {time.perf_counter() - t0:.0f} s", flush=True)
-    with local_client(a.workers) as client:
-        outside_names = {o.split(":")[1] for o in outside}
-        candidates = [c for c in candidate_names("all") if c not in outside_names]  # the library only
-        s = blind(datasets, candidates, "auto", seeds, out / "diagnoses", engine, client=client)
+    outside_names = {o.split(":")[1] for o in outside}
+    candidates = [c for c in candidate_names("all") if c not in outside_names]  # the library only
+    if a.rescore:
+        done = [(d, out / "diagnoses" / f"set{k}" / "diagnosis.json") for k, d in enumerate(datasets)]
+        cases = [score_case(d, json.loads(f.read_text()), candidates) for d, f in done if f.is_file()]
+        s = summarize_cases(cases, candidates, "auto", seeds)
+        s["sets_not_diagnosed"] = [str(d) for d, f in done if not f.is_file()]
+    else:
+        with local_client(a.workers) as client:
+            s = blind(datasets, candidates, "auto", seeds, out / "diagnoses", engine, client=client)
     s["command"] = "python " + " ".join(sys.argv)
     s["wall_s"] = time.perf_counter() - t0
     s["machine"] = "2-core Intel Xeon VM (this repository's CI kind), CPU platform"

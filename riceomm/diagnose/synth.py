@@ -111,10 +111,43 @@ def _curve_specimens(ev, sd_scale: float, rng, specimens: int) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def score_case(dataset, result: dict, candidates) -> dict:
+    """One blind case: the diagnosis ``result`` of ``dataset`` (a synth folder) against its truth, read now."""
+    truth = json.loads((Path(dataset) / TRUTH).read_text())
+    hidden = truth["hidden"][0] if truth["hidden"] else None
+    named = result["refit"]["candidate"] if "explains it" in result["verdict"] else None
+    kind = "null" if hidden is None else ("in library" if hidden["type"] in candidates else "outside library")
+    correct = {"null": not result["alarm"]["alarm"], "in library": named == (hidden or {}).get("type"),
+               "outside library": result["alarm"]["alarm"] and named is None}[kind]
+    return {"dataset": str(dataset), "kind": kind, "hidden": hidden, "verdict": result["verdict"], "named": named,
+            "correct": bool(correct), "alarm": result["alarm"]["alarm"],
+            "strength_true": (hidden or {}).get("strength", 0.0) if hidden else 0.0,
+            "strength_recovered": result.get("refit", {}).get("strength") if named else None,
+            "strength_sd": result.get("refit", {}).get("strength_sd") if named else None,
+            "chi2_per_dof_before": result["alarm"]["chi2_per_dof"],
+            "chi2_per_dof_after": result.get("refit", {}).get("chi2_per_dof_after")}
+
+
+def summarize_cases(cases: list, candidates, targets, seeds) -> dict:
+    """Identification accuracy (in-library sets named right), false-alarm rate (null sets), and the
+    share of outside-library sets flagged as 'something outside the candidate list remains'."""
+    def rate(kind):
+        sel = [c["correct"] for c in cases if c["kind"] == kind]
+        return (sum(sel) / len(sel)) if sel else None
+
+    return {"cases": cases, "identification_accuracy": rate("in library"),
+            "false_alarm_rate": (1 - rate("null")) if rate("null") is not None else None,
+            "outside_library_flagged": rate("outside library"),
+            "candidates": list(candidates), "targets": targets if targets == "auto" else list(targets),
+            "seeds": list(seeds)}
+
+
 def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = True, log=print, client=None) -> dict:
     """Diagnose each dataset (its measurements only), then score against its truth: effect named, strength
-    recovered, misfit before and after; identification accuracy and false-alarm rate over the sets."""
+    recovered, misfit before and after; identification accuracy and false-alarm rate over the sets.
+    ``blind.json`` is rewritten after every set (an interrupted benchmark keeps what it scored)."""
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     cases = []
     for k, d in enumerate(datasets):
         d = Path(d)
@@ -122,30 +155,8 @@ def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = T
         used = targets_for(meas) if targets == "auto" else targets
         result = diagnose(Model(), meas, candidates, used, seeds, out / f"set{k}", engine, quick=quick, log=log,
                           client=client, sim_dir=out / "simulations")
-        truth = json.loads((d / TRUTH).read_text())  # read only now
-        hidden = truth["hidden"][0] if truth["hidden"] else None
-        named = result["refit"]["candidate"] if "explains it" in result["verdict"] else None
-        kind = "null" if hidden is None else ("in library" if hidden["type"] in candidates else "outside library")
-        correct = {"null": not result["alarm"]["alarm"], "in library": named == (hidden or {}).get("type"),
-                   "outside library": result["alarm"]["alarm"] and named is None}[kind]
-        cases.append({"dataset": str(d), "kind": kind, "hidden": hidden, "verdict": result["verdict"], "named": named,
-                      "correct": bool(correct), "alarm": result["alarm"]["alarm"],
-                      "strength_true": (hidden or {}).get("strength", 0.0) if hidden else 0.0,
-                      "strength_recovered": result.get("refit", {}).get("strength") if named else None,
-                      "strength_sd": result.get("refit", {}).get("strength_sd") if named else None,
-                      "chi2_per_dof_before": result["alarm"]["chi2_per_dof"],
-                      "chi2_per_dof_after": result.get("refit", {}).get("chi2_per_dof_after")})
-        log(f"blind set {k} ({kind}): {result['verdict']} -> {'right' if correct else 'WRONG'}")
-
-    def rate(kind, key="correct"):
-        sel = [c[key] for c in cases if c["kind"] == kind]
-        return (sum(sel) / len(sel)) if sel else None
-
-    summary = {"cases": cases, "identification_accuracy": rate("in library"),
-               "false_alarm_rate": (1 - rate("null")) if rate("null") is not None else None,
-               "outside_library_flagged": rate("outside library"),
-               "candidates": list(candidates), "targets": targets if targets == "auto" else list(targets),
-               "seeds": list(seeds)}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "blind.json").write_text(json.dumps(summary, indent=1, default=float) + "\n")
+        cases.append(score_case(d, result, candidates))  # the truth is read only now
+        log(f"blind set {k} ({cases[-1]['kind']}): {result['verdict']} -> {'right' if cases[-1]['correct'] else 'WRONG'}")
+        summary = summarize_cases(cases, candidates, targets, seeds)
+        (out / "blind.json").write_text(json.dumps(summary, indent=1, default=float) + "\n")
     return summary
