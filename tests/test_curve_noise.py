@@ -146,3 +146,13 @@ def test_score_test_in_whitened_coordinates_finds_a_missing_curve_shift():
     vec = {"up": base["strain"].to_numpy(float), "down": -base["strain"].to_numpy(float)}
     lm_null = max_score_null(null_draws(base, 2000, 0, noise, vec))
     assert t.loc["up", "LM"] > np.quantile(lm_null, 0.99)
+
+
+def test_the_comparison_draws_every_measured_curve(tmp_path):
+    from riceomm.compare.plots import plot_measured_curves
+
+    meas, sim = _curve_case(np.random.default_rng(9), water_ratios=(1.2, 1.4))
+    res, _ = residual_table(meas, sim)
+    path = plot_measured_curves(res, tmp_path / "curves.png")
+    assert path.stat().st_size > 5000
+    assert plot_measured_curves(res[res["curve"] == ""], tmp_path / "none.png") is None

@@ -13,7 +13,7 @@ from ..sweeps.runner import TaskRunner, local_client
 from ..measurements import load_measurements, load_paper_measurements
 from ..platforms import PLATFORM_NAMES
 from .evaluate import TARGET_OBSERVABLES, TARGETS, evaluate, targets_for
-from .plots import plot_curve_with_range, plot_residual_map, plot_sim_vs_measured
+from .plots import plot_curve_with_range, plot_measured_curves, plot_residual_map, plot_sim_vs_measured
 from .report import write_report
 
 
@@ -89,6 +89,7 @@ def run(args) -> int:
                       quick=args.scale == "quick", tau_s=args.tau_s, runner=runner)
     res, sim, summary, ball, scale = ev.residuals, ev.simulated, ev.summary, ev.ball, ev.scale
     figs = {"Simulated vs measured": plot_sim_vs_measured(res, out / "sim_vs_measured.png"),
+            "Measured curves and the model's": plot_measured_curves(res, out / "curves.png"),
             "Residual map: void fraction (Table 3 grid)": plot_residual_map(res, "rice_ball_void_fraction",
                                                                             out / "residual_map_void.png")}
     if not ball.empty:

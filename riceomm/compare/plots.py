@@ -92,3 +92,33 @@ def plot_curve_with_range(frames: pd.DataFrame, strain_range, path, stress_col="
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
+
+
+def plot_measured_curves(res: pd.DataFrame, path) -> Path | None:
+    """Every measured curve of a residual table: the measured mean +- its standard error (sd/sqrt(n))
+    and the simulated mean +- its standard error (sim_sd/sqrt(n_sim)) against the engineering
+    strain, one panel per curve, with the curve's whitened chi^2. None when there is no curve."""
+    if "curve" not in res or not (res["curve"] != "").any():
+        return None
+    curves = [c for c in res["curve"].unique() if c]
+    cols = min(3, len(curves))
+    rows = int(np.ceil(len(curves) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), dpi=110, squeeze=False)
+    for ax, name in zip(axes.ravel(), curves):
+        d = res[res["curve"] == name].sort_values("strain")
+        unit = d["unit"].iloc[0]
+        ax.errorbar(d["strain"], d["measured"], yerr=d["sd"] / np.sqrt(d["n"]), fmt="o", ms=4, capsize=2,
+                    label="measured (mean +- se)")
+        se = np.where(d["n_sim"] > 1, d["sim_sd"] / np.sqrt(d["n_sim"].clip(lower=1)), 0.0)
+        ax.plot(d["strain"], d["simulated"], "-", color="tab:red", label="simulated mean")
+        ax.fill_between(d["strain"], d["simulated"] - se, d["simulated"] + se, color="tab:red", alpha=0.2, lw=0)
+        ax.set_title(f"{name}\nchi^2 {(d['zw'] ** 2).sum():.1f} over {len(d)} points", fontsize=8)
+        ax.set_xlabel("engineering strain [1]")
+        ax.set_ylabel(f"stress [{unit}]")
+        ax.legend(fontsize=6)
+    for ax in axes.ravel()[len(curves):]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
