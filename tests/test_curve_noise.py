@@ -10,6 +10,7 @@ import pytest
 
 from riceomm.compare.core import measured_table, residual_table, summarize
 from riceomm.compare.noise import correlation, kernel_covariance, smooth_sd
+from riceomm.compare.plots import plot_measured_curves
 from riceomm.diagnose.score import candidate_scores
 from riceomm.diagnose.why import max_score_null, null_draws
 from riceomm.measurements import MeasurementFileError, validate
@@ -149,8 +150,6 @@ def test_score_test_in_whitened_coordinates_finds_a_missing_curve_shift():
 
 
 def test_the_comparison_draws_every_measured_curve(tmp_path):
-    from riceomm.compare.plots import plot_measured_curves
-
     meas, sim = _curve_case(np.random.default_rng(9), water_ratios=(1.2, 1.4))
     res, _ = residual_table(meas, sim)
     path = plot_measured_curves(res, tmp_path / "curves.png")
