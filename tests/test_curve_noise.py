@@ -12,7 +12,7 @@ from riceomm.compare.core import measured_table, residual_table, summarize
 from riceomm.compare.noise import correlation, kernel_covariance, smooth_sd
 from riceomm.compare.plots import plot_measured_curves
 from riceomm.diagnose.score import candidate_scores
-from riceomm.diagnose.why import max_score_null, null_draws
+from riceomm.diagnose.why import max_score_null, null_draws, scored_rows
 from riceomm.measurements import MeasurementFileError, validate
 
 STRAINS = np.round(np.arange(0.05, 0.46, 0.05), 3)
@@ -111,7 +111,7 @@ def test_curves_of_one_protocol_share_a_relative_scatter():
     assert np.allclose(rel[0], rel[1]) and np.allclose(rel[0], rel[2])
     total = 0.0
     for b in noise.curves:
-        rows = res.set_index(["observable", "condition"]).loc[b.keys]
+        rows = res.set_index("row").loc[b.keys]
         r = (rows["simulated"] - rows["measured"]).to_numpy()
         total += float(r @ np.linalg.solve(b.cov, r))
     assert (res["zw"] ** 2).sum() == pytest.approx(total, rel=1e-6)
@@ -155,3 +155,39 @@ def test_the_comparison_draws_every_measured_curve(tmp_path):
     path = plot_measured_curves(res, tmp_path / "curves.png")
     assert path.stat().st_size > 5000
     assert plot_measured_curves(res[res["curve"] == ""], tmp_path / "none.png") is None
+
+
+def test_rows_and_curves_keep_apart_what_the_data_keep_apart():
+    """(review findings) Two tables giving one observable at one condition are two rows, each scored;
+    the same curve from two data sets is two curves; a point without noise (stress 0 at strain 0) is
+    left out of its curve, the rest scored whole; a candidate lacking a point of a curve does not stop
+    the null."""
+    one = {"observable": "rice_ball_void_fraction", "water_ratio": 1.4, "fill_mass_g": 20.0, "speed_mm_s": 10.0,
+           "preload_mN": np.nan, "strain": np.nan, "mean": 0.3, "sd": 0.02, "n": 5, "unit": "1"}
+    meas = validate(pd.DataFrame([{**one, "table": 3}, {**one, "table": 5, "mean": 0.32}]))
+    sim = pd.DataFrame([{"observable": "rice_ball_void_fraction", "water_ratio": 1.4, "fill_mass_g": 20.0,
+                         "speed_mm_s": 10.0, "value": v, "seed": k} for k, v in enumerate([0.31, 0.33, 0.29])])
+    res, _ = residual_table(meas, sim)
+    assert len(res) == 2 and res["row"].nunique() == 2 and res["rw"].notna().all()
+
+    rng = np.random.default_rng(11)
+    a, sim = _curve_case(rng)
+    b, _ = _curve_case(rng)
+    both = validate(pd.concat([a.assign(dataset="lab A"), b.assign(dataset="lab B")], ignore_index=True))
+    res, noise = residual_table(both, sim)
+    assert len(noise.curves) == 2 and res["zw"].notna().all() and res["curve"].nunique() == 2
+
+    meas, sim = _curve_case(np.random.default_rng(12))
+    origin = [pd.DataFrame(curve_rows([0.0] * 9, specimen=f"b{k}")).iloc[:1].assign(strain=0.0) for k in range(6)]
+    zero = validate(pd.concat([meas, *origin], ignore_index=True))
+    sim0 = pd.concat([sim, pd.DataFrame([{"observable": "rice_ball_stress", "water_ratio": 1.4, "strain": 0.0,
+                                          "value": 0.0, "unit": "kPa", "seed": k} for k in range(1, 5)])])
+    res, noise = residual_table(zero, sim0)
+    (block,) = noise.curves
+    assert len(block.strain) == len(STRAINS) and 0.0 not in block.strain
+    assert np.isnan(res.loc[res["strain"] == 0.0, "z"]).all() and res.loc[res["strain"] > 0, "zw"].notna().all()
+    scored = scored_rows(res)  # the rows the null draws, in its order
+    vec = scored["strain"].to_numpy(float).copy()
+    vec[scored["strain"].to_numpy() == 0.3] = np.nan
+    null = null_draws(res, 50, 0, noise, {"lacks a point": vec})
+    assert np.isnan(null["v"]["lacks a point"]).all() and np.isfinite(null["chi2"]).all()

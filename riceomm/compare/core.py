@@ -148,20 +148,39 @@ def residual_table(measurements: pd.DataFrame, simulated: pd.DataFrame) -> tuple
         **{c: j[c] for c in CONDITION_COLUMNS},
         "measured": j["mean_x"], "sd": j["sd_used"], "n": j["n_used"],
         "simulated": j["mean_y"], "sim_sd": j["std"].fillna(0.0), "n_sim": j["count"],
-        "unit": j["unit"], "z": z,
+        "unit": j["unit"], "z": z, "dataset": j["dataset"].fillna("") if "dataset" in j else "",
     }).reset_index(drop=True)
     out["n"] = out["n"].astype(float)
+    # one key per row: observable, conditions, table and data set (the paper gives some observables twice)
+    def text(col):  # NaN-safe (pandas' str dtype keeps NaN through astype(str))
+        return out[col].astype(object).where(out[col].notna(), "").map(str)
+
+    out["row"] = text("observable") + " | " + text("condition") + " | table " + text("table") + " | " + text("dataset")
+    if out["row"].duplicated().any():
+        out["row"] = out["row"] + " | #" + out.groupby("row").cumcount().astype(str)
     var = out["sd"] ** 2 / out["n"] + np.where(out["n_sim"] > 1, out["sim_sd"] ** 2 / out["n_sim"], 0.0)
-    noise = NoiseModel(var=dict(zip(zip(out["observable"], out["condition"]), var.astype(float))))
+    noise = NoiseModel(var=dict(zip(out["row"], var.astype(float))))
     raw, _ = _specimen_groups(measurements.copy())
-    curves = list(_curves(out))
-    noise.curves = [_curve_block(out.loc[idx], sim, raw) for idx in curves]
+    curves = []
+    for idx in _curves(out):
+        block = _curve_block(out.loc[idx], sim, raw)
+        dead = np.diag(block.cov) <= 0
+        if dead.any():  # no noise at a point (stress 0 at strain 0): not scored, the rest stays one curve
+            out.loc[[i for i, d in zip(idx, dead) if d], "z"] = np.nan
+            idx = [i for i, d in zip(idx, dead) if not d]
+            if not idx:
+                continue
+            block = _curve_block(out.loc[idx], sim, raw)
+        curves.append((idx, block))
+    noise.curves = [b for _, b in curves]
     pool_blocks(noise.curves)
-    for idx, block in zip(curves, noise.curves):
-        out.loc[idx, "curve"] = f"{out.loc[idx[0], 'observable']} at {_condition_label(out.loc[idx[0]], False)}"
+    several = out["dataset"].nunique() > 1
+    for idx, block in curves:
+        first = out.loc[idx[0]]
+        out.loc[idx, "curve"] = f"{first['observable']} at {_condition_label(first, False)}" + \
+            (f" ({first['dataset']})" if several else "")
         out.loc[idx, "z"] = (out.loc[idx, "simulated"] - out.loc[idx, "measured"]) / np.sqrt(np.diag(block.cov))
-    keys = list(zip(out["observable"], out["condition"]))
-    out["rw"] = noise.whiten(keys, out["simulated"] - out["measured"])
+    out["rw"] = noise.whiten(list(out["row"]), out["simulated"] - out["measured"])
     out["zw"] = np.where(out["curve"] != "", out["rw"], out["z"])
     out["flag"] = out["z"].abs() > FLAG_Z
     return out, noise
@@ -170,7 +189,7 @@ def residual_table(measurements: pd.DataFrame, simulated: pd.DataFrame) -> tuple
 def _curves(res: pd.DataFrame):
     """Row-index lists (strain increasing) of each curve in a residual table."""
     c = res[res["observable"].isin(CURVE_OBSERVABLES) & res["strain"].notna()]
-    for _, g in c.groupby(["observable", _key(c, CURVE_CONDITIONS)], sort=False):
+    for _, g in c.groupby(["observable", "dataset", _key(c, CURVE_CONDITIONS)], sort=False):
         yield list(g.sort_values("strain").index)
 
 
@@ -199,6 +218,8 @@ def _curve_block(rows: pd.DataFrame, sim: pd.DataFrame, raw: pd.DataFrame) -> Cu
     ys = _replicates(same_curve(sim), "seed", strains)
     cov_sim, l_sim = kernel_covariance(ys, strains)
     spec = same_curve(raw) if len(raw) else raw
+    if len(spec) and "dataset" in spec:
+        spec = spec[spec["dataset"].fillna("") == first["dataset"]]
     if len(spec):
         xs = _replicates(spec, "specimen", strains)
         if len(xs) < 2:
@@ -211,7 +232,7 @@ def _curve_block(rows: pd.DataFrame, sim: pd.DataFrame, raw: pd.DataFrame) -> Cu
     if xs is None:  # mean and sd only: independent points, the mean's variance sd^2/n each
         cov_meas = np.diag(rows["sd"].to_numpy(float) ** 2 / rows["n"].to_numpy(float))
         l_meas, n_meas, from_specimens = float("nan"), 1.0, False
-    return CurveBlock(keys=list(zip(rows["observable"], rows["condition"])), strain=strains, cov_sim=cov_sim,
+    return CurveBlock(keys=list(rows["row"]), observable=str(first["observable"]), strain=strains, cov_sim=cov_sim,
                       n_sim=len(ys), cov_meas=cov_meas, n_meas=n_meas, specimens=from_specimens,
                       length_sim=l_sim, length_meas=l_meas, x_sim=ys, x_meas=xs)
 

@@ -129,7 +129,7 @@ def pooled_covariances(xs: list, strain, levels: list | None = None) -> tuple[li
 class CurveBlock:
     """One curve of a comparison: its row keys in strain order and the pieces of its covariance."""
 
-    keys: list            # (observable, condition) per point, strain increasing
+    keys: list            # row keys (the residual table's ``row``) per point, strain increasing
     strain: np.ndarray    # (p,) [1]
     cov_sim: np.ndarray   # (p, p) covariance of one simulated replicate [unit^2]
     n_sim: int
@@ -138,6 +138,7 @@ class CurveBlock:
     specimens: bool       # cov_meas estimated from specimens (True) or a diagonal of sds (False)
     length_sim: float = float("nan")
     length_meas: float = float("nan")
+    observable: str = ""
     x_sim: np.ndarray | None = None   # (n_sim, p) the simulated replicates [unit]
     x_meas: np.ndarray | None = None  # (n_meas, p) the specimens, if given [unit]
     pool_sim: int = -1                # blocks with one pool id share one relative scatter (-1: alone)
@@ -170,7 +171,7 @@ def pool_blocks(blocks: list) -> None:
         for b in blocks:
             x = getattr(b, f"x_{side}")
             if x is not None and len(x) >= 2:
-                groups.setdefault((b.keys[0][0], tuple(np.round(b.strain, 9))), []).append(b)
+                groups.setdefault((b.observable, tuple(np.round(b.strain, 9))), []).append(b)
         for pool, members in enumerate(g for g in groups.values() if len(g) >= 2):
             covs, length = pooled_covariances([getattr(b, f"x_{side}") for b in members], members[0].strain,
                                               [b.level for b in members])
@@ -186,13 +187,13 @@ class NoiseModel:
     per curve. Built by :func:`riceomm.compare.core.residual_table`; reused to put another model's
     residuals (a candidate's) into the same coordinates, so that their difference is a sensitivity."""
 
-    var: dict = field(default_factory=dict)     # (observable, condition) -> variance of the residual [unit^2]
+    var: dict = field(default_factory=dict)     # row key -> variance of the residual [unit^2]
     curves: list = field(default_factory=list)  # CurveBlock
 
     def whiten(self, keys, residual) -> np.ndarray:
         """Whitened residuals (dimensionless) of ``residual`` [unit] at the row ``keys``; NaN where a key
         is unknown to this model or a curve is incomplete."""
-        keys = [tuple(k) for k in keys]
+        keys = list(keys)
         residual = np.asarray(residual, dtype=float)
         out = np.full(len(keys), np.nan)
         where = {k: i for i, k in enumerate(keys)}

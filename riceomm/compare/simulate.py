@@ -110,14 +110,19 @@ def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, en
 
 
 def _curve_points(conditions: pd.DataFrame, top: float, what: str):
-    """(water ratio, sorted strains) per curve of ``conditions`` (water ratio 1.4 where empty)."""
-    c = conditions.assign(water_ratio=conditions["water_ratio"].fillna(1.4))
-    for wr, g in c.groupby("water_ratio"):
+    """(water ratio simulated, water ratio as measured (NaN: not stated, simulated at 1.4), sorted strains)
+    per curve of ``conditions``; a condition the curve tests do not simulate is refused."""
+    for c in ("fill_mass_g", "speed_mm_s", "preload_mN"):
+        if c in conditions and conditions[c].notna().any():
+            raise ValueError(f"{what}: rows with {c} set; the curve tests simulate the water ratio and the strain "
+                             f"only (leave {c} empty)")
+    c = conditions.assign(_wr=conditions["water_ratio"].astype(float).fillna(-1.0))
+    for wr, g in c.groupby("_wr"):
         strains = np.sort(g["strain"].astype(float).unique())
         if strains.max() > top + 1e-9:
             raise ValueError(f"{what}: measured engineering strain {strains.max():g} beyond the simulated test's "
                              f"{top:.3g}")
-        yield float(wr), strains
+        yield (1.4, np.nan, strains) if wr < 0 else (float(wr), float(wr), strains)
 
 
 def simulate_ball_curve(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True, runner=None):
@@ -126,13 +131,13 @@ def simulate_ball_curve(model: Model, scale, conditions, seeds, out_dir, engine,
     ``max_strain`` is a true (log) strain: the quick test reaches engineering strain 1 - exp(-0.5) = 0.39."""
     rows = []
     top = 1.0 - np.exp(-ball_compression(quick).max_strain)
-    for wr, strains in _curve_points(conditions, top, "rice_ball_stress"):
+    for wr, wr_row, strains in _curve_points(conditions, top, "rice_ball_stress"):
         for seed, df in zip(seeds, ball_runs(model, wr, seeds, out_dir, engine, quick, runner)):
             if strains.max() > df["strain"].max() + 1e-3:
                 raise SimulationBlewUpError(f"rice_ball_stress: the compression of seed {seed} ended at engineering "
                                             f"strain {df['strain'].max():.3g}, short of the measured {strains.max():g}")
             stress = np.interp(strains, df["strain"], scale.stress_kPa(df["stress_zz [epsilon/sigma^3]"]))
-            rows += [{"observable": "rice_ball_stress", "water_ratio": wr, "strain": float(e), "value": float(v),
+            rows += [{"observable": "rice_ball_stress", "water_ratio": wr_row, "strain": float(e), "value": float(v),
                       "unit": "kPa", "seed": seed} for e, v in zip(strains, stress)]
     return rows, model.names()
 
@@ -141,9 +146,9 @@ def simulate_grain_curve(model: Model, scale, conditions, seeds, out_dir, engine
     """Single-grain compression stress [kPa] at the measured strains per water ratio (quasi-static:
     deterministic, one replicate)."""
     rows = []
-    for wr, strains in _curve_points(conditions, 0.8, "grain_compression_stress"):
+    for wr, wr_row, strains in _curve_points(conditions, 0.8, "grain_compression_stress"):
         curve = grain_curve(model, wr, tuple(np.round(strains, 9)), engine)
-        rows += [{"observable": "grain_compression_stress", "water_ratio": wr, "strain": float(e),
+        rows += [{"observable": "grain_compression_stress", "water_ratio": wr_row, "strain": float(e),
                   "value": float(scale.stress_kPa(v)), "unit": "kPa", "seed": 0} for e, v in curve]
     return rows, model.names()
 

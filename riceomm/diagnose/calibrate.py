@@ -80,6 +80,9 @@ def split(residuals: pd.DataFrame, holdout: dict | None) -> pd.Series:
     if holdout:
         mask = pd.Series(True, index=residuals.index)
         for col, val in holdout.items():
+            if col == "strain":
+                raise ValueError(f"--holdout strain={val}: a curve is held out whole; hold out one of its "
+                                 f"conditions ({', '.join(c for c in CONDITION_COLUMNS if c != 'strain')})")
             if col not in CONDITION_COLUMNS:
                 raise ValueError(f"--holdout {col}={val}: {col!r} is not a condition ({', '.join(CONDITION_COLUMNS)})")
             mask &= np.isclose(residuals[col].astype(float), float(val))
@@ -216,9 +219,9 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
     k0 = len(base.extra)  # a current model's own effects were fitted before
     name0 = "base" if not base.extra else " + ".join(base.names()[3:])
     f_hat = [float(v) for p, v in zip(params, x_hat) if p.get("scale")]
-    versions = [_version(name0, m0, e0, train, held, k0),
+    versions = [_version(name0, m0, e0, train, held, k0, 1.0 if f_hat else None),
                 _version(" + ".join(base.names()[3:] + effects + list(fit_base)), m_hat, e_hat, train, held, k0 + d,
-                         f_hat[0] if f_hat else 1.0)]
+                         f_hat[0] if f_hat else None)]
     history = _append_history(out, versions)
     result = {"surrogate": f"quadratic in the fitted parameters, fitted twice: over a seeded Latin hypercube of the "
                            f"whole box, then of a box a fifth as wide around the best point ({len(cache)} simulated "
@@ -240,11 +243,12 @@ def _rows(res: pd.DataFrame, groups: set) -> pd.Series:
     return (res["role"] == "test") & condition_groups(res).isin(groups)
 
 
-def _version(name, model, ev, train, held, k, stress_scale: float = 1.0) -> dict:
+def _version(name, model, ev, train, held, k, stress_scale: float | None = None) -> dict:
+    """One row of the history; ``stress_scale`` None: the anchored unit (the anchor row not scored)."""
     r = ev.residuals
     c_tr, n_tr = _chi2(r, _rows(r, train))
     c_ho, n_ho = _chi2(r, _rows(r, held))
-    key = model.key() if stress_scale == 1.0 else f"{model.key()}-stress{stress_scale:.6g}"
+    key = model.key() if stress_scale is None else f"{model.key()}-stress{stress_scale:.6g}"
     return {"version": name, "model_key": key, "stress_scale": stress_scale,
             "effects": ",".join(model.names()[3:]) or "-",
             "k": k, "n_train": n_tr, "chi2_train": c_tr, "chi2_per_dof_train": c_tr / max(n_tr, 1),

@@ -33,8 +33,8 @@ def raw_sensitivity(base, moved, step: float) -> np.ndarray:
     """(rows,) change of each test row's simulated mean per unit strength [row unit], in the order of
     the base's test rows (NaN where the moved model lacks the row)."""
     r = scored_rows(base)
-    m = dict(zip(zip(moved["observable"], moved["condition"]), moved["simulated"]))
-    return np.array([(m.get(k, np.nan) - y) / step for k, y in zip(zip(r["observable"], r["condition"]), r["simulated"])])
+    m = dict(zip(moved["row"], moved["simulated"]))
+    return np.array([(m.get(k, np.nan) - y) / step for k, y in zip(r["row"], r["simulated"])])
 
 
 def candidate_names(text: str = "all") -> list[str]:

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-KEY = ["observable", "condition"]
+KEY = ["row"]
 
 
 def _rows(res: pd.DataFrame) -> pd.DataFrame:
@@ -51,7 +51,7 @@ def sensitivity_rows(base: pd.DataFrame, moved: pd.DataFrame, step: float, noise
                                                                "measured": "measured_moved"})
     j = b.merge(m, on=KEY, how="inner")
     if noise is not None:
-        moved_w = noise.whiten(list(zip(j["observable"], j["condition"])), j["simulated_moved"] - j["measured"])
+        moved_w = noise.whiten(list(j["row"]), j["simulated_moved"] - j["measured"])
     else:
         var = j["sd"] ** 2 / j["n"] + np.where(j["n_sim"] > 1, j["sim_sd"] ** 2 / j["n_sim"], 0.0)
         moved_w = (j["simulated_moved"] - j["measured"]) / np.sqrt(var)

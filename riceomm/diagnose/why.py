@@ -80,8 +80,8 @@ def _curve_draws(blocks: list, draws: int, rng, vectors: list) -> list:
             mbar = xs[i].mean(axis=0) if xs[i] is not None else mu[i] + lm[i] @ rng.normal(size=len(b.strain))
             c = CurveBlock(b.keys, b.strain, cov_y[i], b.n_sim, cov_m[i], b.n_meas, b.specimens).cholesky()
             out[i][0][d] = solve_triangular(c, ybar - mbar, lower=True)
-            for o, v in zip(out[i][1], vectors[i]):
-                o[d] = solve_triangular(c, v, lower=True)
+            for o, v in zip(out[i][1], vectors[i]):  # a vector the moved model lacks a point of: NaN whole
+                o[d] = solve_triangular(c, v, lower=True) if np.all(np.isfinite(v)) else np.nan
     return out
 
 
@@ -96,14 +96,14 @@ def null_draws(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0, noise=
     rng = np.random.default_rng(seed)
     chi2, w = np.zeros(draws), np.full((draws, len(r)), np.nan)
     v = {k: np.full((draws, len(r)), np.nan) for k in vectors}
-    where = {k: i for i, k in enumerate(zip(r["observable"], r["condition"]))}
+    where = {k: i for i, k in enumerate(r["row"])}
     in_curve = np.zeros(len(r), dtype=bool)
     groups = {}  # curves drawn together: one observable at one strain grid
     for block in (noise.curves if noise is not None else []):
         idx = [where.get(k) for k in block.keys]
         if any(i is None for i in idx) or not np.all(np.isfinite(block.cov)):
             continue
-        groups.setdefault((block.keys[0][0], tuple(np.round(block.strain, 9))), []).append((block, idx))
+        groups.setdefault((block.observable, tuple(np.round(block.strain, 9))), []).append((block, idx))
     for members in groups.values():
         drawn = _curve_draws([b for b, _ in members], min(draws, CURVE_DRAWS), rng,
                              [[x[idx] for x in vectors.values()] for _, idx in members])
@@ -242,9 +242,8 @@ def parameter_drift(base: pd.DataFrame, moved: dict, steps: dict, units: dict) -
     res = (r["simulated"] - r["measured"]).to_numpy(float)
     groups, trends = [], []
     for par, m in moved.items():
-        jm = dict(zip(zip(m["observable"], m["condition"]), m["simulated"]))
-        jac = np.array([(jm.get(k, np.nan) - y) / steps[par]
-                        for k, y in zip(zip(r["observable"], r["condition"]), r["simulated"])])
+        jm = dict(zip(m["row"], m["simulated"]))
+        jac = np.array([(jm.get(k, np.nan) - y) / steps[par] for k, y in zip(r["row"], r["simulated"])])
         ok = np.isfinite(jac) & (var.to_numpy(float) > 0)
         for c in CONDITION_COLUMNS:
             x = r[c].astype(float).to_numpy()
