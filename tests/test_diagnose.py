@@ -65,6 +65,7 @@ def test_score_test_on_a_linear_toy():
     base = pd.DataFrame({"observable": np.repeat(["a", "b", "c"], 4), "condition": [str(i) for i in range(k)],
                          "measured": meas, "sd": 0.1, "n": 1.0, "simulated": meas - 3 * jac, "sim_sd": 0.0,
                          "n_sim": 1, "role": "test"})
+    base["row"] = base["observable"] + " | " + base["condition"]  # residual_table's row key
     good = base.assign(simulated=base["simulated"] + 0.5 * jac)
     wrong = base.assign(simulated=base["simulated"] - 0.5 * jac)
     t = candidate_scores(base, {"good": good, "wrong": wrong}, {"good": 0.5, "wrong": 0.5}).set_index("candidate")
