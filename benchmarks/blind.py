@@ -44,7 +44,7 @@ def plot(summary: dict, path: Path) -> None:
     before = [c["chi2_per_dof_before"] for c in cases]
     after = [c["chi2_per_dof_after"] if c["chi2_per_dof_after"] is not None else np.nan for c in cases]
     a.bar(x - 0.2, before, 0.4, label="base model")
-    a.bar(x + 0.2, after, 0.4, label="with the effect named")
+    a.bar(x + 0.2, after, 0.4, label="the best candidate refitted")
     a.set_yscale("log")
     a.set_xticks(x, labels, fontsize=7)
     a.set_ylabel("chi^2 / dof [1]")
