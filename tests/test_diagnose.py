@@ -18,9 +18,22 @@ from riceomm.diagnose import candidate_scores, held_out_check, sensitivity_rows
 PLUGIN = str(Path(__file__).parent / "plugins" / "wet_stiffening.py")  # wetter grains harder: not a candidate
 
 
-def test_blind_on_a_hidden_effect_a_null_set_and_an_effect_outside_the_library(tmp_path, capsys):
-    sets = {"hidden": ["--effect", "MoistureHardness", "--strength", "0.6"], "null": ["--effect", "none"],
+def three_sets(strength: str) -> dict:
+    """synth options of the three blind cases: a hidden library effect, a null set, an outside effect."""
+    return {"hidden": ["--effect", "MoistureHardness", "--strength", strength], "null": ["--effect", "none"],
             "outside": ["--plugin", PLUGIN, "--effect", "WetStiffening"]}
+
+
+def blind_cases(tmp_path, sets) -> tuple[dict, dict]:
+    """Run `blind` on the synth folders ``sets`` under ``tmp_path``; (summary, cases by folder name)."""
+    assert main(["blind", *(str(tmp_path / n) for n in sets), "--plugin", PLUGIN,
+                 "--candidates", "MoistureHardness,SoftSurfaceLayer", "--out", str(tmp_path / "blind")]) == 0
+    s = json.loads((tmp_path / "blind" / "blind.json").read_text())
+    return s, {Path(c["dataset"]).name: c for c in s["cases"]}
+
+
+def test_blind_on_a_hidden_effect_a_null_set_and_an_effect_outside_the_library(tmp_path, capsys):
+    sets = three_sets("0.6")
     for name, how in sets.items():
         assert main(["synth", *how, "--targets", "modulus", "--seeds", "1", "--sd-scale", "0.2",
                      "--out", str(tmp_path / name)]) == 0
@@ -28,10 +41,7 @@ def test_blind_on_a_hidden_effect_a_null_set_and_an_effect_outside_the_library(t
         meas = pd.read_csv(tmp_path / name / "measurements.csv")
         assert len(meas) == 3 and "strength" not in " ".join(meas.columns)  # the truth is not in the data
         assert (truth["hidden"] == []) == (name == "null")
-    assert main(["blind", *(str(tmp_path / n) for n in sets), "--plugin", PLUGIN,
-                 "--candidates", "MoistureHardness,SoftSurfaceLayer", "--out", str(tmp_path / "blind")]) == 0
-    s = json.loads((tmp_path / "blind" / "blind.json").read_text())
-    cases = {Path(c["dataset"]).name: c for c in s["cases"]}
+    s, cases = blind_cases(tmp_path, sets)
     hidden = cases["hidden"]
     assert hidden["named"] == "MoistureHardness" and hidden["alarm"]
     assert hidden["strength_recovered"] == pytest.approx(0.6, abs=0.1)
@@ -116,17 +126,13 @@ def test_blind_on_single_grain_curves_names_the_hidden_effect_and_its_drift(tmp_
     along the strain): a hidden MoistureHardness is named first and recovered within its uncertainty,
     the drift check sees K drift with the water ratio, the error falls to noise; on a null set nothing
     is added; a hidden effect outside the candidates (wetter grains harder) leaves a misfit."""
-    sets = {"hidden": ["--effect", "MoistureHardness", "--strength", "1.0"], "null": ["--effect", "none"],
-            "outside": ["--plugin", PLUGIN, "--effect", "WetStiffening"]}
+    sets = three_sets("1.0")
     for name, how in sets.items():
         assert main(["synth", *how, "--targets", "grain_curve", "--seeds", "1", "--specimens", "8",
                      "--sd-scale", "0.5", "--out", str(tmp_path / name)]) == 0
     meas = pd.read_csv(tmp_path / "hidden" / "measurements.csv")
     assert set(meas["observable"]) == {"grain_compression_stress"} and meas["specimen"].nunique() == 8
-    assert main(["blind", *(str(tmp_path / n) for n in sets), "--plugin", PLUGIN,
-                 "--candidates", "MoistureHardness,SoftSurfaceLayer", "--out", str(tmp_path / "blind")]) == 0
-    s = json.loads((tmp_path / "blind" / "blind.json").read_text())
-    cases = {Path(c["dataset"]).name: c for c in s["cases"]}
+    s, cases = blind_cases(tmp_path, sets)
     hidden = cases["hidden"]
     assert hidden["named"] == "MoistureHardness" and hidden["alarm"]
     assert abs(hidden["strength_recovered"] - 1.0) < 3 * hidden["strength_sd"] + 0.05, hidden

@@ -110,6 +110,21 @@ def measured_table(measurements: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def residual_variance(res: pd.DataFrame) -> pd.Series:
+    """Variance [unit^2] of each row's residual: measured sd^2/n plus, with >= 2 seeds, simulated sd^2/n_sim."""
+    return res["sd"] ** 2 / res["n"] + np.where(res["n_sim"] > 1, res["sim_sd"] ** 2 / res["n_sim"], 0.0)
+
+
+def rows_of_curve(df: pd.DataFrame, first) -> pd.DataFrame:
+    """The rows of ``df`` of the curve that the row ``first`` belongs to (its observable and every condition
+    but the strain; empty conditions match empty cells)."""
+    sel = df["observable"] == first["observable"]
+    for c in CURVE_CONDITIONS:
+        v = first[c]
+        sel &= df[c].isna() if pd.isna(v) else np.isclose(df[c].astype(float), float(v), atol=1e-9)
+    return df[sel]
+
+
 def _key(df, columns=CONDITION_COLUMNS):
     return df[columns].astype(float).fillna(-1.0).round(6).apply(tuple, axis=1)
 
@@ -158,7 +173,7 @@ def residual_table(measurements: pd.DataFrame, simulated: pd.DataFrame) -> tuple
     out["row"] = text("observable") + " | " + text("condition") + " | table " + text("table") + " | " + text("dataset")
     if out["row"].duplicated().any():
         out["row"] = out["row"] + " | #" + out.groupby("row").cumcount().astype(str)
-    var = out["sd"] ** 2 / out["n"] + np.where(out["n_sim"] > 1, out["sim_sd"] ** 2 / out["n_sim"], 0.0)
+    var = residual_variance(out)
     noise = NoiseModel(var=dict(zip(out["row"], var.astype(float))))
     raw, _ = _specimen_groups(measurements.copy())
     curves = []
@@ -208,16 +223,9 @@ def _curve_block(rows: pd.DataFrame, sim: pd.DataFrame, raw: pd.DataFrame) -> Cu
     first = rows.iloc[0]
     strains = rows["strain"].to_numpy(float)
 
-    def same_curve(df):
-        sel = df["observable"] == first["observable"]
-        for c in CURVE_CONDITIONS:
-            v = first[c]
-            sel &= df[c].isna() if pd.isna(v) else np.isclose(df[c].astype(float), float(v), atol=1e-9)
-        return df[sel]
-
-    ys = _replicates(same_curve(sim), "seed", strains)
+    ys = _replicates(rows_of_curve(sim, first), "seed", strains)
     cov_sim, l_sim = kernel_covariance(ys, strains)
-    spec = same_curve(raw) if len(raw) else raw
+    spec = rows_of_curve(raw, first) if len(raw) else raw
     if len(spec) and "dataset" in spec:
         spec = spec[spec["dataset"].fillna("") == first["dataset"]]
     if len(spec):

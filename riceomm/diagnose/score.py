@@ -29,6 +29,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from ..compare.core import residual_variance
+
 KEY = ["row"]
 
 
@@ -36,7 +38,7 @@ def _rows(res: pd.DataFrame) -> pd.DataFrame:
     """Test rows with a whitened residual ``r`` (dimensionless)."""
     r = res[res.get("role", "test") == "test"] if "role" in res else res
     r = r.dropna(subset=["simulated", "measured"]).copy()
-    var = r["sd"] ** 2 / r["n"] + np.where(r["n_sim"] > 1, r["sim_sd"] ** 2 / r["n_sim"], 0.0)
+    var = residual_variance(r)
     r["r"] = r["rw"] if "rw" in r else (r["simulated"] - r["measured"]) / np.sqrt(var.where(var > 0))
     return r.dropna(subset=["r"])
 
@@ -53,7 +55,7 @@ def sensitivity_rows(base: pd.DataFrame, moved: pd.DataFrame, step: float, noise
     if noise is not None:
         moved_w = noise.whiten(list(j["row"]), j["simulated_moved"] - j["measured"])
     else:
-        var = j["sd"] ** 2 / j["n"] + np.where(j["n_sim"] > 1, j["sim_sd"] ** 2 / j["n_sim"], 0.0)
+        var = residual_variance(j)
         moved_w = (j["simulated_moved"] - j["measured"]) / np.sqrt(var)
     j["J"] = (np.asarray(moved_w, dtype=float) - j["r"].to_numpy(float)) / step
     return j.dropna(subset=["J"])

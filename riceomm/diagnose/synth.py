@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..compare.core import rows_of_curve
 from ..compare.evaluate import evaluate, targets_for
 from ..effects import Model
 from ..measurements import combine, load_measurements, load_paper_measurements, validate
@@ -91,12 +92,10 @@ def _curve_specimens(ev, sd_scale: float, rng, specimens: int) -> pd.DataFrame:
     out = []
     for _, pts in curves.groupby("curve", sort=False):
         first = pts.iloc[0]
-        sel = sim["observable"] == first["observable"]
-        for c in CONDITIONS[:-1]:
-            sel &= sim[c].isna() if pd.isna(first[c]) else np.isclose(sim[c].astype(float), float(first[c]))
-        wide = sim[sel].pivot_table(index="seed", columns="strain", values="value").dropna()
+        one = rows_of_curve(sim, first)
+        wide = one.pivot_table(index="seed", columns="strain", values="value").dropna()
         curves_k = list(wide.to_numpy(float))
-        if set(sim.loc[sel, "seed"]) == {0}:  # a deterministic test (seed 0): one curve for every specimen
+        if set(one["seed"]) == {0}:  # a deterministic test (seed 0): one curve for every specimen
             curves_k = curves_k * specimens
         elif len(curves_k) < 2:
             raise ValueError(f"synth: {first['curve']}: one truth seed gives one specimen; use --seeds >= 2")

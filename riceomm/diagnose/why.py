@@ -1,7 +1,7 @@
 """Where the model fails and against what: the null distribution of the misfit by simulation, and the
 standardized residuals against every controlled variable (the clue a scientist reads).
 
-Null distribution (``null_chi2``): the model is taken as the truth. For every row the measurement is
+Null distribution (``null_draws``): the model is taken as the truth. For every row the measurement is
 drawn from N(ybar, s_m^2/n_m), and the model's n_y replicates from N(ybar, s_y^2) (their sd then
 estimated from those n_y draws, as the comparison does), and the z-scores are computed with the
 very function the comparison uses (riceomm.compare.core.standardized_residual); B such sets give
@@ -26,7 +26,7 @@ import pandas as pd
 from scipy import stats
 from scipy.linalg import solve_triangular
 
-from ..compare.core import CONDITION_COLUMNS, standardized_residual
+from ..compare.core import CONDITION_COLUMNS, residual_variance, standardized_residual
 from ..compare.noise import CurveBlock, kernel_covariance, pooled_covariances
 
 UNITS = {"water_ratio": "1", "fill_mass_g": "g", "speed_mm_s": "mm/s", "preload_mN": "mN", "strain": "1"}
@@ -136,11 +136,6 @@ def null_draws(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0, noise=
     return {"chi2": chi2, "w": w, "v": v, "rows": r}
 
 
-def null_chi2(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0, noise=None) -> np.ndarray:
-    """``draws`` values of sum zw^2 over the test rows with the model as the truth (see module doc)."""
-    return null_draws(residuals, draws, seed, noise)["chi2"]
-
-
 def max_score_null(null: dict) -> np.ndarray:
     """(draws,) the largest one-sided LM statistic over the candidates in ``null['v']`` (their raw
     sensitivities whitened per draw) under the null: the max-statistic (Westfall-Young) reference
@@ -238,7 +233,7 @@ def parameter_drift(base: pd.DataFrame, moved: dict, steps: dict, units: dict) -
     slope of shift on the variable [parameter unit per variable unit], its sd, z and p-value, and the
     chi^2/dof of the groups about a constant (a drift that is not linear shows there)."""
     r = scored_rows(base)
-    var = r["sd"] ** 2 / r["n"] + np.where(r["n_sim"] > 1, r["sim_sd"] ** 2 / r["n_sim"], 0.0)
+    var = residual_variance(r)
     res = (r["simulated"] - r["measured"]).to_numpy(float)
     groups, trends = [], []
     for par, m in moved.items():
