@@ -131,4 +131,7 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except ValueError as exc:  # a bad name or value: the message, no traceback
+        raise SystemExit(f"benchmarks/blind.py: error: {exc}") from None

@@ -50,6 +50,8 @@ def main():
     ap.add_argument("--quick-rate", type=float, default=None,
                     help="compression rate [1/tau] of the quick runs (default: the loop's, 0.2)")
     a = ap.parse_args()
+    if a.quick_rate is not None and not a.quick_rate > 0:
+        raise SystemExit(f"--quick-rate {a.quick_rate}: the compression rate must be > 0 [1/tau]")
     t0 = time.perf_counter()
     engine = EngineSettings(platform="CPU", threads=1)
     model = Model()
