@@ -9,10 +9,10 @@ import pandas as pd
 import pytest
 
 from riceomm.compare.core import measured_table, residual_table, summarize
-from riceomm.compare.noise import correlation, kernel_covariance, smooth_sd
+from riceomm.compare.noise import correlation, kernel_covariance, log_sd_bias, smooth_sd
 from riceomm.compare.plots import plot_measured_curves
 from riceomm.diagnose.score import candidate_scores
-from riceomm.diagnose.why import max_score_null, null_draws, scored_rows
+from riceomm.diagnose.why import max_score_null, null_draws, null_strength_sd, scored_rows
 from riceomm.measurements import MeasurementFileError, validate
 
 STRAINS = np.round(np.arange(0.05, 0.46, 0.05), 3)
@@ -73,6 +73,23 @@ def test_kernel_covariance_recovers_a_known_correlation():
     assert np.abs(est - cov).max() < 0.1 * cov.max() and 0.1 < length < 0.4
     assert np.allclose(kernel_covariance(x[:1], STRAINS)[0], 0)  # one replicate: nothing to estimate
     assert np.allclose(smooth_sd(np.exp(0.3 + 2 * STRAINS), STRAINS), np.exp(0.3 + 2 * STRAINS))
+
+
+@pytest.mark.parametrize("n_rep", [2, 3, 5])
+def test_smoothed_sds_of_few_replicates_are_not_biased_low(n_rep):
+    """The log of a sample sd averages below log sigma (by 0.64 at two replicates, a factor 0.53); the
+    smoothed sd, corrected for it, has the true sigma as its geometric mean over many draws."""
+    rng = np.random.default_rng(3)
+    sigma = np.exp(0.2 + 1.5 * STRAINS)
+    logs, raw = [], []
+    for _ in range(3000):
+        x = sigma * rng.normal(size=(n_rep, len(STRAINS)))
+        s = x.std(axis=0, ddof=1)
+        logs.append(np.log(smooth_sd(s, STRAINS, n_rep - 1) / sigma))
+        raw.append(np.log(smooth_sd(s, STRAINS) / sigma))
+    assert abs(np.mean(logs)) < 0.02
+    assert np.mean(raw) == pytest.approx(log_sd_bias(n_rep - 1), abs=0.02)
+    assert log_sd_bias(1) == pytest.approx(-0.635, abs=1e-3) and abs(log_sd_bias(1e6)) < 1e-5
 
 
 def _curve_case(rng, shift=0.0, n_spec=6, n_seeds=4, water_ratios=(1.4,)):
@@ -147,6 +164,26 @@ def test_score_test_in_whitened_coordinates_finds_a_missing_curve_shift():
     vec = {"up": base["strain"].to_numpy(float), "down": -base["strain"].to_numpy(float)}
     lm_null = max_score_null(null_draws(base, 2000, 0, noise, vec))
     assert t.loc["up", "LM"] > np.quantile(lm_null, 0.99)
+
+
+def test_the_simulated_strength_sd_covers_the_true_strength():
+    """60 data sets with a shift 3 x strain, 6 specimens and 4 seeds: the strength estimate's sd from
+    the simulated null covers the truth at about the nominal rates (the linearised 1/sqrt(H), which
+    takes the estimated covariance as exact, is smaller)."""
+    rng = np.random.default_rng(11)
+    err, sd_sim, sd_lin = [], [], []
+    for k in range(60):
+        meas, sim = _curve_case(rng, shift=3.0)
+        base, noise = residual_table(meas, sim)
+        up = residual_table(meas, sim.assign(value=sim["value"] + sim["strain"]))[0]
+        t = candidate_scores(base, {"up": up}, {"up": 1.0}, noise).iloc[0]
+        err.append(-t["score"] / t["information"] - 3.0)
+        sd_lin.append(t["strength_sd"])
+        sd_sim.append(null_strength_sd(null_draws(base, 300, k, noise, {"up": base["strain"].to_numpy(float)}), "up"))
+    err, sd_sim = np.abs(err), np.array(sd_sim)
+    print("coverage at 1 and 2 sd:", np.mean(err < sd_sim), np.mean(err < 2 * sd_sim))
+    assert 0.5 < np.mean(err < sd_sim) < 0.85 and np.mean(err < 2 * sd_sim) > 0.85
+    assert np.mean(sd_sim) > np.mean(sd_lin)
 
 
 def test_the_comparison_draws_every_measured_curve(tmp_path):

@@ -36,6 +36,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import solve_triangular
+from scipy.special import digamma
 
 #: Correlation lengths [strain] and correlated shares tried by the maximum-likelihood choice.
 LENGTHS = np.geomspace(3e-3, 10.0, 13)
@@ -51,17 +52,26 @@ def correlation(strain, length: float, share: float = 1.0) -> np.ndarray:
     return share * np.exp(-np.abs(e[:, None] - e[None, :]) / length) + (1 - share) * np.eye(len(e))
 
 
-def smooth_sd(sd, strain) -> np.ndarray:
+def log_sd_bias(dof) -> float:
+    """E[log s] - log sigma of a sample sd s with ``dof`` degrees of freedom (normal data):
+    (digamma(dof/2) - log(dof/2)) / 2; -0.64 at 1 dof, -0.14 at 4, 0 at infinity."""
+    return 0.5 * float(digamma(dof / 2) - np.log(dof / 2))
+
+
+def smooth_sd(sd, strain, dof=None) -> np.ndarray:
     """Sample sds (p,) along a curve smoothed: exp of a least-squares polynomial (degree <= 2, at most
-    a third of the points) of log sd in strain; zeros stay zero (a deterministic point)."""
+    a third of the points) of log sd in strain; zeros stay zero (a deterministic point). Given the
+    sds' ``dof``, the fit is corrected by :func:`log_sd_bias` (a mean of log sds is a geometric
+    mean, biased low: by a factor 0.53 for sds of two replicates), so the smoothed sd estimates sigma."""
     sd, e = np.asarray(sd, dtype=float), np.asarray(strain, dtype=float)
     live = sd > 0
     deg = min(2, int(live.sum()) // 3)
     if deg < 1:
         return sd
     coef = np.polyfit(e[live], np.log(sd[live]), deg)
+    shift = log_sd_bias(dof) if dof else 0.0
     out = np.zeros_like(sd)
-    out[live] = np.exp(np.polyval(coef, e[live]))
+    out[live] = np.exp(np.polyval(coef, e[live]) - shift)
     return out
 
 
@@ -83,7 +93,7 @@ def _fit(dev: np.ndarray, dof: int, strain) -> tuple[np.ndarray, float]:
     cov = np.zeros((p, p))
     if dof < 1:
         return cov, float("nan")
-    s = smooth_sd(np.sqrt((dev ** 2).sum(axis=0) / dof), strain)
+    s = smooth_sd(np.sqrt((dev ** 2).sum(axis=0) / dof), strain, dof)
     live = s > 0
     if not live.any():
         return cov, float("nan")

@@ -13,8 +13,8 @@ from ..effects import BASE_EFFECTS, Model, available
 from .score import candidate_scores, held_out_check, sensitivity_rows
 import numpy as np
 
-from .why import (alarm_from_null, max_score_null, null_draws, parameter_drift, plot_residuals, residual_trends,
-                  scored_rows)
+from .why import (alarm_from_null, max_score_null, null_draws, null_strength_sd, parameter_drift, plot_residuals,
+                  residual_trends, scored_rows)
 
 #: Effects that are never candidates: the base model's own and the packing helper.
 NOT_CANDIDATES = set(BASE_EFFECTS) | {"SoftRepulsion"}
@@ -112,6 +112,11 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
                       {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()})
     lm_null = max_score_null(null)
     ranking["p_value_corrected"] = [float((1 + np.sum(lm_null >= lm)) / (1 + len(lm_null))) for lm in ranking["LM"]]
+    # the strength's sd: the linearised 1/sqrt(H) and the simulated null's (estimated noise included);
+    # the larger is the one reported
+    ranking["strength_sd_linearised"] = ranking["strength_sd"]
+    ranking["strength_sd_simulated"] = [null_strength_sd(null, n) for n in ranking["candidate"]]
+    ranking["strength_sd"] = ranking[["strength_sd_linearised", "strength_sd_simulated"]].max(axis=1)
     omnibus = alarm_from_null(base.residuals, ALPHA / 2, noise=base.noise, null=null)
     directed = float(ranking["p_value_corrected"].min()) if len(ranking) else 1.0
     alarm = {"chi2_per_dof": s0["chi2_per_dof"], "dof": s0["dof"], "range_99pct_if_model_is_right": [lo, hi],
@@ -133,6 +138,8 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     if refit and best["LM"] > 0:
         rows = sensitivity_rows(base.residuals, moved[best["candidate"]], step, base.noise)
         name, strength, sd = best["candidate"], float(best["strength_hat"]), float(best["strength_sd"])
+        # the simulated null's sd over the linearised one, carried to the secant steps' sds
+        inflation = max(1.0, float(best["strength_sd"]) / float(best["strength_sd_linearised"]))
         fitted = model.with_effects({"type": name, "strength": strength})
         after, path = ev(fitted, f"refit-{name}"), [strength]
         for _ in range(REFIT_STEPS):  # secant (Gauss-Newton) steps from the linearised strength
@@ -142,11 +149,12 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
             new = max(0.0, strength - float((sec["J"] * r_now).sum()) / h) if h > 0 else strength
             if abs(new - strength) < 0.25 * sd or new == 0.0:
                 break
-            strength, sd = new, float(1 / np.sqrt(h))
+            strength, sd = new, inflation * float(1 / np.sqrt(h))
             fitted = model.with_effects({"type": name, "strength": strength})
             after = ev(fitted, f"refit-{name}-{len(path)}")
             path.append(strength)
-        result["refit"] = {"candidate": name, "strength": strength, "strength_sd": sd, "strength_path": path,
+        result["refit"] = {"candidate": name, "strength": strength, "strength_sd": sd,
+                           "strength_sd_inflation": inflation, "strength_path": path,
                            "model": fitted.to_dict(), "chi2_per_dof_before": s0["chi2_per_dof"],
                            "chi2_per_dof_after": after.summary["chi2_per_dof"],
                            "chi2_per_dof_after_predicted": float(best["chi2_after_predicted"]) / max(1, s0["dof"]),

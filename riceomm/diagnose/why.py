@@ -152,6 +152,19 @@ def max_score_null(null: dict) -> np.ndarray:
     return best
 
 
+def null_strength_sd(null: dict, name: str) -> float:
+    """Sd of the linearised strength estimate -g/H of candidate ``name`` over the simulated null (a
+    parametric bootstrap: every draw's noise re-estimated, as the comparison estimates it). With noise
+    estimated from few replicates or specimens it exceeds 1/sqrt(H), which treats the estimated
+    covariance as exact. NaN if the candidate has no finite draws."""
+    jw, w = null["v"][name], null["w"]
+    ok = np.isfinite(jw) & np.isfinite(w)
+    g = np.where(ok, jw * w, 0.0).sum(axis=1)
+    h = np.where(ok, jw ** 2, 0.0).sum(axis=1)
+    s = -g[h > 0] / h[h > 0]
+    return float(np.std(s)) if len(s) > 1 else float("nan")
+
+
 def alarm_from_null(residuals: pd.DataFrame, alpha: float = 0.01, draws: int = 4000, seed: int = 0,
                     noise=None, null: dict | None = None) -> dict:
     """The alarm against the simulated null: observed sum zw^2, the null's 1 - alpha quantile, p-value."""

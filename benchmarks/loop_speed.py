@@ -1,0 +1,109 @@
+"""Wall time of the loop on the paper's measurements at quick scale: a diagnosis of the six library
+candidates, then a calibration with the effect it names (issue 11's targets: 30 and 60 minutes on
+2 cores). Each command runs as a user runs it, from a fresh folder (no simulation reused).
+
+    python benchmarks/loop_speed.py [--targets modulus,ball,adhesion] [--seeds 3] [--workers 0]
+        [--effects auto] [--work runs/loop-speed] [--results benchmarks/results/loop-speed-DATE.json]
+
+Prints and writes, per command: wall time [min], simulations run (the catalog's rows), their summed
+run time [core-min] and per kind, the CPU model and core count. ``--effects auto``: calibrate the
+effect the diagnosis ranked first; ``--effects none``: skip the calibration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import sqlite3
+import subprocess
+import sys
+import time
+from datetime import date
+from pathlib import Path
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def catalog_stats(folder: Path) -> dict:
+    """Runs, summed run time [core-min] and per kind, over every catalog under ``folder``."""
+    runs, total, kinds = 0, 0.0, {}
+    for cat in folder.rglob("catalog.sqlite"):
+        with sqlite3.connect(cat) as c:
+            for kind, start, end in c.execute("select kind, started_at, finished_at from runs where status = 'done'"):
+                runs += 1
+                wall = (end - start) / 60 if start and end else 0.0
+                total += wall
+                k = kinds.setdefault(kind, {"runs": 0, "core_min": 0.0})
+                k["runs"] += 1
+                k["core_min"] += wall
+    return {"simulations": runs, "core_min": round(total, 2),
+            "per_kind": {k: {"runs": v["runs"], "core_min": round(v["core_min"], 2)} for k, v in kinds.items()}}
+
+
+def timed(cmd: list[str], folder: Path, log: Path) -> dict:
+    if folder.exists():
+        shutil.rmtree(folder)
+    t0 = time.time()
+    with open(log, "w") as f:
+        rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT)
+    wall = (time.time() - t0) / 60
+    out = {"command": " ".join(cmd), "exit": rc, "wall_min": round(wall, 2), **catalog_stats(folder)}
+    print(f"{out['wall_min']:.1f} min, {out['simulations']} simulations ({out['core_min']:.1f} core-min), "
+          f"exit {rc}: {out['command']}", flush=True)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--targets", default="modulus,ball,adhesion")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--effects", default="auto", help="calibrate these (NAME[,NAME]), 'auto' (the diagnosis' first) or 'none'")
+    p.add_argument("--work", default="runs/loop-speed")
+    p.add_argument("--results", default=f"benchmarks/results/loop-speed-{date.today()}.json")
+    a = p.parse_args(argv)
+    if a.seeds < 2:
+        sys.exit("loop_speed.py: --seeds must be >= 2 (the ball target needs replicates)")
+    work = Path(a.work)
+    work.mkdir(parents=True, exist_ok=True)
+    py = [sys.executable, "-m", "riceomm"]
+    common = ["--targets", a.targets, "--seeds", str(a.seeds), "--workers", str(a.workers)]
+    result = {"cpu": cpu_model(), "cores": os.cpu_count(), "targets": a.targets, "seeds": a.seeds,
+              "date": str(date.today()), "benchmark": " ".join([Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])])}
+    d = timed([*py, "diagnose", *common, "--format", "json", "--out", str(work / "diagnose")], work / "diagnose",
+              work / "diagnose.log")
+    result["diagnose"] = d
+    diag = work / "diagnose" / "diagnosis.json"
+    if diag.exists():
+        j = json.loads(diag.read_text())
+        d["verdict"] = j["verdict"]
+        d["first"] = j["ranking"][0]["candidate"] if j["ranking"] else None
+    effects = a.effects
+    if effects == "auto":
+        effects = d.get("first") or "none"
+    if effects != "none":
+        c = timed([*py, "calibrate", *common, "--effects", effects, "--out", str(work / "calibrate")],
+                  work / "calibrate", work / "calibrate.log")
+        hist = work / "calibrate" / "history.csv"
+        if hist.exists():
+            c["history"] = hist.read_text()
+        result["calibrate"] = c
+    Path(a.results).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.results).write_text(json.dumps(result, indent=1) + "\n")
+    print("written", a.results)
+    return 0 if d["exit"] == 0 and result.get("calibrate", {"exit": 0})["exit"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
