@@ -2,11 +2,13 @@
 
     python benchmarks/blind.py [--effects MoistureHardness,CapillaryBridge,LoadHistoryAdhesion]
         [--outside tests/plugins/wet_stiffening.py:WetStiffening] [--nulls 1] [--strengths 0.5,2.0]
-        [--targets modulus,grain_curve,adhesion] [--seeds 2] [--draw-seed 2026] [--workers 0]
+        [--targets modulus,grain_curve,adhesion] [--seeds 2] [--draw-seed 2026] [--workers N]
+        [--sets-per-effect 1]
         [--work runs/blind] [--results benchmarks/results/blind-DATE]
 
-Per in-library effect one data set (its strength drawn uniformly from --strengths with --draw-seed),
-``--nulls`` null sets, and one set per --outside plugin effect (not among the candidates); each is
+Per in-library effect ``--sets-per-effect`` data sets (each strength drawn uniformly from --strengths
+with --draw-seed), as many times ``--nulls`` null sets, and one set per --outside plugin effect (not
+among the candidates); each is
 written by ``synth`` (truth kept apart), diagnosed blind by ``blind`` with every library effect as a
 candidate, then scored against its truth. Writes ``blind.json`` (every case: effect named vs truth,
 strength recovered vs true, chi^2/dof before and after; identification accuracy, false-alarm rate,
@@ -18,17 +20,27 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from riceomm.compare.cli import loop_workers
 from riceomm.diagnose.loop import candidate_names
 from riceomm.diagnose.synth import blind, score_case, summarize_cases, synth
 from riceomm.effects import Model, load_plugins
 from riceomm.engine import EngineSettings
 from riceomm.sweeps.runner import local_client
+
+
+def cpu_model() -> str:
+    try:
+        return next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                    if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return "unknown CPU"
 
 
 def plot(summary: dict, path: Path) -> None:
@@ -74,11 +86,13 @@ def main():
     ap.add_argument("--effects", default="MoistureHardness,CapillaryBridge,LoadHistoryAdhesion")
     ap.add_argument("--outside", action="append", default=None, metavar="FILE.py:EFFECT")
     ap.add_argument("--nulls", type=int, default=1)
+    ap.add_argument("--sets-per-effect", type=int, default=1,
+                    help="data sets per library effect (each its own drawn strength) and per null")
     ap.add_argument("--strengths", default="0.5,2.0", help="range of the drawn strengths [x defaults]")
     ap.add_argument("--targets", default="modulus,grain_curve,adhesion")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--draw-seed", type=int, default=2026)
-    ap.add_argument("--workers", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=None, help="default: one per core; 0: in this process")
     ap.add_argument("--rescore", action="store_true",
                     help="score the sets already diagnosed in --work (an interrupted run) without simulating")
     ap.add_argument("--work", default="runs/blind", help="data sets, diagnoses and runs (reused on a rerun)")
@@ -88,37 +102,45 @@ def main():
     t0 = time.perf_counter()
     outside = a.outside if a.outside is not None else ["tests/plugins/wet_stiffening.py:WetStiffening"]
     load_plugins([o.split(":")[0] for o in outside])
+    if a.sets_per_effect < 1 or a.nulls < 0:
+        raise ValueError(f"--sets-per-effect {a.sets_per_effect} must be >= 1 and --nulls {a.nulls} >= 0")
     lo, hi = (float(v) for v in a.strengths.split(","))
     rng = np.random.default_rng(a.draw_seed)
     targets = a.targets.split(",")
     seeds = list(range(1, a.seeds + 1))
     out = Path(a.work)
-    engine = EngineSettings(platform="CPU", threads=1 if a.workers else None)
+    workers = loop_workers(a.workers)
+    engine = EngineSettings(platform="CPU", threads=1 if workers else None)
     truths = [(f"in-{e}", Model().with_effects({"type": e, "strength": round(float(rng.uniform(lo, hi)), 3)}))
               for e in a.effects.split(",")]
     truths += [(f"null-{k}", Model()) for k in range(a.nulls)]
     truths += [(f"out-{o.split(':')[1]}", Model().with_effects({"type": o.split(":")[1], "strength": 1.0}))
                for o in outside]
-    datasets = []
-    for k, (name, truth) in enumerate(truths):
-        d = out / "data" / name
-        if not (d / "truth.json").is_file():
-            synth(truth, targets, seeds, d, engine, data_seed=100 + k, log=lambda *x: None)
-        datasets.append(d)
-        print(f"data set {name}: {time.perf_counter() - t0:.0f} s", flush=True)
+    # further sets per library effect and nulls after the first ones, so the first sets keep their seeds
+    for k in range(1, a.sets_per_effect):
+        truths += [(f"in-{e}-{k}", Model().with_effects({"type": e, "strength": round(float(rng.uniform(lo, hi)), 3)}))
+                   for e in a.effects.split(",")]
+        truths += [(f"null-{a.nulls + (k - 1) * a.nulls + j}", Model()) for j in range(a.nulls)]
     outside_names = {o.split(":")[1] for o in outside}
     candidates = [c for c in candidate_names("all") if c not in outside_names]  # the library only
-    if a.rescore:
-        done = [(d, out / "diagnoses" / f"set{k}" / "diagnosis.json") for k, d in enumerate(datasets)]
-        cases = [score_case(d, json.loads(f.read_text()), candidates) for d, f in done if f.is_file()]
-        s = summarize_cases(cases, candidates, "auto", seeds)
-        s["sets_not_diagnosed"] = [str(d) for d, f in done if not f.is_file()]
-    else:
-        with local_client(a.workers) as client:
+    with local_client(0 if a.rescore else workers) as client:
+        datasets = []
+        for k, (name, truth) in enumerate(truths):
+            d = out / "data" / name
+            if not (d / "truth.json").is_file():
+                synth(truth, targets, seeds, d, engine, data_seed=100 + k, log=lambda *x: None, client=client)
+            datasets.append(d)
+            print(f"data set {name}: {time.perf_counter() - t0:.0f} s", flush=True)
+        if a.rescore:
+            done = [(d, out / "diagnoses" / f"set{k}" / "diagnosis.json") for k, d in enumerate(datasets)]
+            cases = [score_case(d, json.loads(f.read_text()), candidates) for d, f in done if f.is_file()]
+            s = summarize_cases(cases, candidates, "auto", seeds)
+            s["sets_not_diagnosed"] = [str(d) for d, f in done if not f.is_file()]
+        else:
             s = blind(datasets, candidates, "auto", seeds, out / "diagnoses", engine, client=client)
     s["command"] = "python " + " ".join(sys.argv)
     s["wall_s"] = time.perf_counter() - t0
-    s["machine"] = "2-core Intel Xeon VM (this repository's CI kind), CPU platform"
+    s["machine"] = f"{cpu_model()}, {os.cpu_count()} cores, CPU platform, {workers} worker(s)"
     res = Path(a.results)
     res.parent.mkdir(parents=True, exist_ok=True)
     res.with_suffix(".json").write_text(json.dumps(s, indent=1, default=float) + "\n")

@@ -111,8 +111,8 @@ def test_a_dropped_replicate_is_reported(tmp_path, monkeypatch):
         df.to_csv(run_dir / "frames.csv", index=False)
         return df
 
-    monkeypatch.setattr(T, "run_compression", straight_run)  # the compare runs go through the sweep engine
-    assert main(["compare", "--targets", "modulus,ball", "--seeds", "2", "--out", str(tmp_path)]) == 0
+    monkeypatch.setattr(T, "run_compression", straight_run)  # the sweep engine runs them here (--workers 0)
+    assert main(["compare", "--targets", "modulus,ball", "--seeds", "2", "--workers", "0", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [(d["observable"], d["seed"]) for d in summary["dropped_replicates"]] == \
         [("rice_ball_inflection_strain", 1), ("rice_ball_inflection_strain", 2)]

@@ -302,3 +302,24 @@ def test_protocol_plot_legends_carry_the_swept_value_and_its_unit():
     label = _point_label(proto, proto.configs(EngineSettings(platform="Reference")))
     assert label("K10") == "K = 10 epsilon/rad^2" and label("K1000") == "K = 1000 epsilon/rad^2"
     assert label("unknown-run") == "unknown-run"
+
+
+@pytest.mark.skipif("CPU" not in PLATFORMS, reason="the CPU platform's thread count")
+@pytest.mark.xfail(strict=True, reason="known defect (issue 12): riceomm's pair and bonded kernels sum forces and "
+                   "energy over per-thread slices, so the last bits depend on the thread count; the packing's first "
+                   "minimisation amplifies them (1.7 sigma apart). The loop's runs on workers are single-threaded.")
+def test_one_seed_gives_one_run_at_any_thread_count(tmp_path):
+    """The same seed on one and on two CPU threads, each building its own packing: the packings and
+    every frame of the runs should be bit-identical."""
+    frames, packs = [], []
+    for threads in (1, 2):
+        base = small_config(platform="CPU")
+        cfg = C.RunConfig(**{**base.__dict__, "engine": EngineSettings(platform="CPU", threads=threads)})
+        cache = tmp_path / f"packings{threads}"
+        df = C.run_compression(cfg, tmp_path / f"run{threads}", packing_cache=cache, log=lambda *a: None,
+                               progress=False)
+        frames.append(df)
+        (pack,) = sorted(cache.glob("*.npz"))
+        packs.append(np.load(pack)["positions"])
+    assert np.array_equal(packs[0], packs[1])
+    pd.testing.assert_frame_equal(frames[0], frames[1], check_exact=True)

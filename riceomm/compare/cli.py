@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -12,7 +13,7 @@ from ..engine import EngineSettings
 from ..sweeps.runner import TaskRunner, local_client
 from ..measurements import load_measurements, load_paper_measurements
 from ..platforms import PLATFORM_NAMES
-from .evaluate import TARGET_OBSERVABLES, TARGETS, evaluate, targets_for
+from .evaluate import TARGET_OBSERVABLES, TARGETS, TASK_TARGETS, evaluate, targets_for
 from .plots import plot_curve_with_range, plot_measured_curves, plot_residual_map, plot_sim_vs_measured
 from .report import write_report
 
@@ -31,11 +32,27 @@ def register(sub):
     p.add_argument("--no-paper", action="store_true", help="use only --file measurements")
     p.add_argument("--out", default="runs/compare", help="output folder")
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES, help="OpenMM platform")
-    p.add_argument("--workers", type=int, default=0,
-                   help="Dask LocalCluster workers for the simulations (default 0: in this process)")
+    p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--targets", default="auto", help=TARGETS_HELP)
     p.set_defaults(func=run)
     return p
+
+
+WORKERS_HELP = ("Dask LocalCluster workers (single-threaded processes) for the simulations; default: one per "
+                "core where a target has runs to distribute; 0: every run in this process on all cores")
+
+
+def loop_workers(workers, targets=None) -> int:
+    """Workers for a loop command: ``workers`` as given, else one per core if any of ``targets`` (None:
+    unknown) runs through the sweep engine, else 0 (no cluster to start). One run per core at one
+    thread each beat one run at a time on both cores by 1.5 x (benchmarks/loop_speed.py)."""
+    if workers is not None:
+        if workers < 0:
+            raise ValueError(f"--workers {workers}: must be >= 0 (0: in this process)")
+        return int(workers)
+    if targets is not None and not set(targets) & set(TASK_TARGETS):
+        return 0
+    return os.cpu_count() or 1
 
 
 TARGETS_HELP = ("comma-separated virtual tests to run: modulus (grain modulus, Fig. 2), ball (rice-ball inflection "
@@ -78,12 +95,13 @@ def run(args) -> int:
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
     model = model_from_args(args)
-    engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
     meas = load_measurement_frames(args.file, args.no_paper)
     targets = parse_targets(args.targets, meas)
+    workers = loop_workers(args.workers, targets)
+    engine = EngineSettings(platform=args.platform, threads=1 if workers else None)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with local_client(args.workers) as client:
+    with local_client(workers) as client:
         runner = TaskRunner(out, client=client, workers=0 if client is None else None)
         ev = evaluate(model, meas, targets, list(range(1, args.seeds + 1)), out, engine,
                       quick=args.scale == "quick", tau_s=args.tau_s, runner=runner)

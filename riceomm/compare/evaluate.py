@@ -12,7 +12,7 @@ from ..effects import Model
 from ..physical import PhysicalScale
 from ..sweeps.runner import TaskRunner
 from .calibration import calibrate
-from .core import residual_table, summarize
+from .core import CONDITION_COLUMNS, residual_table, summarize
 from .noise import NoiseModel
 from .simulate import (simulate_adhesion, simulate_ball_curve, simulate_ball_inflection, simulate_grain_curve,
                        simulate_modulus, simulate_molding)
@@ -26,6 +26,42 @@ TARGET_OBSERVABLES = {"modulus": ("grain_apparent_modulus",),
                       "adhesion": ("grain_adhesion_force",),
                       "molding": ("rice_ball_void_fraction", "rice_ball_coordination_number"),
                       "ball_curve": ("rice_ball_stress",), "grain_curve": ("grain_compression_stress",)}
+
+
+#: Targets whose simulations are sweep-engine tasks (the others run in the calling process, cached).
+TASK_TARGETS = ("ball", "adhesion", "molding", "ball_curve")
+#: Measured conditions the quick scale does not simulate, and why (reported, never dropped silently).
+QUICK_LIMITS = {
+    "grain_adhesion_force": "quick scale: the reference grain shape (water ratio 1.4) only",
+    "rice_ball_void_fraction": "quick scale: the 10 mm/s moulding at water ratio 1.4 only (0.1 mm/s is 10^6 steps "
+                               "even for 8 grains)",
+    "rice_ball_coordination_number": "quick scale: the 10 mm/s moulding at water ratio 1.4 only",
+}
+
+
+def not_simulated(meas: pd.DataFrame, residuals: pd.DataFrame, targets, quick: bool, dropped=()) -> list[dict]:
+    """Measured rows of the ``targets``' observables without a simulated counterpart in ``residuals``:
+    one dict per observable and condition (unique), with the reason (``dropped``: observables whose
+    replicates were dropped)."""
+    obs = {o for t in targets for o in TARGET_OBSERVABLES[t]}
+    m = meas[meas["observable"].isin(obs)].copy()
+    if "statistic" in m:  # a range's two rows are one scored value (riceomm.compare.core.measured_table)
+        folded = m["statistic"].isin(["range_low", "range_high"])
+        m.loc[folded, "observable"] = m.loc[folded, "observable"].str.replace(r"_(low|high)$", "", regex=True)
+    keys = ["observable", *CONDITION_COLUMNS]
+
+    def key_set(df):
+        return {tuple("" if pd.isna(v) else round(float(v), 9) if not isinstance(v, str) else v for v in row)
+                for row in df[keys].itertuples(index=False)}
+
+    scored = key_set(residuals)
+    out = []
+    for k in sorted(key_set(m) - scored, key=str):
+        why = "every simulated replicate dropped (see dropped_replicates)" if k[0] in set(dropped) else \
+            (QUICK_LIMITS.get(k[0], "") if quick else "")
+        out.append({"observable": k[0], **{c: (None if v == "" else v) for c, v in zip(CONDITION_COLUMNS, k[1:])},
+                    "why": why or "no simulated counterpart"})
+    return out
 
 
 def targets_for(meas: pd.DataFrame) -> list[str]:
@@ -111,4 +147,7 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
     summary["effects_simulated"] = simulated
     summary["dropped_replicates"] = [{"observable": d["observable"], "seed": int(d["seed"]), "why": d["dropped"]}
                                      for _, d in dropped.iterrows()]
+    summary["not_simulated"] = not_simulated(meas, res, targets, quick, set(dropped["observable"]))
+    for why, n in pd.Series([r["why"] for r in summary["not_simulated"]], dtype=object).value_counts().items():
+        log(f"not scored: {n} measured condition(s): {why}")
     return Evaluation(model, res, sim, summary, scale, list(seeds), ball, noise)

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..compare.cli import TARGETS_HELP, load_measurement_frames, parse_targets
+from ..compare.cli import TARGETS_HELP, WORKERS_HELP, load_measurement_frames, loop_workers, parse_targets
+from ..compare.evaluate import targets_for
+from ..measurements import load_measurements
 from ..effects.cli import add_model_arguments, model_from_args
 from ..engine import EngineSettings
 from ..sweeps.runner import local_client
@@ -38,8 +40,7 @@ def register(sub):
     p.add_argument("--no-refit", action="store_true", help="rank only")
     p.add_argument("--no-drift", action="store_true",
                    help="skip the drift check (K and epsilon refitted per condition group: two more models)")
-    p.add_argument("--workers", type=int, default=0,
-                   help="Dask LocalCluster workers for the simulations (default 0: in this process)")
+    p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--format", default="text", choices=["text", "json"])
     p.add_argument("--out", default="runs/diagnose", help="output folder")
     p.set_defaults(func=run)
@@ -59,8 +60,9 @@ def run(args) -> int:
     targets = parse_targets(args.targets, meas)
     out = Path(args.out)
     log = print if args.format == "text" else (lambda *a: None)
-    engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
-    with local_client(args.workers) as client:
+    workers = loop_workers(args.workers, targets)
+    engine = EngineSettings(platform=args.platform, threads=1 if workers else None)
+    with local_client(workers) as client:
         result = diagnose(model, meas, names, targets, list(range(1, args.seeds + 1)), out, engine,
                           quick=args.scale == "quick", tau_s=args.tau_s, step=args.step, refit=not args.no_refit,
                           log=log, client=client, drift=not args.no_drift)
@@ -71,12 +73,15 @@ def run(args) -> int:
         return 0
     print(f"alarm: chi^2/dof {alarm['chi2_per_dof']:.3g} over {alarm['dof']} (99 % range if the model is right: "
           f"{lo:.2f}-{hi:.2f}) -> {'MISFIT BEYOND NOISE' if alarm['alarm'] else 'within noise'}")
-    print(ranking[["candidate", "LM", "p_value_corrected", "fraction_of_misfit_explained", "strength_hat", "sign",
-                   "moves_most"]].to_string(index=False))
+    for why, n in pd.Series([r["why"] for r in result["not_scored"]], dtype=object).value_counts().items():
+        print(f"not scored: {n} measured condition(s): {why} (listed in diagnosis.json)")
+    print(ranking[["candidate", "LM", "p_value_corrected", "fraction_of_misfit_explained", "strength_hat",
+                   "strength_sd", "strength_detectable_80pct", "sign", "moves_most"]].to_string(index=False))
     if "refit" in result:
         r = result["refit"]
-        print(f"refit {r['candidate']} at strength {r['strength']:.3g}: chi^2/dof {r['chi2_per_dof_before']:.3g} -> "
-              f"{r['chi2_per_dof_after']:.3g} (predicted {r['chi2_per_dof_after_predicted']:.3g})")
+        print(f"refit {r['candidate']} at strength {r['strength']:.3g} +- {r['strength_sd']:.2g}: chi^2/dof "
+              f"{r['chi2_per_dof_before']:.3g} -> {r['chi2_per_dof_after']:.3g} "
+              f"(predicted {r['chi2_per_dof_after_predicted']:.3g})")
         print(pd.DataFrame(r["held_out"]).to_string(index=False))
     drift = pd.DataFrame(result.get("drift", []))
     if len(drift):
@@ -101,6 +106,7 @@ def register_synth(sub):
                    help="specimens per curve of a deterministic test (grain_curve); a stochastic curve has one per seed")
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
+    p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--out", required=True, help="folder for measurements.csv and truth.json")
     p.set_defaults(func=run_synth)
 
@@ -113,9 +119,12 @@ def run_synth(args) -> int:
         raise ValueError(f"--seeds {args.seeds}: a ball curve's specimens are the truth's packings; use --seeds >= 2")
     model = model_from_args(args)
     truth = model if args.effect == "none" else model.with_effects({"type": args.effect, "strength": args.strength})
-    rows = synth(truth, parse_targets(args.targets), list(range(1, args.seeds + 1)), Path(args.out),
-                 EngineSettings(platform=args.platform), quick=args.scale == "quick", sd_scale=args.sd_scale,
-                 data_seed=args.data_seed, specimens=args.specimens)
+    targets = parse_targets(args.targets)
+    workers = loop_workers(args.workers, targets)
+    with local_client(workers) as client:
+        rows = synth(truth, targets, list(range(1, args.seeds + 1)), Path(args.out),
+                     EngineSettings(platform=args.platform, threads=1 if workers else None), quick=args.scale == "quick",
+                     sd_scale=args.sd_scale, data_seed=args.data_seed, specimens=args.specimens, client=client)
     print(f"wrote {len(rows)} synthetic measurements to {Path(args.out) / 'measurements.csv'} (truth: truth.json)")
     return 0
 
@@ -129,8 +138,7 @@ def register_blind(sub):
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
-    p.add_argument("--workers", type=int, default=0,
-                   help="Dask LocalCluster workers for the simulations (default 0: in this process)")
+    p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--out", required=True)
     p.set_defaults(func=run_blind)
 
@@ -140,8 +148,13 @@ def run_blind(args) -> int:
     for d in args.datasets:
         if not (Path(d) / "measurements.csv").is_file() or not (Path(d) / "truth.json").is_file():
             raise ValueError(f"{d}: not a synth folder (measurements.csv and truth.json)")
-    engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
-    with local_client(args.workers) as client:
+    if args.targets.strip() == "auto":
+        used = set().union(*(targets_for(load_measurements(Path(d) / "measurements.csv")) for d in args.datasets))
+    else:
+        used = parse_targets(args.targets)
+    workers = loop_workers(args.workers, used)
+    engine = EngineSettings(platform=args.platform, threads=1 if workers else None)
+    with local_client(workers) as client:
         s = blind(args.datasets, candidate_names(args.candidates),
                   args.targets.strip() if args.targets.strip() == "auto" else parse_targets(args.targets),
                   list(range(1, args.seeds + 1)), Path(args.out), engine, quick=args.scale == "quick", client=client)
@@ -173,8 +186,7 @@ def register_calibrate(sub):
     p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
     p.add_argument("--design-seed", type=int, default=0, help="seed of the Latin hypercube")
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES)
-    p.add_argument("--workers", type=int, default=0,
-                   help="Dask LocalCluster workers for the simulations (default 0: in this process)")
+    p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--out", required=True, help="output folder (history.csv accumulates across calls)")
     p.set_defaults(func=run_calibrate)
 
@@ -211,8 +223,9 @@ def run_calibrate(args) -> int:
             raise ValueError(f"--model {args.model}: {exc}") from None
     meas = load_measurement_frames(args.file, args.no_paper)
     targets = parse_targets(args.targets, meas)
-    engine = EngineSettings(platform=args.platform, threads=1 if args.workers else None)
-    with local_client(args.workers) as client:
+    workers = loop_workers(args.workers, targets)
+    engine = EngineSettings(platform=args.platform, threads=1 if workers else None)
+    with local_client(workers) as client:
         r = calibrate_effects(base, meas, effects, targets, list(range(1, args.seeds + 1)), Path(args.out), engine,
                               fit_base=fit, holdout=holdout or None, quick=args.scale == "quick", tau_s=args.tau_s,
                               design_seed=args.design_seed, client=client)

@@ -52,7 +52,13 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
     """One of: no missing effect is needed; EFFECT explains it (strength s); something outside the
     candidate list remains (which the refitted model still misses)."""
     if not alarm["alarm"]:
-        return "no missing effect is needed: the misfit is consistent with noise"
+        power = ""
+        if "strength_detectable_80pct" in ranking and len(ranking):
+            d = ranking.sort_values("strength_detectable_80pct")
+            power = " (these data would show, with 80 % power: " + ", ".join(
+                f"{n} above strength {v:.3g}" for n, v in zip(d["candidate"], d["strength_detectable_80pct"])
+                if np.isfinite(v)) + "; weaker ones can hide)"
+        return "no missing effect is needed: the misfit is consistent with noise" + power
     best = ranking.iloc[0]
     if best["p_value_corrected"] >= ALPHA:
         return "something outside the candidate list remains: no candidate is significant"
@@ -101,7 +107,7 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
                    for p in ("K", "epsilon")}
         groups, drifts = parameter_drift(base.residuals, shifted,
                                          {p: getattr(model, p) * DRIFT_STEP for p in shifted},
-                                         {"K": "epsilon/rad^2", "epsilon": "epsilon"})
+                                         {"K": "epsilon/rad^2", "epsilon": "epsilon"}, base.noise)
         groups.to_csv(out / "drift_groups.csv", index=False)
         drifts.to_csv(out / "drift.csv", index=False)
     moved = {}
@@ -117,6 +123,9 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     ranking["strength_sd_linearised"] = ranking["strength_sd"]
     ranking["strength_sd_simulated"] = [null_strength_sd(null, n) for n in ranking["candidate"]]
     ranking["strength_sd"] = ranking[["strength_sd_linearised", "strength_sd_simulated"]].max(axis=1)
+    # power: the strength each candidate needs to pass the corrected test in 80 % of data sets
+    crit = float(np.quantile(lm_null, 1 - ALPHA)) if len(lm_null) else float("nan")
+    ranking["strength_detectable_80pct"] = ranking["strength_sd"] * (np.sqrt(crit) + stats.norm.ppf(0.8))
     omnibus = alarm_from_null(base.residuals, ALPHA / 2, noise=base.noise, null=null)
     directed = float(ranking["p_value_corrected"].min()) if len(ranking) else 1.0
     alarm = {"chi2_per_dof": s0["chi2_per_dof"], "dof": s0["dof"], "range_99pct_if_model_is_right": [lo, hi],
@@ -130,7 +139,8 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
                      "kept for reference"}
     alarm["alarm"] = bool(alarm["p_value"] < ALPHA)
     result = {"model": {"key": model.key(), **model.to_dict()}, "targets": list(targets), "seeds": list(seeds),
-              "alarm": alarm, "ranking": ranking.to_dict(orient="records"),
+              "alarm": alarm, "not_scored": s0.get("not_simulated", []),
+              "dropped_replicates": s0.get("dropped_replicates", []), "ranking": ranking.to_dict(orient="records"),
               "trends": trends.to_dict(orient="records")}
     if drift:
         result["drift"] = drifts.to_dict(orient="records")
@@ -157,7 +167,11 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
                            "strength_sd_inflation": inflation, "strength_path": path,
                            "model": fitted.to_dict(), "chi2_per_dof_before": s0["chi2_per_dof"],
                            "chi2_per_dof_after": after.summary["chi2_per_dof"],
-                           "chi2_per_dof_after_predicted": float(best["chi2_after_predicted"]) / max(1, s0["dof"]),
+                           # the score test's own chi^2 (residual / its se, before the Welch quantile map of
+                           # the summary's z) before and less the drop LM (linearised), per row
+                           "chi2_per_dof_before_linear": float(best["chi2_before"]) / max(1, int(best["n_rows"])),
+                           "chi2_per_dof_after_predicted": float(best["chi2_after_predicted"])
+                           / max(1, int(best["n_rows"])),
                            "held_out": held_out_check(rows).to_dict(orient="records")}
         left = after.residuals[(after.residuals["role"] == "test") & (after.residuals["z"].abs() > 2)]
         result["refit"]["remaining"] = left[["observable", "condition", "z"]].to_dict(orient="records")

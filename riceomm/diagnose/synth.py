@@ -26,6 +26,7 @@ from ..compare.core import rows_of_curve
 from ..compare.evaluate import evaluate, targets_for
 from ..effects import Model
 from ..measurements import combine, load_measurements, load_paper_measurements, validate
+from ..sweeps.runner import TaskRunner
 from .loop import diagnose
 
 MEASUREMENTS, TRUTH = "measurements.csv", "truth.json"
@@ -54,18 +55,21 @@ def curve_template(targets) -> pd.DataFrame:
 
 def synth(truth: Model, targets, seeds, out_dir, engine, quick: bool = True, sd_scale: float = 1.0,
           data_seed: int = 1, log=print, template: pd.DataFrame | None = None,
-          specimens: int = MIN_SPECIMENS) -> pd.DataFrame:
+          specimens: int = MIN_SPECIMENS, client=None) -> pd.DataFrame:
     """Write ``measurements.csv`` (the truth model's observables with noise) and ``truth.json`` into ``out_dir``.
 
     ``template``: measurement rows whose conditions are simulated (their values unused); default the
     paper's measurements and the curve grid :data:`CURVE_GRID` of the curve targets. ``specimens``:
-    specimens per curve of a deterministic test (a stochastic one has one per truth seed)."""
+    specimens per curve of a deterministic test (a stochastic one has one per truth seed). ``client``: a
+    Dask client to run the truth's simulations on (default: in this process)."""
     out = Path(out_dir)
     seeds = [TRUTH_SEED_OFFSET + int(s) for s in seeds]  # independent of the diagnosis' seeds 1..N
     if template is None:
         curves = curve_template(targets)
         template = load_paper_measurements() if curves.empty else combine(load_paper_measurements(), curves)
-    ev = evaluate(truth, template, targets, seeds, out / "truth-simulation", engine, quick=quick, log=log)
+    sims = out / "truth-simulation"
+    runner = TaskRunner(sims, client=client, workers=None, log=log) if client is not None else None
+    ev = evaluate(truth, template, targets, seeds, sims, engine, quick=quick, log=log, runner=runner)
     rng = np.random.default_rng(data_seed)
     r = ev.residuals[ev.residuals["curve"] == ""]
     rel_sd = (r["sd"] / r["measured"].abs()).where(r["measured"] != 0, 0.0) * sd_scale
@@ -118,9 +122,18 @@ def score_case(dataset, result: dict, candidates) -> dict:
     kind = "null" if hidden is None else ("in library" if hidden["type"] in candidates else "outside library")
     correct = {"null": not result["alarm"]["alarm"], "in library": named == (hidden or {}).get("type"),
                "outside library": result["alarm"]["alarm"] and named is None}[kind]
+    # the strength the data could show (80 % power) of the hidden effect, where it was a candidate
+    power = {r["candidate"]: r.get("strength_detectable_80pct") for r in result.get("ranking", [])}
+    detectable = power.get((hidden or {}).get("type"))
+    s_true = hidden.get("strength", 1.0) if hidden else 0.0
+    refit = result.get("refit", {})
+    within = (abs(refit["strength"] - s_true) <= 2 * refit["strength_sd"]) if named and refit.get("strength_sd") else None
     return {"dataset": str(dataset), "kind": kind, "hidden": hidden, "verdict": result["verdict"], "named": named,
             "correct": bool(correct), "alarm": result["alarm"]["alarm"],
-            "strength_true": (hidden or {}).get("strength", 0.0) if hidden else 0.0,
+            "strength_detectable_80pct": detectable,
+            "below_detectable": bool(s_true < detectable) if detectable is not None and kind == "in library" else None,
+            "strength_within_2sd": within,
+            "strength_true": s_true,
             "strength_recovered": result.get("refit", {}).get("strength") if named else None,
             "strength_sd": result.get("refit", {}).get("strength_sd") if named else None,
             "chi2_per_dof_before": result["alarm"]["chi2_per_dof"],
@@ -137,6 +150,10 @@ def summarize_cases(cases: list, candidates, targets, seeds) -> dict:
     return {"cases": cases, "identification_accuracy": rate("in library"),
             "false_alarm_rate": (1 - rate("null")) if rate("null") is not None else None,
             "outside_library_flagged": rate("outside library"),
+            "strength_within_2sd": (np.mean(w) if (w := [c["strength_within_2sd"] for c in cases
+                                                         if c.get("strength_within_2sd") is not None]) else None),
+            "missed_below_detectable": [c["dataset"] for c in cases if c["kind"] == "in library" and not c["correct"]
+                                        and c.get("below_detectable")],
             "candidates": list(candidates), "targets": targets if targets == "auto" else list(targets),
             "seeds": list(seeds)}
 

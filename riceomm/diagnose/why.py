@@ -231,29 +231,41 @@ def plot_residuals(residuals: pd.DataFrame, path) -> Path | None:
     return Path(path)
 
 
-def parameter_drift(base: pd.DataFrame, moved: dict, steps: dict, units: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
+def parameter_drift(base: pd.DataFrame, moved: dict, steps: dict, units: dict,
+                    noise=None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The drift check: each base parameter refitted per condition group.
 
     ``moved`` {parameter: residual table of the model with the parameter moved by ``steps[parameter]``
     [its unit, ``units``]}. For every controlled variable with >= 3 values among the test rows, the
     rows are grouped by its value and the parameter's shift that best fits each group alone is
-    estimated (linearised, weighted by 1/var of each row; rows taken one by one, so a curve's
-    correlation is not used: the sds are a lower bound there). A parameter whose fitted shift trends
-    with a condition is absorbing a missing effect that depends on it.
+    estimated (linearised least squares). Grouped by a condition that keeps curves whole (water
+    ratio, fill mass, speed, preload), residuals and sensitivities are taken in the whitened
+    coordinates of the base's ``noise`` model (a curve's correlation used); grouped by strain (one
+    point of each curve per group) row by row with each row's marginal variance. A parameter whose
+    fitted shift trends with a condition is absorbing a missing effect that depends on it.
 
     Returns (groups, trends): ``groups`` one row per parameter, variable and value with the fitted
     shift and its sd [parameter unit]; ``trends`` one row per parameter and variable: the weighted
     slope of shift on the variable [parameter unit per variable unit], its sd, z and p-value, and the
     chi^2/dof of the groups about a constant (a drift that is not linear shows there)."""
     r = scored_rows(base)
-    var = residual_variance(r)
+    var = residual_variance(r).to_numpy(float)
     res = (r["simulated"] - r["measured"]).to_numpy(float)
+    keys = list(r["row"])
     groups, trends = [], []
     for par, m in moved.items():
         jm = dict(zip(m["row"], m["simulated"]))
-        jac = np.array([(jm.get(k, np.nan) - y) / steps[par] for k, y in zip(r["row"], r["simulated"])])
-        ok = np.isfinite(jac) & (var.to_numpy(float) > 0)
+        moved_sim = np.array([jm.get(k, np.nan) for k in keys])
+        jac = (moved_sim - r["simulated"].to_numpy(float)) / steps[par]
+        if noise is not None:  # whitened: unit variance, curves decorrelated
+            white_r = noise.whiten(keys, res)
+            white = (white_r, (noise.whiten(keys, moved_sim - r["measured"].to_numpy(float)) - white_r) / steps[par],
+                     np.ones(len(keys)))
+        else:
+            white = (res, jac, var)
         for c in CONDITION_COLUMNS:
+            e, jc, vc = (res, jac, var) if c == "strain" else white
+            ok = np.isfinite(jc) & np.isfinite(e) & (vc > 0)
             x = r[c].astype(float).to_numpy()
             use = ok & np.isfinite(x)
             values = np.unique(np.round(x[use], 9))
@@ -262,11 +274,11 @@ def parameter_drift(base: pd.DataFrame, moved: dict, steps: dict, units: dict) -
             rows = []
             for v in values:
                 g = use & np.isclose(x, v)
-                w = 1.0 / var.to_numpy(float)[g]
-                h = float((w * jac[g] ** 2).sum())
+                w = 1.0 / vc[g]
+                h = float((w * jc[g] ** 2).sum())
                 if h <= 0:
                     continue
-                shift = -float((w * jac[g] * res[g]).sum()) / h
+                shift = -float((w * jc[g] * e[g]).sum()) / h
                 rows.append({"parameter": par, "unit": units[par], "variable": c, "variable_unit": UNITS[c],
                              "value": float(v), "shift": shift, "shift_sd": float(1 / np.sqrt(h)),
                              "n_rows": int(g.sum())})
