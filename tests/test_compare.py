@@ -125,3 +125,29 @@ def test_a_dropped_replicate_is_reported(tmp_path, monkeypatch):
     table = Catalog(tmp_path).table()
     assert sorted(table["seed"]) == [1, 2] and set(table["sweep"]) == {"compare:ball"}
     assert (table["status"] == "done").all()
+
+
+def test_each_condition_has_its_own_replicate_seeds_shared_by_every_model(tmp_path):
+    """Replicate n of a pull-off test gets one seed per preload (independent errors across conditions,
+    as the per-row noise model assumes) and the same seed for every model (common random numbers)."""
+    from riceomm.compare.simulate import condition_seed, simulate_adhesion
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings
+    from riceomm.physical import PhysicalScale
+
+    class Capture:
+        def run(self, tasks, name):
+            self.tasks = tasks
+            raise StopIteration
+
+    cond = pd.DataFrame({"water_ratio": [1.4, 1.4, 1.4], "preload_mN": [40.0, 80.0, 120.0]})
+    seeds = {}
+    for model in (Model(), Model(K=200.0)):
+        cap = Capture()
+        with pytest.raises(StopIteration):
+            simulate_adhesion(model, PhysicalScale(sigma_mm=0.68, stress_kpa=0.14), cond, [1, 2], tmp_path, EngineSettings(), print, runner=cap)
+        seeds[model.key()] = [t["test_params"]["seed"] for t in cap.tasks]
+    a, b = seeds.values()
+    assert a == b and len(set(a)) == 6
+    assert condition_seed(1, "x") == condition_seed(1, "x") != condition_seed(2, "x")
+    assert all(1 <= s < 2 ** 31 - 1 for s in a)

@@ -9,6 +9,7 @@ value, unit, seed`` in the measurement's unit, and the effects that its runs rec
 from __future__ import annotations
 
 import json
+import zlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,6 +24,15 @@ from ..protocols.compression import CompressionSpec, RunConfig
 from ..protocols.sweep import load_system
 from ..sweeps.tasks import compression_task, virtual_task
 from .calibration import grain_curve, grain_modulus
+
+
+def condition_seed(seed: int, condition: str) -> int:
+    """The seed of replicate ``seed`` at ``condition`` (a label): the same for every model (common random
+    numbers between models), different between conditions. With one seed for every condition the
+    replicates' errors were shared across conditions (pull-off forces at 40, 80, 120 mN from one seed
+    correlated 0.7-0.8), which the per-row noise model does not know: measured strengths came out
+    2-3 sd off. Deterministic (CRC32), in [1, 2^31 - 1)."""
+    return 1 + zlib.crc32(f"{condition}/seed{int(seed)}".encode()) % (2 ** 31 - 2)
 
 
 def recorded_effects(record: Path) -> list[str]:
@@ -76,8 +86,10 @@ def ball_runs(model: Model, water_ratio: float, seeds, out_dir, engine, quick=Tr
     wr = "" if water_ratio == 1.4 else f"-wr{water_ratio:g}"
     tasks = []
     for seed in seeds:
-        cfg = RunConfig(name=f"seed{seed}", model=model, seed=seed, grain=grain, packing=replace(packing, seed=seed),
-                        compression=comp, engine=engine)
+        run_seed = seed if water_ratio == 1.4 else condition_seed(seed, f"ball{wr}")  # 1.4: the protocol's seeds
+        cfg = RunConfig(name=f"seed{seed}" if run_seed == seed else f"seed{seed}-s{run_seed}", model=model,
+                        seed=run_seed, grain=grain,
+                        packing=replace(packing, seed=run_seed), compression=comp, engine=engine)
         setting = f"{'quick' if quick else 'full'}-rate{comp.compression_rate:g}"  # a new setting, a new folder
         tasks.append(compression_task(cfg, Path(out_dir) / f"ball{wr}" / f"model-{model.key()}" / setting / cfg.name,
                                       Path(out_dir) / "packings", "compare:ball", f"ball{wr}-{model.key()}"))
@@ -161,11 +173,11 @@ def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFra
     for _, c in keys.iterrows():
         preload = float(scale.force_reduced(c["preload_mN"] * 1e-3))
         for seed in seeds:
-            params = {"water_ratio": float(c["water_ratio"]), "preload": preload, "seed": seed}
-            point = Path(out_dir) / "adhesion" / f"model-{model.key()}" / \
-                f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}" / f"seed{seed}"
-            tasks.append(virtual_task("adhesion", params, model, engine, point, "compare:adhesion",
-                                      f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}"))
+            label = f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}"
+            params = {"water_ratio": float(c["water_ratio"]), "preload": preload,
+                      "seed": condition_seed(seed, f"adhesion/{label}")}
+            point = Path(out_dir) / "adhesion" / f"model-{model.key()}" / label / f"seed{seed}-s{params['seed']}"
+            tasks.append(virtual_task("adhesion", params, model, engine, point, "compare:adhesion", label))
             conds.append((c, seed))
     results = _run(runner, tasks, "adhesion test") if tasks else []
     rows, used = [], []
@@ -191,9 +203,10 @@ def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFram
         for seed in seeds:
             params = {"fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
                       "tau_s": scale.tau_s, "molding_stress": float(scale.stress_reduced(molding_stress_kpa)),
-                      "water_ratio": float(c["water_ratio"]), "seed": seed}
+                      "water_ratio": float(c["water_ratio"])}
             label = f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}"
-            point = Path(out_dir) / "molding" / f"model-{model.key()}" / label / f"seed{seed}"
+            params["seed"] = condition_seed(seed, f"molding/{label}")
+            point = Path(out_dir) / "molding" / f"model-{model.key()}" / label / f"seed{seed}-s{params['seed']}"
             tasks.append(virtual_task("molding", params, model, engine, point, "compare:molding", label,
                                       {"system": "quick8" if quick else "paper27",
                                        "packing_cache": Path(out_dir) / "packings"}))
