@@ -84,7 +84,8 @@ def plot(summary: dict, path: Path) -> None:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--effects", default="MoistureHardness,CapillaryBridge,LoadHistoryAdhesion")
-    ap.add_argument("--outside", action="append", default=None, metavar="FILE.py:EFFECT")
+    ap.add_argument("--outside", action="append", default=None, metavar="FILE.py:EFFECT",
+                    help="an outside-library effect (repeatable; 'none': no such set)")
     ap.add_argument("--nulls", type=int, default=1)
     ap.add_argument("--sets-per-effect", type=int, default=1,
                     help="data sets per library effect (each its own drawn strength) and per null")
@@ -101,6 +102,7 @@ def main():
     a = ap.parse_args()
     t0 = time.perf_counter()
     outside = a.outside if a.outside is not None else ["tests/plugins/wet_stiffening.py:WetStiffening"]
+    outside = [o for o in outside if o != "none"]  # --outside none: no outside-library set
     load_plugins([o.split(":")[0] for o in outside])
     if a.sets_per_effect < 1 or a.nulls < 0:
         raise ValueError(f"--sets-per-effect {a.sets_per_effect} must be >= 1 and --nulls {a.nulls} >= 0")
