@@ -27,20 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
+from riceomm.bench.core import cpu_model
 from riceomm.compare.cli import loop_workers
 from riceomm.diagnose.loop import candidate_names
 from riceomm.diagnose.synth import blind, score_case, summarize_cases, synth
 from riceomm.effects import Model, load_plugins
 from riceomm.engine import EngineSettings
 from riceomm.sweeps.runner import local_client
-
-
-def cpu_model() -> str:
-    try:
-        return next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                    if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return "unknown CPU"
 
 
 def plot(summary: dict, path: Path) -> None:

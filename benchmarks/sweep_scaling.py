@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import tempfile
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from riceomm.bench.core import cpu_model
 from riceomm.engine import EngineSettings
 from riceomm.protocols import compression as C
 from riceomm.protocols.sweep import Protocol
@@ -42,16 +42,6 @@ packing_seed = 1
 [sweep]
 K = {ks}
 """
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _warm_up():

@@ -466,6 +466,17 @@ def measured_paper_run(rep: str, out_dir, platform: str = "CPU", threads: int | 
             "out_dir": str(out), "stop_reason": info.get("stop_reason")}
 
 
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), else what the platform module says, else 'unknown'."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return _platform.processor() or "unknown"
+
+
 def environment(platform: str, threads: int | None) -> dict:
     plat, props = get_platform(platform, threads)
     return {"riceomm_version": __version__, "openmm_version": openmm.__version__, "platform": platform,

@@ -54,10 +54,10 @@ def not_simulated(meas: pd.DataFrame, residuals: pd.DataFrame, targets, quick: b
         return {tuple("" if pd.isna(v) else round(float(v), 9) if not isinstance(v, str) else v for v in row)
                 for row in df[keys].itertuples(index=False)}
 
-    scored = key_set(residuals)
+    scored, dropped = key_set(residuals), set(dropped)
     out = []
     for k in sorted(key_set(m) - scored, key=str):
-        why = "every simulated replicate dropped (see dropped_replicates)" if k[0] in set(dropped) else \
+        why = "every simulated replicate dropped (see dropped_replicates)" if k[0] in dropped else \
             (QUICK_LIMITS.get(k[0], "") if quick else "")
         out.append({"observable": k[0], **{c: (None if v == "" else v) for c, v in zip(CONDITION_COLUMNS, k[1:])},
                     "why": why or "no simulated counterpart"})

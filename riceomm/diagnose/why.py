@@ -136,6 +136,12 @@ def null_draws(residuals: pd.DataFrame, draws: int = 4000, seed: int = 0, noise=
     return {"chi2": chi2, "w": w, "v": v, "rows": r}
 
 
+def _null_score(jw: np.ndarray, w: np.ndarray):
+    """Per null draw, the score g = J_w . w and information H = J_w . J_w (draws,) over the finite rows."""
+    ok = np.isfinite(jw) & np.isfinite(w)
+    return np.where(ok, jw * w, 0.0).sum(axis=1), np.where(ok, jw ** 2, 0.0).sum(axis=1)
+
+
 def max_score_null(null: dict) -> np.ndarray:
     """(draws,) the largest one-sided LM statistic over the candidates in ``null['v']`` (their raw
     sensitivities whitened per draw) under the null: the max-statistic (Westfall-Young) reference
@@ -143,9 +149,7 @@ def max_score_null(null: dict) -> np.ndarray:
     replicates."""
     best = np.zeros(len(null["chi2"]))
     for jw in null["v"].values():
-        ok = np.isfinite(jw) & np.isfinite(null["w"])
-        g = np.where(ok, jw * null["w"], 0.0).sum(axis=1)
-        h = np.where(ok, jw ** 2, 0.0).sum(axis=1)
+        g, h = _null_score(jw, null["w"])
         with np.errstate(divide="ignore", invalid="ignore"):
             lm = np.where((g < 0) & (h > 0), g * g / h, 0.0)
         best = np.maximum(best, lm)
@@ -157,10 +161,7 @@ def null_strength_sd(null: dict, name: str) -> float:
     parametric bootstrap: every draw's noise re-estimated, as the comparison estimates it). With noise
     estimated from few replicates or specimens it exceeds 1/sqrt(H), which treats the estimated
     covariance as exact. NaN if the candidate has no finite draws."""
-    jw, w = null["v"][name], null["w"]
-    ok = np.isfinite(jw) & np.isfinite(w)
-    g = np.where(ok, jw * w, 0.0).sum(axis=1)
-    h = np.where(ok, jw ** 2, 0.0).sum(axis=1)
+    g, h = _null_score(null["v"][name], null["w"])
     s = -g[h > 0] / h[h > 0]
     return float(np.std(s)) if len(s) > 1 else float("nan")
 
