@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import sqlite3
 import subprocess
@@ -24,15 +23,9 @@ import time
 from datetime import date
 from pathlib import Path
 
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from riceomm.bench.core import cpu_model
+from riceomm.compare.cli import parse_targets
+from riceomm.effects import available
 
 
 def catalog_stats(folder: Path) -> dict:
@@ -75,6 +68,16 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.seeds < 2:
         sys.exit("loop_speed.py: --seeds must be >= 2 (the ball target needs replicates)")
+    try:  # refused before the first simulation, not after the 20-minute diagnosis
+        parse_targets(a.targets)
+        if a.effects not in ("auto", "none"):
+            unknown = [e for e in a.effects.split(",") if e.strip() not in available()]
+            if unknown:
+                raise ValueError(f"--effects: unknown {unknown}; known: {', '.join(available())}")
+        if a.workers < 0:
+            raise ValueError(f"--workers {a.workers}: must be >= 0")
+    except ValueError as exc:
+        sys.exit(f"loop_speed.py: error: {exc}")
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     py = [sys.executable, "-m", "riceomm"]
