@@ -162,21 +162,25 @@ def test_xml_round_trip_and_errors(small_packing):
         EngineSettings(integrator="verlet")
 
 
-@pytest.mark.parametrize("threads", [2, 3])
-def test_spinning_thread_pool_gives_the_same_run_twice_and_the_pool_forces(small_packing, threads):
-    """riceomm's kernels on their spinning pool (threads > 1): a run is the same bytes twice, and the
-    forces equal those of one thread to round-off (the slices differ, the sums do not)."""
+@pytest.mark.parametrize("threads", [2, 3, 9])
+def test_spinning_thread_pool_gives_the_same_run_as_one_thread_bit_for_bit(small_packing, threads):
+    """riceomm's kernels on their spinning pool: forces, energy and a 300-step run on `threads`
+    threads are the bytes of one thread (work slices are fixed, not per thread; 9 threads is more
+    than the kernels' slices, so some idle)."""
     from conftest import final_positions
     from riceomm.effects import Model
     from riceomm.engine import make_simulation
 
     asm, effects = small_packing[0], Model(K=100.0, epsilon=1.0).effects()
-    many = EngineSettings(platform="CPU", threads=threads)
-    a = final_positions(asm, effects, many, 5, 300)
-    b = final_positions(asm, effects, many, 5, 300)
-    assert np.array_equal(a, b)
-    forces = []
+    x = asm.positions + np.random.default_rng(3).normal(0, 0.03, asm.positions.shape)
+    states = []
     for th in (1, threads):
         sim = make_simulation(asm, effects, EngineSettings(platform="CPU", threads=th), seed=5)
-        forces.append(sim.context.getState(getForces=True).getForces(asNumpy=True)._value)
-    np.testing.assert_allclose(forces[0], forces[1], rtol=1e-9, atol=1e-9)
+        sim.context.setPositions(x)
+        st = sim.context.getState(getForces=True, getEnergy=True)
+        states.append((st.getForces(asNumpy=True)._value, st.getPotentialEnergy()._value))
+    assert np.array_equal(states[0][0], states[1][0])
+    assert states[0][1] == states[1][1]
+    one = final_positions(asm, effects, EngineSettings(platform="CPU", threads=1), 5, 300)
+    many = final_positions(asm, effects, EngineSettings(platform="CPU", threads=threads), 5, 300)
+    assert np.array_equal(one, many)

@@ -305,9 +305,6 @@ def test_protocol_plot_legends_carry_the_swept_value_and_its_unit():
 
 
 @pytest.mark.skipif("CPU" not in PLATFORMS, reason="the CPU platform's thread count")
-@pytest.mark.xfail(strict=True, reason="known defect (issue 12): riceomm's pair and bonded kernels sum forces and "
-                   "energy over per-thread slices, so the last bits depend on the thread count; the packing's first "
-                   "minimisation amplifies them (1.7 sigma apart). The loop's runs on workers are single-threaded.")
 def test_one_seed_gives_one_run_at_any_thread_count(tmp_path):
     """The same seed on one and on two CPU threads, each building its own packing: the packings and
     every frame of the runs should be bit-identical."""

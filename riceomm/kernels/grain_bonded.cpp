@@ -6,8 +6,8 @@
 // E = 4 eps [(s/r)^12 - (s/r)^6 + 1/4] for r < 2^(1/6) s, scaled by "core_strength"), in double
 // precision, without periodic images (grains are whole). One kernel serves the Reference and
 // CPU platforms (both keep double positions and forces in ReferencePlatform::PlatformData);
-// the terms are split in fixed slices over the platform's ThreadPool, each thread with its own
-// force buffer, summed in a fixed order (the result does not depend on thread timing).
+// the terms are split in SLICES fixed slices spread over the platform's threads, each slice with its
+// own force buffer, summed in slice order (the result depends on neither thread count nor timing).
 //
 // Built and loaded by riceomm/kernels/plugin.py; created from Python through XmlSerializer
 // (the serialization proxy below), so no SWIG wrapper is needed.
@@ -27,6 +27,8 @@
 #include "openmm/serialization/SerializationProxy.h"
 #include "threads.h"
 
+#include <algorithm>
+#include <climits>
 #include <cmath>
 #include <map>
 #if defined(__AVX2__) && defined(__FMA__)
@@ -73,6 +75,19 @@ public:
             cos0[m] = std::cos(angles[m].t0);
             sin0[m] = std::sin(angles[m].t0);
         }
+        ranges.assign(SLICES, {0, 0});
+        for (int t = 0; t < SLICES; t++) {  // the beads slice t writes
+            int lo = INT_MAX, hi = 0;
+            auto take = [&](int i) { lo = std::min(lo, i); hi = std::max(hi, i + 1); };
+            for (auto [m0, m1] = slice(bonds, t, SLICES); m0 < m1; m0++)
+                take(bonds[m0].i), take(bonds[m0].j);
+            for (auto [m0, m1] = slice(angles, t, SLICES); m0 < m1; m0++)
+                take(angles[m0].i), take(angles[m0].j), take(angles[m0].k);
+            for (auto [m0, m1] = slice(cores, t, SLICES); m0 < m1; m0++)
+                take(cores[m0].i), take(cores[m0].j);
+            if (lo < hi)
+                ranges[t] = {lo, hi};
+        }
     }
     double execute(ContextImpl& context, bool includeForces, bool includeEnergy) {
         auto* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
@@ -80,9 +95,8 @@ public:
         std::vector<Vec3>& f = *data->forces;
         const double hs = context.getParameter(HARDNESS), cs = context.getParameter(CORE);
         ThreadPool& pool = data->threads;
-        const int nt = pool.getNumThreads();
-        const double e = runBuffered(pool, buffers, energies, f, includeForces,
-                                     [&](std::vector<Vec3>& out, int t) { return compute(x, out, t, nt, hs, cs); });
+        const double e = runBuffered(pool, buffers, energies, ranges, f, includeForces,
+                                     [&](std::vector<Vec3>& out, int t) { return compute(x, out, t, SLICES, hs, cs); });
         return includeEnergy ? e : 0.0;
     }
 
@@ -257,6 +271,7 @@ private:
     std::vector<double> cos0, sin0;  // of each angle's theta0
     std::vector<std::vector<Vec3>> buffers;
     std::vector<double> energies;
+    SliceRanges ranges;  // beads each work slice writes
 };
 
 class GrainBondedForceImpl : public ForceImpl {

@@ -14,9 +14,9 @@
 // inside the cut-off: with lambda = min_k L_k / L0_k and d1, d2 the two largest displacements, rebuild
 // when d1 + d2 > lambda (rc + skin) - rc. So a uniformly compressed box does not force rebuilds.
 //
-// One kernel serves the Reference and CPU platforms (ReferencePlatform::PlatformData); pairs are
-// split in fixed slices over the platform's ThreadPool, a force buffer per thread, summed in a fixed
-// order. Built and loaded by riceomm/kernels/plugin.py, created through XmlSerializer.
+// One kernel serves the Reference and CPU platforms (ReferencePlatform::PlatformData); rows are
+// split in SLICES fixed slices spread over the platform's threads, a force buffer per slice, summed
+// in slice order (bit for bit the same on any thread count). Built and loaded by riceomm/kernels/plugin.py, created through XmlSerializer.
 
 #include "openmm/Force.h"
 #include "openmm/Kernel.h"
@@ -123,7 +123,7 @@ public:
         if (needsRebuild(L))
             rebuild(x, L, pool, nt);
         const double fscale = 24.0 * eps * s;
-        const double e = runBuffered(pool, buffers, energies, f, includeForces, [&](std::vector<Vec3>& out, int t) {
+        const double e = runBuffered(pool, buffers, energies, ranges, f, includeForces, [&](std::vector<Vec3>& out, int t) {
             return computeSlice(out, L, slices[t], slices[t + 1], fscale);
         });
         return includeEnergy ? 4.0 * eps * s * e : 0.0;
@@ -310,22 +310,31 @@ private:
                 start[lo + r + 1] = start[lo + r] + threadCounts[t][r];
             neighbours.insert(neighbours.end(), threadRows[t].begin(), threadRows[t].end());
         }
-        slicesFor(nt);  // thread slices of about equal pair counts (rows stay whole)
+        slicesFor();  // work slices of about equal pair counts (rows stay whole)
         built = true;
         numBuilds++;
         totalBuilds++;
         lastListSize = start[n];
     }
 
-    void slicesFor(int nt) {
-        slices.assign(nt + 1, n);
+    // SLICES slices of rows (fixed, whatever the thread count) and the beads each writes: its rows
+    // and their neighbours.
+    void slicesFor() {
+        slices.assign(SLICES + 1, n);
         slices[0] = 0;
         int i = 0;
-        for (int t = 1; t < nt; t++) {
-            const long long target = (long long) start[n] * t / nt;
+        for (int t = 1; t < SLICES; t++) {
+            const long long target = (long long) start[n] * t / SLICES;
             while (i < n && start[i] < target)
                 i++;
             slices[t] = i;
+        }
+        ranges.assign(SLICES, {0, 0});
+        for (int t = 0; t < SLICES; t++) {
+            int hi = slices[t + 1];
+            for (int p = start[slices[t]]; p < start[slices[t + 1]]; p++)
+                hi = std::max(hi, neighbours[p] + 1);
+            ranges[t] = {slices[t], hi};
         }
     }
 
@@ -366,6 +375,7 @@ private:
     double L0[3] = {0.0, 0.0, 0.0};
     std::string strengthName, epsilonName;
     std::vector<int> exStart, exList, start, neighbours, slices;
+    SliceRanges ranges;  // beads each work slice writes
     std::vector<int> cellOf, cellStart, members;  // the list build's cell list
     std::vector<Vec3> cellW;
     std::vector<std::vector<int>> threadRows, threadCounts, stamps;

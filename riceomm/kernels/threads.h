@@ -7,6 +7,7 @@
 #include "openmm/Vec3.h"
 #include "openmm/internal/ThreadPool.h"
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -31,8 +32,8 @@ inline std::pair<int, int> threadRange(int n, int t, int nt) {
 // caller being thread 0. The phases of a step follow each other within microseconds, so its threads
 // stay awake across a step and are not woken by the kernel each time (OpenMM's ThreadPool sleeps
 // on a condition variable after every task: tens of microseconds per wake-up on an idle virtual
-// machine, several phases per step). Slices stay threadRange(n, t, nt): the same sums in the same
-// order as before, so results are unchanged bit for bit. One pool per thread count, for the
+// machine, several phases per step). The pool only runs tasks: how work is sliced is the caller's
+// (the force kernels' SLICES below). One pool per thread count, for the
 // process's life; a second caller while it is busy falls back to OpenMM's pool.
 class SpinPool {
 public:
@@ -128,31 +129,55 @@ inline void parallelFor(OpenMM::ThreadPool& pool, Fn fn) {
     sp.run(task);
 }
 
-// body(out, t) on every thread of the pool, each with its own zeroed force buffer of f's size,
-// returning that thread's energy; the buffers are then added into f (includeForces) in thread order
-// and the energies summed in thread order, so the result does not depend on thread timing.
-// buffers and energies are the caller's, kept between calls (no allocation per step).
+// The fixed number of work slices of a force kernel, whatever the thread count: slice s has its own
+// force buffer and energy, the slices are spread over the threads, and their buffers and energies
+// are added in slice order, so a run's forces and energy are the same bit for bit on 1, 2 or 16
+// threads (a thread count above SLICES leaves the extra threads idle in these kernels).
+constexpr int SLICES = 8;
+
+// Beads [lo, hi) that slice s writes; a slice's buffer is zeroed and read over that range only.
+using SliceRanges = std::vector<std::pair<int, int>>;
+
+// body(out, s) for every slice s of SLICES, returning that slice's energy: slice 0 adds into f
+// itself (includeForces; it is always thread 0's), every other slice into its own force buffer of
+// f's size, zeroed over ranges[s] (the beads it may write); the buffers are then added into f and
+// the energies summed, both in slice order, so the result depends neither on the thread count nor
+// on thread timing. buffers and energies are the caller's, kept between calls.
 template <class Body>
 double runBuffered(OpenMM::ThreadPool& pool, std::vector<std::vector<OpenMM::Vec3>>& buffers,
-                   std::vector<double>& energies, std::vector<OpenMM::Vec3>& f, bool includeForces, Body body) {
+                   std::vector<double>& energies, const SliceRanges& ranges, std::vector<OpenMM::Vec3>& f,
+                   bool includeForces, Body body) {
     const int nt = pool.getNumThreads(), n = (int) f.size();
-    buffers.resize(nt);
-    energies.assign(nt, 0.0);
+    buffers.resize(SLICES);
+    energies.assign(SLICES, 0.0);
     parallelFor(pool, [&](OpenMM::ThreadPool&, int t) {
-        buffers[t].assign(n, OpenMM::Vec3());
-        energies[t] = body(buffers[t], t);
+        const auto [s0, s1] = threadRange(SLICES, t, nt);
+        for (int s = s0; s < s1; s++) {
+            if (s == 0 && includeForces) {
+                energies[s] = body(f, s);
+                continue;
+            }
+            if ((int) buffers[s].size() != n)
+                buffers[s].assign(n, OpenMM::Vec3());
+            else
+                std::fill(buffers[s].begin() + ranges[s].first, buffers[s].begin() + ranges[s].second, OpenMM::Vec3());
+            energies[s] = body(buffers[s], s);
+        }
     });
     if (includeForces) {
         parallelFor(pool, [&](OpenMM::ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
-            for (int q = 0; q < nt; q++)
-                for (int i = lo; i < hi; i++)
-                    f[i] += buffers[q][i];
+            for (int s = 1; s < SLICES; s++) {
+                const int a = std::max(lo, ranges[s].first), b = std::min(hi, ranges[s].second);
+                const std::vector<OpenMM::Vec3>& buf = buffers[s];
+                for (int i = a; i < b; i++)
+                    f[i] += buf[i];
+            }
         });
     }
     double e = 0.0;
-    for (int t = 0; t < nt; t++)
-        e += energies[t];
+    for (int s = 0; s < SLICES; s++)
+        e += energies[s];
     return e;
 }
 
