@@ -1,7 +1,8 @@
 """A paper-style figure of a finished sweep: the mean stress-strain curve of every sweep point with the
 band of its replicate seeds, and a table of the stress at chosen strains (mean, sd, n seeds).
 
-    python analysis/sweep_figure.py SWEEP_DIR --param epsilon --unit epsilon --title "Fig. 9" --out DIR/fig9
+    python analysis/sweep_figure.py SWEEP_DIR --param epsilon --unit epsilon --title "Fig. 9" --out DIR/fig9 \
+        [--archive DIR/runs/sim2.csv.gz]
 
 Reads the sweep's catalog (``SWEEP_DIR/catalog.sqlite``: runs marked done, their folders) and each
 run's frames.csv. Writes ``OUT.png``, ``OUT_curves.csv`` (per point: strain grid [1], mean and sd of
@@ -10,6 +11,11 @@ stress_zz [epsilon/sigma^3] over seeds, n seeds) and ``OUT_summary.csv`` (per po
 value with its se, t, p, and Spearman's rho). The band is +-1 sd over the seeds; which spread that is (packings and
 noise, or noise alone) follows from the sweep's seeds: with ``packing_seed`` unset, each seed is
 its own packing.
+
+``--archive F.csv.gz`` also writes every finished run's frames (the columns of :data:`ARCHIVED`, with
+the swept value and the seed) into one compressed CSV: small enough for the repository, so that runs
+made on a machine that does not last are kept. ``SWEEP_DIR`` may be such an archive (one file, or
+several joined by commas: runs from several working periods), instead of a sweep folder.
 """
 
 from __future__ import annotations
@@ -29,9 +35,25 @@ from riceomm.sweeps import Catalog  # noqa: E402
 
 STRESS = "stress_zz [epsilon/sigma^3]"
 STRAINS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+#: Frame columns kept in an archive (units in the names).
+ARCHIVED = ("step", "time [tau]", "strain", STRESS, "stress_zz_virial [epsilon/sigma^3]",
+            "kinetic_temperature [epsilon/k_B]", "coordination_number")
+
+
+def load_archive(paths: str) -> pd.DataFrame:
+    """Frames of archived runs (comma-separated .csv.gz files); a run in two files is refused."""
+    parts = [pd.read_csv(p) for p in paths.split(",") if p]
+    df = pd.concat(parts, ignore_index=True)
+    runs = [set(map(tuple, p[["value", "seed"]].drop_duplicates().to_numpy())) for p in parts]
+    twice = set.intersection(*runs) if len(runs) > 1 else set()
+    if twice:
+        raise SystemExit(f"{paths}: runs (value, seed) {sorted(twice)} are in more than one archive")
+    return df
 
 
 def load(sweep_dir: Path, param: str) -> pd.DataFrame:
+    if str(sweep_dir).endswith(".csv.gz"):
+        return load_archive(str(sweep_dir))
     cat = Catalog(sweep_dir, create=False)
     rows = [r for r in cat.rows() if r["status"] == "done"]
     cat.close()
@@ -40,7 +62,7 @@ def load(sweep_dir: Path, param: str) -> pd.DataFrame:
         df = pd.read_csv(Path(r["out_dir"]) / "frames.csv")
         df["value"] = json.loads(r["params"])[param]
         df["seed"] = r["seed"]
-        frames.append(df[["strain", STRESS, "kinetic_temperature [epsilon/k_B]", "value", "seed"]])
+        frames.append(df[[*ARCHIVED, "value", "seed"]])
     if not frames:
         raise SystemExit(f"{sweep_dir}: no finished run")
     return pd.concat(frames, ignore_index=True)
@@ -96,8 +118,13 @@ def main(argv=None):
     ap.add_argument("--trend-strains", default="0.1,0.2,0.3,0.4,0.5,0.6,0.7",
                     help="strains [1] at which the trend of stress with the swept value is tested")
     ap.add_argument("--log-x", action="store_true", help="test the trend against log(value) (rates)")
+    ap.add_argument("--archive", help="also write the finished runs' frames to this .csv.gz")
     a = ap.parse_args(argv)
     df = load(Path(a.sweep), a.param)
+    if a.archive:
+        Path(a.archive).parent.mkdir(parents=True, exist_ok=True)
+        df.to_csv(a.archive, index=False, float_format="%.6g")
+        print(f"wrote {a.archive}: {df.groupby(['value', 'seed']).ngroups} runs")
     grid = np.round(np.arange(0.0, df["strain"].max() + 1e-9, 0.01), 4)
     cv = curves(df, grid)
     out = Path(a.out)

@@ -166,3 +166,25 @@ def test_calibrate_fits_the_stress_scale_instead_of_the_anchor(tmp_path):
     assert h["chi2_per_dof_train"].iloc[0] > 50 and h["chi2_per_dof_train"].iloc[1] < 3
     assert h["chi2_per_dof_held_out"].iloc[1] < 3 < h["chi2_per_dof_held_out"].iloc[0]
     assert main(["calibrate", "--file", str(f), "--no-paper", "--out", str(out / "x")]) == 2  # nothing to fit
+
+
+def test_an_implied_strength_beyond_the_stated_plausible_range_is_reported_not_dropped():
+    """plausibility() reads the class's plausible_strength with 2 sd of slack; a plugin that states none
+    says so; the verdict names the candidate and adds the caution (it never drops it)."""
+    import pandas as pd
+    from riceomm.diagnose.loop import plausibility, verdict
+    from riceomm.effects import Effect
+
+    class _NoRange(Effect, register=False):
+        pass
+
+    assert plausibility("PlasticCreep", 29.0, 1.0) == (10.0, "no")
+    assert plausibility("PlasticCreep", 11.0, 1.0) == (10.0, "yes")  # 11 - 2 sd reaches 10
+    assert plausibility("LoadHistoryAdhesion", 2.6, 0.14) == (10.0, "yes")
+    assert _NoRange.plausible_strength is None
+    ranking = pd.DataFrame([{"candidate": "PlasticCreep", "p_value_corrected": 1e-4}])
+    alarm = {"alarm": True}
+    text = verdict(alarm, ranking, {"strength": 29.0, "misfit_remains": False, "chi2_per_dof_after": 1.0}, 2.0)
+    assert text.startswith("PlasticCreep explains it (strength 29)") and "outside the 0-10" in text
+    text = verdict(alarm, ranking, {"strength": 3.0, "misfit_remains": False, "chi2_per_dof_after": 1.0}, 2.0)
+    assert text == "PlasticCreep explains it (strength 3)"

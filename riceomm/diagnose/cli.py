@@ -76,7 +76,7 @@ def run(args) -> int:
     for why, n in pd.Series([r["why"] for r in result["not_scored"]], dtype=object).value_counts().items():
         print(f"not scored: {n} measured condition(s): {why} (listed in diagnosis.json)")
     print(ranking[["candidate", "LM", "p_value_corrected", "fraction_of_misfit_explained", "strength_hat",
-                   "strength_sd", "strength_detectable_80pct", "sign", "moves_most"]].to_string(index=False))
+                   "strength_sd", "strength_detectable_80pct", "strength_plausible", "sign", "moves_most"]].to_string(index=False))
     if "refit" in result:
         r = result["refit"]
         print(f"refit {r['candidate']} at strength {r['strength']:.3g} +- {r['strength_sd']:.2g}: chi^2/dof "

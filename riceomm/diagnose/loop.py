@@ -48,6 +48,25 @@ def candidate_names(text: str = "all") -> list[str]:
     return names
 
 
+def plausibility(name: str, strength: float, sd: float) -> tuple[float, str]:
+    """(upper plausible strength or NaN, "yes" / "no" / "not stated") of candidate ``name`` at the implied
+    ``strength`` +- 2 ``sd`` (its class's ``plausible_strength``; strengths are >= 0)."""
+    rng = getattr(available().get(name), "plausible_strength", None)
+    if rng is None:
+        return float("nan"), "not stated"
+    lo, hi = rng
+    inside = strength - 2 * sd <= hi and strength + 2 * sd >= lo
+    return float(hi), "yes" if inside else "no"
+
+
+def _implausible_note(name: str, strength: float) -> str:
+    rng = getattr(available().get(name), "plausible_strength", None)
+    if rng is None or rng[0] <= strength <= rng[1]:
+        return ""
+    return (f"; caution: strength {strength:.3g} lies outside the {rng[0]:g}-{rng[1]:g} its author holds "
+            f"physical, so read {name} as a stand-in with the right signature, not as the mechanism")
+
+
 def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
     """One of: no missing effect is needed; EFFECT explains it (strength s); something outside the
     candidate list remains (which the refitted model still misses)."""
@@ -63,7 +82,8 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
     if best["p_value_corrected"] >= ALPHA:
         return "something outside the candidate list remains: no candidate is significant"
     if refit is not None and not refit.get("misfit_remains", refit["chi2_per_dof_after"] > chi2_99):
-        return f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
+        return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
+                + _implausible_note(best["candidate"], refit["strength"]))
     after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
     where = ""
     if refit is not None and refit.get("remaining"):
@@ -126,6 +146,10 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     # power: the strength each candidate needs to pass the corrected test in 80 % of data sets
     crit = float(np.quantile(lm_null, 1 - ALPHA)) if len(lm_null) else float("nan")
     ranking["strength_detectable_80pct"] = ranking["strength_sd"] * (np.sqrt(crit) + stats.norm.ppf(0.8))
+    plaus = [plausibility(n, s, sd) for n, s, sd in zip(ranking["candidate"], ranking["strength_hat"],
+                                                         ranking["strength_sd"])]
+    ranking["strength_plausible_max"] = [p[0] for p in plaus]
+    ranking["strength_plausible"] = [p[1] for p in plaus]
     omnibus = alarm_from_null(base.residuals, ALPHA / 2, noise=base.noise, null=null)
     directed = float(ranking["p_value_corrected"].min()) if len(ranking) else 1.0
     alarm = {"chi2_per_dof": s0["chi2_per_dof"], "dof": s0["dof"], "range_99pct_if_model_is_right": [lo, hi],

@@ -82,6 +82,12 @@ STRESS_ROLES = {
 }
 
 
+#: The library effects' plausible strengths [x defaults]: each default is set at the magnitude its
+#: source suggests (shared/references/loop-and-effects.md); ten times it is the team's prior bound
+#: (a stated judgement, not a measurement).
+LIBRARY_PLAUSIBLE_STRENGTH = (0.0, 10.0)
+
+
 class Effect:
     """A physical term of the model.
 
@@ -110,6 +116,9 @@ class Effect:
     platforms: ClassVar[str] = "Reference, CPU, CUDA, OpenCL (OpenMM custom forces)"
     #: Range of an inter-grain effect [sigma] (None: none); the box must stay above twice it.
     cutoff = None
+    #: Strengths [x the defaults] its author holds physical (None: not stated). The diagnosis reports a
+    #: candidate whose implied strength lies beyond it, 2 sd included; it never drops one for it.
+    plausible_strength: ClassVar[tuple[float, float] | None] = None
 
     def __init_subclass__(cls, register: bool = True, **kw):
         super().__init_subclass__(**kw)
@@ -206,7 +215,8 @@ class Effect:
         return {"name": cls.__name__, "source": registry.source_of(cls), "physics": cls.physics,
                 "parameters": {k: p.describe() for k, p in cls.parameters.items()},
                 "moves": dict(cls.moves), "stress": f"{cls.stress_role}: {STRESS_ROLES[cls.stress_role]}",
-                "integration": cls.integration, "platforms": cls.platforms}
+                "integration": cls.integration, "platforms": cls.platforms,
+                "plausible_strength": None if cls.plausible_strength is None else list(cls.plausible_strength)}
 
     def __repr__(self):
         args = ", ".join(f"{k}={v!r}" for k, v in self.params.items())

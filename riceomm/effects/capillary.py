@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from .adhesion import WCA_CUTOFF
-from .base import Parameter
+from .base import LIBRARY_PLAUSIBLE_STRENGTH, Parameter
 from .intergrain import BeadStateEffect, inter_grain_pairs
 
 A_WILLETT, B_WILLETT = 1.05, 2.5
@@ -41,6 +41,7 @@ class CapillaryBridge(BeadStateEffect):
         "interval": Parameter(20, "steps", "steps between updates of the wet state", low=1, high=100000),
     }
     prefix = "bridge"
+    plausible_strength = LIBRARY_PLAUSIBLE_STRENGTH
     state_key = "wet"
     physics = "liquid bridges: Willett's capillary force, formed at contact, broken at a rupture distance"
     moves = {"grain_adhesion_force": "+", "rice_ball_void_fraction": "-", "pull_off_displacement": "+"}

@@ -65,5 +65,7 @@ def run(args) -> int:
             print(f"    {name} = {p['default']:g} [{p['unit']}] in {p['bounds']}: {p['doc']}")
         if d["moves"]:
             print("  moves: " + ", ".join(f"{k} {v}" for k, v in d["moves"].items()))
+        rng = d["plausible_strength"]
+        print(f"  plausible strength: {'not stated' if rng is None else f'{rng[0]:g} ... {rng[1]:g} x defaults'}")
         print(f"  stress: {d['stress']}\n  integration: {d['integration']}\n")
     return 0

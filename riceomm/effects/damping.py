@@ -6,7 +6,7 @@ import numpy as np
 import openmm
 
 from .adhesion import WCA_CUTOFF
-from .base import Effect, Parameter
+from .base import LIBRARY_PLAUSIBLE_STRENGTH, Effect, Parameter
 from .intergrain import EveryNSteps, inter_grain_pairs, state_arrays
 
 
@@ -33,6 +33,7 @@ class ContactDamping(Effect):
         "interval": Parameter(5, "steps", "steps between force updates", low=1, high=1000),
     }
     prefix = "damping"
+    plausible_strength = LIBRARY_PLAUSIBLE_STRENGTH
     stress_role = "dissipative"
     physics = "viscous normal damping between grains in contact: stress rises with the compression rate"
     moves = {"rice_ball_stress slope in compression_rate": "+", "rice_ball_void_fraction at high speed": "+",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .adhesion import WCA_CUTOFF
-from .base import Parameter
+from .base import LIBRARY_PLAUSIBLE_STRENGTH, Parameter
 from .intergrain import BeadStateEffect, inter_grain_pairs
 
 
@@ -33,6 +33,7 @@ class LoadHistoryAdhesion(BeadStateEffect):
         "interval": Parameter(50, "steps", "steps between history updates", low=1, high=100000),
     }
     prefix = "history"
+    plausible_strength = LIBRARY_PLAUSIBLE_STRENGTH
     state_key = "h"
     physics = "contacts get stickier with the largest overlap they carried (load-history cohesion)"
     moves = {"grain_adhesion_force": "+", "grain_adhesion_force slope in preload": "+", "spring_back": "-",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import openmm
 
-from .base import Effect, Parameter, check_number
+from .base import LIBRARY_PLAUSIBLE_STRENGTH, Effect, Parameter, check_number
 from .hardness import set_angle_stiffness
 
 
@@ -28,6 +28,7 @@ class MoistureHardness(Effect):
         "w_ref": Parameter(1.4, "1", "water ratio where the term vanishes", low=0.5, high=3.0),
     }
     prefix = "moisture"
+    plausible_strength = LIBRARY_PLAUSIBLE_STRENGTH
     stress_role = "intra"
     physics = "grain hardness K rises as the water ratio falls: K (w_ref/w)^n"
     moves = {"grain_apparent_modulus at water_ratio < w_ref": "+",

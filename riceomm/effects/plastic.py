@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import openmm
 
-from .base import Effect, Parameter
+from .base import LIBRARY_PLAUSIBLE_STRENGTH, Effect, Parameter
 from .intergrain import EveryNSteps, state_arrays
 
 
@@ -38,6 +38,7 @@ class PlasticCreep(Effect):
         "interval": Parameter(100, "steps", "steps between updates of the rest angles", low=1, high=100000),
     }
     prefix = "plastic"
+    plausible_strength = LIBRARY_PLAUSIBLE_STRENGTH
     stress_role = "intra"
     physics = "grains flow plastically: rest angles yield and creep toward the deformed shape"
     moves = {"spring_back": "-", "rice_ball_void_fraction": "-", "rice_ball_stress at large strain": "-"}

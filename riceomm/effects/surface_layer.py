@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .adhesion import WCA_CUTOFF, soft_pair
-from .base import Effect, Parameter
+from .base import LIBRARY_PLAUSIBLE_STRENGTH, Effect, Parameter
 from .intergrain import inter_grain_force
 
 
@@ -24,6 +24,7 @@ class SoftSurfaceLayer(Effect):
         "thickness": Parameter(0.15, "sigma", "shell thickness t", low=0.0, high=1.0, low_open=True),
     }
     prefix = "shell"
+    plausible_strength = LIBRARY_PLAUSIBLE_STRENGTH
     stress_role = "pair"
     physics = "soft gelatinised-starch shell: soft repulsion between grains out to 2^(1/6) sigma + 2t"
     moves = {"rice_ball_void_fraction": "+", "rice_ball_coordination_number": "-",

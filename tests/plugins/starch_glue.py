@@ -15,6 +15,7 @@ class StarchGlue(Effect):
     stress_role = "pair"
     physics = "short-range starch glue between grains"
     moves = {"grain_adhesion_force": "+"}
+    plausible_strength = (0.0, 10.0)  # optional: x defaults you hold physical
 
     @property
     def cutoff(self):
