@@ -199,3 +199,39 @@ def test_constrained_grains_keep_their_angle_force_for_the_constraint_solver(sma
     x = sim.context.getState(getPositions=True).getPositions(asNumpy=True)._value
     b = asm.bonds()
     assert np.abs(np.linalg.norm(x[b[:, 0]] - x[b[:, 1]], axis=1) - 1.0).max() < 1e-5
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+def test_moisture_hardness_runs_as_its_own_cpp_angle_force(small_packing, platform):
+    """MoistureHardness' extra stiffness (w_ref 1.7: Delta K > 0 at w = 1.4; 1.2: < 0) as a C++
+    GrainBondedForce of angles alone gives the native HarmonicAngleForce's energies and forces, in its
+    own force group, live strengths included (its own and the hardness' apart), and survives an XML
+    round trip."""
+    from riceomm.effects import MoistureHardness
+
+    asm, _ = small_packing
+    x = asm.positions + np.random.default_rng(11).normal(0, 0.04, asm.positions.shape)
+    for w_ref in (1.7, 1.2):
+        out = {}
+        for kind in ("native", "plugin"):
+            hard, mh = GrainHardness(K=100.0), MoistureHardness(w_ref=w_ref, strength=1.5)
+            mh.group = 7
+            s = build_system(asm, [hard, GrainCore(), mh], bonds="harmonic", bonded=kind)
+            ctx = make_context(s, openmm.VerletIntegrator(0.001), platform)
+            rows = [_ef(ctx, x), _ef(ctx, x, {7})]
+            mh.set_strength(ctx, 0.4)
+            rows.append(_ef(ctx, x, {7}))
+            hard.set_strength(ctx, 0.7)
+            rows += [_ef(ctx, x), _ef(ctx, x, {7})]
+            out[kind] = (rows, s)
+        for (e_n, f_n), (e_p, f_p) in zip(out["native"][0], out["plugin"][0]):
+            assert e_p == pytest.approx(e_n, rel=1e-10)
+            assert np.abs(f_p - f_n).max() <= 1e-10 * np.abs(f_n).max()
+        rows = out["plugin"][0]
+        assert rows[2][0] == pytest.approx(rows[1][0] * 0.4 / 1.5, rel=1e-12)  # its strength scales its group
+        assert rows[4][0] == pytest.approx(rows[2][0], rel=1e-12)  # the hardness' does not
+        types = {f.getName(): type(f).__name__ for f in out["plugin"][1].getForces()}
+        assert "MoistureHardness" in types and types["MoistureHardness"] != "HarmonicAngleForce"
+        s2 = openmm.XmlSerializer.deserialize(openmm.XmlSerializer.serialize(out["plugin"][1]))
+        ctx2 = make_context(s2, openmm.VerletIntegrator(0.001), platform)
+        assert _ef(ctx2, x)[0] == pytest.approx(out["plugin"][0][0][0], rel=1e-12)

@@ -38,9 +38,22 @@ class MoistureHardness(Effect):
         """Extra stiffness [epsilon/rad^2] at ``water_ratio``."""
         return self["K_ref"] * ((self["w_ref"] / water_ratio) ** self["n"] - 1.0)
 
+    #: With bonded="plugin" (harmonic bonds) the engine builds its angles as a C++ GrainBondedForce of
+    #: angles alone in its own group (``plugin_rows``; 3x cheaper than OpenMM's HarmonicAngleForce);
+    #: its live strength is then a Context parameter.
+    plugin_kind = "own_angles"
+
     @property
     def context_parameters(self):
-        return []  # the strength is in the angles' k (OpenMM's HarmonicAngleForce: 2x cheaper than a custom one)
+        # plugged: the live strength; native: it is in the angles' k (OpenMM's HarmonicAngleForce, 2x
+        # cheaper than a custom one)
+        return [self.strength_name] if getattr(self, "_plugin", False) else []
+
+    def plugin_rows(self, assembly) -> np.ndarray:
+        """(n_angles, 5) rows i, j, k, theta0 [rad], Delta K [epsilon/rad^2] at the assembly's water ratio."""
+        self._dk = self.delta_K(assembly.grain.spec.water_ratio)
+        idx, th = assembly.angle_table()
+        return np.column_stack([idx, th, np.full(len(th), self._dk)]).astype(float)
 
     def add_to(self, system, assembly) -> None:
         self._dk = self.delta_K(assembly.grain.spec.water_ratio)
@@ -55,4 +68,7 @@ class MoistureHardness(Effect):
 
     def set_strength(self, context, value: float) -> None:
         self.strength = check_number("MoistureHardness.strength", value, low=0.0)
+        if getattr(self, "_plugin", False):
+            context.setParameter(self.strength_name, self.strength)
+            return
         set_angle_stiffness(self._forces[0], context, self._dk * self.strength)

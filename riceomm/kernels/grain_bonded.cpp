@@ -2,7 +2,7 @@
 //
 // Exactly the energies and forces of OpenMM's HarmonicBondForce (E = k/2 (r - b)^2),
 // HarmonicAngleForce (E = K/2 (theta - theta0)^2, scaled by the global parameter
-// "hardness_strength") and riceomm's GrainCore CustomBondForce (WCA between 1-3 beads,
+// "hardness_strength", or another name: a second force of angles alone is another effect's) and riceomm's GrainCore CustomBondForce (WCA between 1-3 beads,
 // E = 4 eps [(s/r)^12 - (s/r)^6 + 1/4] for r < 2^(1/6) s, scaled by "core_strength"), in double
 // precision, without periodic images (grains are whole). One kernel serves the Reference and
 // CPU platforms (both keep double positions and forces in ReferencePlatform::PlatformData);
@@ -57,6 +57,9 @@ public:
     std::vector<Angle> angles;
     std::vector<Core> cores;
     double hardnessStrength = 1.0, coreStrength = 1.0;
+    // Context parameters of the angles' and the cores' live strengths (declared only where the force
+    // has such terms): a second force of angles alone, under another name, is another effect's.
+    std::string hardnessName = HARDNESS, coreName = CORE;
     bool usesPeriodicBoundaryConditions() const override { return false; }
 protected:
     ForceImpl* createImpl() const override;
@@ -68,6 +71,8 @@ public:
     void initialize(const GrainBondedForce& force) {
         bonds = force.bonds;
         angles = force.angles;
+        hardnessName = force.hardnessName;
+        coreName = force.coreName;
         cores = force.cores;
         cos0.resize(angles.size());
         sin0.resize(angles.size());
@@ -93,7 +98,8 @@ public:
         auto* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
         const std::vector<Vec3>& x = *data->positions;
         std::vector<Vec3>& f = *data->forces;
-        const double hs = context.getParameter(HARDNESS), cs = context.getParameter(CORE);
+        const double hs = angles.empty() ? 0.0 : context.getParameter(hardnessName);
+        const double cs = cores.empty() ? 0.0 : context.getParameter(coreName);
         ThreadPool& pool = data->threads;
         const double e = runBuffered(pool, buffers, energies, ranges, f, includeForces,
                                      [&](std::vector<Vec3>& out, int t) { return compute(x, out, t, SLICES, hs, cs); });
@@ -269,6 +275,7 @@ private:
     std::vector<Angle> angles;
     std::vector<Core> cores;
     std::vector<double> cos0, sin0;  // of each angle's theta0
+    std::string hardnessName, coreName;
     std::vector<std::vector<Vec3>> buffers;
     std::vector<double> energies;
     SliceRanges ranges;  // beads each work slice writes
@@ -289,7 +296,12 @@ public:
         return kernel.getAs<CalcGrainBondedKernel>().execute(context, includeForces, includeEnergy);
     }
     std::map<std::string, double> getDefaultParameters() override {
-        return {{HARDNESS, owner.hardnessStrength}, {CORE, owner.coreStrength}};
+        std::map<std::string, double> out;
+        if (!owner.angles.empty())
+            out[owner.hardnessName] = owner.hardnessStrength;
+        if (!owner.cores.empty())
+            out[owner.coreName] = owner.coreStrength;
+        return out;
     }
     std::vector<std::string> getKernelNames() override { return {KERNEL_NAME}; }
     std::vector<std::pair<int, int>> getBondedParticles() const override {
@@ -315,7 +327,7 @@ public:
 };
 
 // Serialised form: <Force type="RiceommGrainBondedForce" version="1" forceGroup=.. name=..
-//   hardness_strength=.. core_strength=..> <Bonds><Bond i j b k/>..</Bonds>
+//   hardness_strength=.. core_strength=.. hardness_name=.. core_name=..> <Bonds><Bond i j b k/>..</Bonds>
 //   <Angles><Angle i j k t0 K/>..</Angles> <Cores><Core i j s e/>..</Cores> </Force>
 class GrainBondedForceProxy : public SerializationProxy {
 public:
@@ -327,6 +339,8 @@ public:
         node.setStringProperty("name", f.getName());
         node.setDoubleProperty(HARDNESS, f.hardnessStrength);
         node.setDoubleProperty(CORE, f.coreStrength);
+        node.setStringProperty("hardness_name", f.hardnessName);
+        node.setStringProperty("core_name", f.coreName);
         SerializationNode& bonds = node.createChildNode("Bonds");
         for (const Bond& b : f.bonds)
             bonds.createChildNode("Bond").setIntProperty("i", b.i).setIntProperty("j", b.j)
@@ -349,6 +363,10 @@ public:
             f->setName(node.getStringProperty("name", "GrainBonded"));
             f->hardnessStrength = node.getDoubleProperty(HARDNESS, 1.0);
             f->coreStrength = node.getDoubleProperty(CORE, 1.0);
+            f->hardnessName = node.getStringProperty("hardness_name", HARDNESS);
+            f->coreName = node.getStringProperty("core_name", CORE);
+            if (f->hardnessName.empty() || f->coreName.empty() || f->hardnessName == f->coreName)
+                throw OpenMMException("RiceommGrainBondedForce: hardness_name and core_name must be two names");
             for (const SerializationNode& b : node.getChildNode("Bonds").getChildren())
                 f->bonds.push_back({b.getIntProperty("i"), b.getIntProperty("j"), b.getDoubleProperty("b"),
                                     b.getDoubleProperty("k")});

@@ -142,7 +142,8 @@ def usable(platform: str) -> bool:
 
 
 def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength: float = 1.0,
-                       core_strength: float = 1.0, group: int = 4, name: str = "GrainBonded") -> openmm.Force:
+                       core_strength: float = 1.0, group: int = 4, name: str = "GrainBonded",
+                       hardness_name: str = "hardness_strength", core_name: str = "core_strength") -> openmm.Force:
     """A ``RiceommGrainBondedForce`` (an ``openmm.Force`` ready for ``System.addForce``).
 
     bonds : (nb, 4) rows (i, j, b [sigma], k [epsilon/sigma^2]), E = k/2 (r - b)^2
@@ -150,10 +151,13 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
         E = hardness_strength K/2 (theta - theta0)^2
     cores : (nc, 4) rows (i, j, sigma_c [sigma], eps_c [epsilon]),
         E = core_strength 4 eps_c [(s/r)^12 - (s/r)^6 + 1/4] for r < 2^(1/6) s
+    hardness_name, core_name : the Context parameters of the two strengths (each declared only where
+        the force has angles, cores)
     """
     load()
     parts = [f'<Force type="{TYPE_NAME}" version="1" forceGroup="{int(group)}" name="{name}" '
-             f'hardness_strength="{float(hardness_strength)!r}" core_strength="{float(core_strength)!r}">']
+             f'hardness_strength="{float(hardness_strength)!r}" core_strength="{float(core_strength)!r}" '
+             f'hardness_name="{hardness_name}" core_name="{core_name}">']
 
     def rows(tag, item, arr, ints, keys):
         parts.append(f"<{tag}>")

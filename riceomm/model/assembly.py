@@ -136,8 +136,9 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
         HarmonicAngleForce, GrainCore's CustomBondForce; reference) or "plugin" (the stiff bonds and
         every effect with ``plugin_rows`` - GrainHardness, GrainCore - in one C++
         ``GrainBondedForce``, ``riceomm.kernels``: identical energies and forces, Reference and CPU
-        platforms only). With constraints the angles stay a HarmonicAngleForce (the constraint
-        solver reads it).
+        platforms only); an effect of ``plugin_kind`` "own_angles" (MoistureHardness) gets a
+        GrainBondedForce of its angles alone, in its own force group. With constraints the angles
+        stay a HarmonicAngleForce (the constraint solver reads it).
     """
     if bonds not in ("constraints", "harmonic"):
         raise ValueError(f"bonds={bonds!r} must be 'constraints' or 'harmonic'")
@@ -172,13 +173,15 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
             kind = getattr(e, "plugin_kind", None)
             # OpenMM's constraint solver (CCMA) builds its coupling matrix from the System's
             # HarmonicAngleForce: without it the rigid grain network diverges in one step
-            if kind and kind not in kinds and e.prefix == type(e).prefix and \
+            if kind in ("angles", "cores") and kind not in kinds and e.prefix == type(e).prefix and \
                     not (bonds == "constraints" and kind == "angles"):
                 kinds.add(kind)
                 plugged.append(e)
     for effect in effects:
         if lj == "plugin" and effect is base_lj:
             _add_grain_pairs(system, assembly, effect)
+        elif bonded == "plugin" and bonds == "harmonic" and getattr(effect, "plugin_kind", None) == "own_angles":
+            _add_own_angles(system, assembly, effect)
         elif effect not in plugged:
             effect._plugin = False
             effect.add_to(system, assembly)
@@ -224,6 +227,17 @@ def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
     system.addForce(force)
     for e in effects:
         e._forces, e._plugin = [force], True
+
+
+def _add_own_angles(system, assembly, effect) -> None:
+    """``effect``'s angle terms (``plugin_rows``: (n, 5) rows i, j, k, theta0 [rad], K [epsilon/rad^2]) as a
+    C++ GrainBondedForce of angles alone, in the effect's force group, its live strength the Context
+    parameter ``effect.strength_name``."""
+    force = plugin.grain_bonded_force(None, effect.plugin_rows(assembly), None, group=effect.group,
+                                      name=type(effect).__name__, hardness_name=effect.strength_name,
+                                      hardness_strength=effect.strength)
+    system.addForce(force)
+    effect._forces, effect._plugin = [force], True
 
 
 def _add_grain_pairs(system, assembly, lj) -> None:
