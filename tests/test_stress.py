@@ -80,3 +80,34 @@ def test_intra_grain_pairs_do_not_stress():
     r = 1.1
     f = 24 * (2 * r**-12 - r**-6) / r
     assert s2.virial[0, 0] == pytest.approx(r * f, rel=1e-12)
+
+
+def test_pair_virial_counts_pairs_of_two_grains_less_their_exclusions():
+    """Two grains of two beads, a linear pair force f(r) = 1 - r inside r < 1.5: the virial is
+    sum over pairs of two grains of R (x) f, R the grain-centre separation; an excluded pair of two
+    grains drops out; a pair inside one grain adds nothing (its R is zero)."""
+    from types import SimpleNamespace
+
+    from riceomm.analysis.stress import effects_virial
+
+    eff = SimpleNamespace(stress_role="pair", cutoff=1.5,
+                          pair_energy_force=lambda r: (np.zeros_like(r), 1.0 - r))
+    x = np.array([[1.0, 1.0, 1.0], [1.2, 1.0, 1.0], [2.0, 1.3, 1.0], [2.1, 1.0, 1.4]])
+    box = np.array([10.0, 10.0, 10.0])
+    c = np.repeat(x.reshape(2, 2, 3).mean(axis=1), 2, axis=0)
+
+    def brute(skip=()):
+        w = np.zeros((3, 3))
+        for i in (0, 1):
+            for j in (2, 3):
+                rij = x[i] - x[j]
+                r = np.linalg.norm(rij)
+                if r < 1.5 and (i, j) not in skip:
+                    w += np.outer(c[i] - c[j], rij * (1.0 - r) / r)
+        return w
+
+    none = np.zeros((0, 2), int)
+    np.testing.assert_allclose(effects_virial([eff], x, box, 2, none), brute(), rtol=1e-12, atol=1e-14)
+    ex = np.array([[0, 1], [1, 2]])  # one pair inside grain 0, one of two grains
+    np.testing.assert_allclose(effects_virial([eff], x, box, 2, ex), brute(skip={(1, 2)}), rtol=1e-12, atol=1e-14)
+    assert not np.allclose(brute(), brute(skip={(1, 2)}))

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .pairs import interacting_pairs
+from .pairs import _pair_keys, interacting_pairs
 
 
 @dataclass
@@ -94,7 +94,7 @@ def effects_virial(effects, positions, box, n_beads: int, excluded, velocities=N
     for eff in effects:
         role = getattr(eff, "stress_role", "pair" if getattr(eff, "pairwise", False) else None)
         if role == "pair":
-            w += _pair_virial(x, box, offsets, eff, excluded)
+            w += _pair_virial(x, box, offsets, eff, excluded, n_beads)
         elif role == "general":
             general.append(eff)
         elif role == "dissipative":
@@ -111,15 +111,46 @@ def effects_virial(effects, positions, box, n_beads: int, excluded, velocities=N
     return w
 
 
-def _pair_virial(x, box, d, eff, excluded) -> np.ndarray:
-    """sum R f of one pair effect; ``d`` (n, 3) [sigma]: each bead's offset from its grain centre."""
-    i, j, rij = interacting_pairs(x, box, eff.cutoff, excluded)
+def _pair_virial(x, box, d, eff, excluded, n_beads: int) -> np.ndarray:
+    """sum R f of one pair effect; ``d`` (n, 3) [sigma]: each bead's offset from its grain centre.
+
+    Only pairs of two grains count: for two beads of one (whole) grain R = r_ij - d_i + d_j is zero, so
+    they are dropped before the exclusions are looked up (those of two grains only, kept sorted)."""
+    i, j, rij = interacting_pairs(x, box, eff.cutoff)
+    between = (i // n_beads) != (j // n_beads)
+    i, j, rij = i[between], j[between], rij[between]
+    ex = _inter_grain_exclusions(excluded, n_beads, len(x))
+    if len(ex) and len(i):
+        keys = _pair_keys(i, j, len(x))
+        at = np.minimum(np.searchsorted(ex, keys), len(ex) - 1)
+        keep = ex[at] != keys
+        i, j, rij = i[keep], j[keep], rij[keep]
     if not len(i):
         return np.zeros((3, 3))
     r = np.linalg.norm(rij, axis=1)
     _, fmag = eff.pair_energy_force(r)
     f = rij * (fmag / r)[:, None]
     return (rij - d[i] + d[j]).T @ f
+
+
+_EXCLUSIONS: dict = {}
+
+
+def _inter_grain_exclusions(excluded, n_beads: int, n: int) -> np.ndarray:
+    """Sorted pair keys (int64) of the excluded pairs between two grains; cached per array (a run's
+    frames share one)."""
+    if excluded is None or not len(excluded):
+        return np.zeros(0, np.int64)
+    ex = np.asarray(excluded)
+    key = (id(excluded), ex.shape, n_beads, n)
+    hit = _EXCLUSIONS.get(key)
+    if hit is not None and hit[0] is excluded:
+        return hit[1]
+    between = (ex[:, 0] // n_beads) != (ex[:, 1] // n_beads)
+    keys = np.unique(_pair_keys(ex[between, 0], ex[between, 1], n))
+    _EXCLUSIONS.clear()
+    _EXCLUSIONS[key] = (excluded, keys)
+    return keys
 
 
 def grain_stress(positions, box, n_beads: int, pair_effects, excluded, velocities=None,
