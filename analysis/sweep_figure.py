@@ -8,9 +8,10 @@ Reads the sweep's catalog (``SWEEP_DIR/catalog.sqlite``: runs marked done, their
 run's frames.csv. Writes ``OUT.png``, ``OUT_curves.csv`` (per point: strain grid [1], mean and sd of
 stress_zz [epsilon/sigma^3] over seeds, n seeds) and ``OUT_summary.csv`` (per point and strain
 0.1 ... 0.7: mean, sd, n) and ``OUT_trend.csv`` (per strain: slope of the runs' stress on the swept
-value with its se, t, p, and Spearman's rho). The band is +-1 sd over the seeds; which spread that is (packings and
-noise, or noise alone) follows from the sweep's seeds: with ``packing_seed`` unset, each seed is
-its own packing.
+value with its se, t, p, and Spearman's rho); with ``--onset`` also ``OUT_onset.csv`` and
+``OUT_onset_trend.csv`` (the strain at which each run first reaches a stress). The band is +-1 sd
+over the seeds; which spread that is (packings and noise, or noise alone) follows from the sweep's
+seeds: with ``packing_seed`` unset, each seed is its own packing.
 
 ``--archive F.csv.gz`` also writes every finished run's frames (the columns of :data:`ARCHIVED`, with
 the swept value and the seed) into one compressed CSV: small enough for the repository, so that runs
@@ -108,6 +109,37 @@ def trend(df: pd.DataFrame, strains, log_x: bool = False) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def onset(df: pd.DataFrame, thresholds) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Per run and threshold [epsilon/sigma^3]: the first strain [1] at which stress_zz reaches it (NaN:
+    never, within the run); and per threshold the least-squares slope of onset on the swept value with
+    its se and p, and Spearman's rho (runs that never reach it left out, and counted)."""
+    from scipy import stats
+
+    rows = []
+    for (v, s), run in df.groupby(["value", "seed"]):
+        run = run.sort_values("strain")
+        y, e = run[STRESS].to_numpy(), run["strain"].to_numpy()
+        for th in thresholds:
+            hit = np.nonzero(y >= th)[0]
+            at = np.nan
+            if len(hit):
+                k = hit[0]
+                at = e[k] if k == 0 else float(np.interp(th, [y[k - 1], y[k]], [e[k - 1], e[k]]))
+            rows.append({"value": v, "seed": s, "threshold [epsilon/sigma^3]": th, "onset_strain": at})
+    per_run = pd.DataFrame(rows)
+    tr = []
+    for th, g in per_run.groupby("threshold [epsilon/sigma^3]"):
+        ok = g.dropna(subset=["onset_strain"])
+        row = {"threshold [epsilon/sigma^3]": th, "runs": len(ok), "runs_never": int(len(g) - len(ok))}
+        if ok["value"].nunique() >= 2:
+            fit = stats.linregress(ok["value"], ok["onset_strain"])
+            rho, p_rho = stats.spearmanr(ok["value"], ok["onset_strain"])
+            row.update({"slope [strain per unit]": fit.slope, "slope_se": fit.stderr, "p_slope": fit.pvalue,
+                        "spearman_rho": rho, "p_spearman": p_rho})
+        tr.append(row)
+    return per_run, pd.DataFrame(tr)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep")
@@ -119,6 +151,8 @@ def main(argv=None):
                     help="strains [1] at which the trend of stress with the swept value is tested")
     ap.add_argument("--log-x", action="store_true", help="test the trend against log(value) (rates)")
     ap.add_argument("--archive", help="also write the finished runs' frames to this .csv.gz")
+    ap.add_argument("--onset", default="", help="stress thresholds [epsilon/sigma^3], comma-separated: the strain "
+                                               "at which each run first reaches each (OUT_onset.csv, OUT_onset_trend.csv)")
     a = ap.parse_args(argv)
     df = load(Path(a.sweep), a.param)
     if a.archive:
@@ -155,6 +189,14 @@ def main(argv=None):
     tr.to_csv(f"{out}_trend.csv", index=False)
     print(summ.to_string(index=False))
     print(tr.to_string(index=False))
+    if a.onset:
+        per_run, otr = onset(df, [float(x) for x in a.onset.split(",")])
+        summ_on = per_run.groupby(["threshold [epsilon/sigma^3]", "value"])["onset_strain"].agg(
+            ["mean", "std", "count"]).reset_index().rename(columns={"value": f"{a.param} [{a.unit}]" if a.unit else a.param})
+        summ_on.to_csv(f"{out}_onset.csv", index=False)
+        otr.to_csv(f"{out}_onset_trend.csv", index=False)
+        print(summ_on.to_string(index=False))
+        print(otr.to_string(index=False))
     print(f"wrote {out}.png, {out}_curves.csv, {out}_summary.csv, {out}_trend.csv")
 
 

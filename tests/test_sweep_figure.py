@@ -1,0 +1,53 @@
+"""analysis/sweep_figure.py: the paper-figure script's archive, onset and trend on synthetic runs."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+SCRIPT = Path(__file__).resolve().parent.parent / "analysis" / "sweep_figure.py"
+spec = importlib.util.spec_from_file_location("sweep_figure", SCRIPT)
+sf = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(sf)
+
+
+def synthetic_runs(values=(0.2, 0.3, 0.4), seeds=(1, 2)):
+    """stress = 10 (strain - s0)+ with s0 = value (+0.01 per seed): onset of stress 1 at s0 + 0.1."""
+    rows = []
+    strain = np.linspace(0, 0.8, 161)
+    for v in values:
+        for s in seeds:
+            s0 = v + 0.01 * s
+            for k, e in enumerate(strain):
+                row = {c: 0.0 for c in sf.ARCHIVED}
+                row.update({"step": k, "strain": e, sf.STRESS: 10 * max(0.0, e - s0), "value": v, "seed": s})
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def test_onset_strain_and_its_trend_on_known_curves():
+    per_run, tr = sf.onset(synthetic_runs(), [1.0, 100.0])
+    one = per_run[per_run["threshold [epsilon/sigma^3]"] == 1.0]
+    expect = one["value"] + 0.01 * one["seed"] + 0.1
+    np.testing.assert_allclose(one["onset_strain"], expect, atol=1e-9)
+    row = tr.set_index("threshold [epsilon/sigma^3]").loc[1.0]
+    assert row["slope [strain per unit]"] == pytest.approx(1.0, abs=1e-9) and row["runs"] == 6
+    assert tr.set_index("threshold [epsilon/sigma^3]").loc[100.0, "runs_never"] == 6  # never reached: counted
+
+
+def test_archive_round_trip_and_figure_from_archives(tmp_path):
+    df = synthetic_runs()
+    a, b = tmp_path / "a.csv.gz", tmp_path / "b.csv.gz"
+    df[df["value"] < 0.35].to_csv(a, index=False)
+    df[df["value"] > 0.35].to_csv(b, index=False)
+    back = sf.load(Path(f"{a},{b}"), "free_volume")
+    assert back.groupby(["value", "seed"]).ngroups == 6
+    out = tmp_path / "fig"
+    sf.main([f"{a},{b}", "--param", "free_volume", "--out", str(out), "--onset", "1.0",
+             "--archive", str(tmp_path / "all.csv.gz")])
+    assert (tmp_path / "fig.png").is_file() and (tmp_path / "fig_onset_trend.csv").is_file()
+    assert pd.read_csv(tmp_path / "all.csv.gz").groupby(["value", "seed"]).ngroups == 6
+    with pytest.raises(SystemExit, match="more than one archive"):
+        sf.load(Path(f"{a},{a}"), "free_volume")
