@@ -151,3 +151,27 @@ def test_each_condition_has_its_own_replicate_seeds_shared_by_every_model(tmp_pa
     assert a == b and len(set(a)) == 6
     assert condition_seed(1, "x") == condition_seed(1, "x") != condition_seed(2, "x")
     assert all(1 <= s < 2 ** 31 - 1 for s in a)
+
+
+def test_a_scale_that_differs_in_its_last_bits_keys_the_same_runs(tmp_path):
+    """The preload comes through the calibrated stress unit (a simulation): a unit 1 ulp away must give
+    the same run ids (cached runs are reused), a unit 1e-6 away other ones."""
+    from riceomm.compare.simulate import simulate_adhesion
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings
+    from riceomm.physical import PhysicalScale
+
+    class Capture:
+        def run(self, tasks, name):
+            self.tasks = tasks
+            raise StopIteration
+
+    cond = pd.DataFrame({"water_ratio": [1.4], "preload_mN": [80.0]})
+    ids = []
+    for unit in (0.14, np.nextafter(0.14, 1.0), 0.14 * (1 + 1e-6)):
+        cap = Capture()
+        with pytest.raises(StopIteration):
+            simulate_adhesion(Model(), PhysicalScale(sigma_mm=0.68, stress_kpa=unit), cond, [1], tmp_path,
+                              EngineSettings(), print, runner=cap)
+        ids.append(cap.tasks[0]["run_id"])
+    assert ids[0] == ids[1] != ids[2]

@@ -165,13 +165,19 @@ def simulate_grain_curve(model: Model, scale, conditions, seeds, out_dir, engine
     return rows, model.names()
 
 
+def key_float(x) -> float:
+    """A value derived through the calibrated physical scale, rounded to 10 significant digits: it keys a
+    run's cache, and the last bits of the scale's calibration (a simulation) must not make a new run."""
+    return float(f"{float(x):.10g}")
+
+
 def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
                       runner=None):
     """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed."""
     keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
     tasks, conds = [], []
     for _, c in keys.iterrows():
-        preload = float(scale.force_reduced(c["preload_mN"] * 1e-3))
+        preload = key_float(scale.force_reduced(c["preload_mN"] * 1e-3))
         for seed in seeds:
             label = f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}"
             params = {"water_ratio": float(c["water_ratio"]), "preload": preload,
@@ -202,7 +208,7 @@ def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFram
     for _, c in keys.iterrows():
         for seed in seeds:
             params = {"fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
-                      "tau_s": scale.tau_s, "molding_stress": float(scale.stress_reduced(molding_stress_kpa)),
+                      "tau_s": scale.tau_s, "molding_stress": key_float(scale.stress_reduced(molding_stress_kpa)),
                       "water_ratio": float(c["water_ratio"])}
             label = f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}"
             params["seed"] = condition_seed(seed, f"molding/{label}")
