@@ -17,6 +17,9 @@ Usage (8 grains, about 15 minutes on 2 cores)::
 
     python benchmarks/equivalence.py --system quick8 --seeds 4 --out benchmarks/results/equivalence-quick8
 
+``--epsilon`` and ``--free-volume`` move the runs to the other corners of the paper's sweeps
+(Simulations 2 and 3 run at dt 0.004).
+
 The protocol keeps the box-rescale period fixed in time (0.01 tau) and frames every 0.5 tau, so
 a larger dt changes only the integration.
 """
@@ -28,12 +31,14 @@ import json
 import shutil
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from riceomm.analysis.freevolume import free_volume_fraction
 from riceomm.bench.core import DEFAULT_CACHE
+from riceomm.effects import Model
 from riceomm.engine import EngineSettings, SimulationBlewUpError
 from riceomm.protocols.compression import CompressionSpec, RunConfig, get_packing
 from riceomm.protocols.sweep import load_system
@@ -53,18 +58,20 @@ STRAIN_GRID = np.round(np.arange(0.02, 0.5001, 0.02), 4)
 FV_STRAINS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 
-def make_config(variant: str, seed: int, grain, packing, K, rate, max_strain, threads) -> RunConfig:
+def make_config(variant: str, seed: int, grain, packing, K, rate, max_strain, threads, epsilon=1.0) -> RunConfig:
     ov = VARIANTS[variant]
     dt = ov["dt"]
     comp = CompressionSpec(compression_rate=rate, total_steps=10**8, output_interval=int(round(FRAME_TAU / dt)),
                            rescale_interval=int(round(RESCALE_TAU / dt)), max_strain=max_strain, replicate_z=1)
-    return RunConfig(name=f"{variant}-s{seed}", K=K, seed=seed, grain=grain, packing=packing, compression=comp,
-                     engine=EngineSettings(platform="CPU", threads=threads, **ov))
+    return RunConfig(name=f"{variant}-s{seed}", model=Model(K=K, epsilon=epsilon), seed=seed, grain=grain,
+                     packing=packing, compression=comp, engine=EngineSettings(platform="CPU", threads=threads, **ov))
 
 
-def shared_packing(system: str, cache_dir: Path, log):
-    """The system's packing (seed 1, reference engine), built once."""
+def shared_packing(system: str, cache_dir: Path, log, free_volume=None):
+    """The system's packing (seed 1, reference engine; at ``free_volume`` if given), built once."""
     grain, packing = load_system(system)
+    if free_volume is not None:
+        packing = replace(packing, free_volume=free_volume)
     cfg = RunConfig(grain=grain, packing=packing, engine=EngineSettings(platform="CPU"))
     asm, info = get_packing(cfg, cache_dir, log=log)
     return cfg, cache_dir / f"packing-{cfg.packing_key()}.npz", grain, packing
@@ -129,6 +136,9 @@ def main(argv=None) -> int:
     ap.add_argument("--system", default="quick8")
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--K", type=float, default=100.0)
+    ap.add_argument("--epsilon", type=float, default=1.0, help="LJ well depth of the runs [epsilon] (packing at 1)")
+    ap.add_argument("--free-volume", type=float, default=None, help="free-volume fraction of the packing "
+                                                                      "(default: the system file's)")
     ap.add_argument("--rate", type=float, default=0.05, help="true strain rate [1/tau]")
     ap.add_argument("--max-strain", type=float, default=0.5)
     ap.add_argument("--threads", type=int, default=None)
@@ -145,11 +155,11 @@ def main(argv=None) -> int:
     variants = [v.strip() for v in a.variants.split(",")]
     if variants[0] != "reference":
         variants = ["reference"] + [v for v in variants if v != "reference"]
-    _, packing_file, grain, packing = shared_packing(a.system, Path(a.cache), log)
+    _, packing_file, grain, packing = shared_packing(a.system, Path(a.cache), log, a.free_volume)
     data = {v: {"stress": [], "cn": [], "fv": [], "wall_s": []} for v in variants}
     for seed in range(1, a.seeds + 1):  # interleave variants, seed by seed
         for v in variants:
-            cfg = make_config(v, seed, grain, packing, a.K, a.rate, a.max_strain, a.threads)
+            cfg = make_config(v, seed, grain, packing, a.K, a.rate, a.max_strain, a.threads, a.epsilon)
             try:
                 df, wall = run_one(cfg, out / "runs", packing_file, log)
             except SimulationBlewUpError as exc:  # recorded, not fatal: a blow-up is a result too
@@ -163,7 +173,8 @@ def main(argv=None) -> int:
             data[v].setdefault("packing_sha1", []).append(_packing_sha1(out / "runs" / cfg.name))
             log(f"{cfg.name}: {wall:.0f} s, stress at 0.5: {data[v]['stress'][-1][-1]:.3f}, "
                 f"CN at 0.5: {data[v]['cn'][-1][-1]:.2f}, free volume {np.round(data[v]['fv'][-1], 3).tolist()}")
-    summary = {"system": a.system, "seeds": a.seeds, "K": a.K, "compression_rate": a.rate,
+    summary = {"system": a.system, "seeds": a.seeds, "K": a.K, "epsilon": a.epsilon,
+               "free_volume": packing.free_volume, "compression_rate": a.rate,
                "max_strain": a.max_strain, "rescale_tau": RESCALE_TAU, "frame_tau": FRAME_TAU,
                "strain_grid": STRAIN_GRID.tolist(), "free_volume_strains": list(FV_STRAINS),
                "criterion": "RMS over strain of (variant mean - reference mean) <= 2 * noise * "

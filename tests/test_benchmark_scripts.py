@@ -1,0 +1,31 @@
+"""The benchmark scripts' cheap parts (their runs are too long for the test budget): configurations they
+build and their command lines, so that a change of the package's API breaks a test, not a benchmark."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _script(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_equivalence_builds_its_runs_at_the_asked_corner():
+    eq = _script("equivalence")
+    from riceomm.protocols.sweep import load_system
+
+    grain, packing = load_system("quick8")
+    cfg = eq.make_config("harmonic-nb-dt0.004", 2, grain, packing, 100.0, 0.05, 0.5, 1, epsilon=2.0)
+    assert cfg.model.epsilon == 2.0 and cfg.model.K == 100.0 and cfg.seed == 2
+    assert cfg.engine.dt == 0.004 and cfg.compression.rescale_interval == round(eq.RESCALE_TAU / 0.004)
+    ref = eq.make_config("reference", 1, grain, packing, 100.0, 0.05, 0.5, 1)
+    assert ref.engine.bonds == "constraints" and ref.model.epsilon == 1.0
+    with pytest.raises(SystemExit) as e:
+        eq.main(["--help"])
+    assert e.value.code == 0
