@@ -29,7 +29,9 @@ def cubic_fit_inflection(strain, stress, max_strain: float | None = None):
     if len(e) < 5:
         return None
     a, b, c, d = np.polyfit(e, s, 3)
-    if a <= 0:
+    # a cubic term that moves the stress over the range by less than 1e-9 of its span is round-off
+    # (a straight line's), and its sign says nothing
+    if a <= 1e-9 * np.ptp(s) / max(np.ptp(e), 1e-300) ** 3:
         return None
     x = -b / (3 * a)
     if not (e.min() < x < e.max()):

@@ -111,7 +111,11 @@ def inflection_point(strain, stress, window: float = 0.2, n_grid: int = 201, pol
     leverage = savgol_coeffs(m, polyorder)[m // 2]
     noise = 1.4826 * np.median(np.abs(uy - np.interp(ux, grid, ys))) / np.sqrt(max(1 - leverage, 1e-3))
     gain = np.sqrt(np.sum(savgol_coeffs(m, polyorder, deriv=2, delta=spacing) ** 2))
-    threshold = max(noise_sigmas * noise * gain, 1e-9 * np.max(np.abs(d2)))
+    # floors: round-off of the filter itself (relative to its largest output), and a curvature that
+    # over the whole range moves the stress by a millionth of its span (a straight line's d2 is
+    # round-off of that size, and its sign must not count)
+    span = 1e-6 * np.ptp(uy) / np.ptp(ux) ** 2
+    threshold = max(noise_sigmas * noise * gain, 1e-9 * np.max(np.abs(d2)), span)
     sign = np.where(d2 > threshold, 1, np.where(d2 < -threshold, -1, 0))
     last_neg = None
     for j, s in enumerate(sign):
