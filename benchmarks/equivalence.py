@@ -143,18 +143,23 @@ def main(argv=None) -> int:
     ap.add_argument("--max-strain", type=float, default=0.5)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--reference", default="reference", help="the variant the others are compared with (default: "
+                    "the constrained model; harmonic-nb-dt0.001 isolates the time step where constraints fail)")
     ap.add_argument("--cache", default=str(DEFAULT_CACHE))
     ap.add_argument("--out", default="benchmarks/results/equivalence-quick8")
     a = ap.parse_args(argv)
+    variants = [v.strip() for v in a.variants.split(",")]
+    ref_name = a.reference
+    unknown = [v for v in [ref_name, *variants] if v not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown variant(s) {unknown}; known: {', '.join(VARIANTS)}")
+    variants = [ref_name] + [v for v in variants if v != ref_name]
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
 
     def log(msg):
         print(msg, file=sys.stderr, flush=True)
 
-    variants = [v.strip() for v in a.variants.split(",")]
-    if variants[0] != "reference":
-        variants = ["reference"] + [v for v in variants if v != "reference"]
     _, packing_file, grain, packing = shared_packing(a.system, Path(a.cache), log, a.free_volume)
     data = {v: {"stress": [], "cn": [], "fv": [], "wall_s": []} for v in variants}
     for seed in range(1, a.seeds + 1):  # interleave variants, seed by seed
@@ -181,12 +186,13 @@ def main(argv=None) -> int:
                             "sqrt(1/n_ref + 1/n_var), noise = RMS over strain of the reference's "
                             "seed-to-seed std (ddof=1)",
                "variants": {}}
-    ref = {k: np.array(data["reference"][k]) for k in ("stress", "cn", "fv")}
+    summary["reference"] = ref_name
+    ref = {k: np.array(data[ref_name][k]) for k in ("stress", "cn", "fv")}
     for v in variants:
         entry = {"engine": VARIANTS[v], "wall_s_mean": float(np.mean(data[v]["wall_s"])),
                  "packing_sha1": sorted(set(data[v].get("packing_sha1", []))),
                  "runs": len(data[v]["wall_s"]), "blew_up": data[v].get("blew_up", [])}
-        if v != "reference":
+        if v != ref_name:
             entry.update({q: compare(ref[q], np.array(data[v][q])) for q in ("stress", "cn", "fv")})
             entry["equivalent"] = all(entry[q]["equivalent"] for q in ("stress", "cn", "fv"))
         summary["variants"][v] = entry
@@ -194,11 +200,11 @@ def main(argv=None) -> int:
     (out / "equivalence.json").write_text(json.dumps(summary, indent=2) + "\n")
     _plot(summary, out / "equivalence.png")
     for v, e in summary["variants"].items():
-        if v == "reference":
+        if v == ref_name:
             continue
         log(f"{v:22s} equivalent={e['equivalent']}  " + "  ".join(
             f"{q}: d={e[q]['rms_difference_of_means']:.4f} bound={e[q]['bound_2se']:.4f}" for q in ("stress", "cn", "fv"))
-            + f"  wall {e['wall_s_mean']:.0f} s (reference {summary['variants']['reference']['wall_s_mean']:.0f} s)")
+            + f"  wall {e['wall_s_mean']:.0f} s (reference {summary['variants'][ref_name]['wall_s_mean']:.0f} s)")
     print(json.dumps({v: e.get("equivalent", "reference") for v, e in summary["variants"].items()}))
     return 0
 
