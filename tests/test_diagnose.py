@@ -188,3 +188,21 @@ def test_an_implied_strength_beyond_the_stated_plausible_range_is_reported_not_d
     assert text.startswith("PlasticCreep explains it (strength 29)") and "outside the 0-10" in text
     text = verdict(alarm, ranking, {"strength": 3.0, "misfit_remains": False, "chi2_per_dof_after": 1.0}, 2.0)
     assert text == "PlasticCreep explains it (strength 3)"
+
+
+def test_a_refusal_says_when_the_held_out_rows_cannot_see_the_effect(tmp_path):
+    """The rule is unchanged (BIC and held-out fall); a version whose held-out chi^2 is identical to
+    the reference's while its training chi^2 moved gets the reason in its decision."""
+    from riceomm.diagnose.calibrate import _append_history
+
+    def v(name, key, c_tr, ho, k):
+        return {"version": name, "model_key": key, "chi2_train": c_tr, "chi2_per_dof_train": c_tr / 4,
+                "chi2_per_dof_held_out": ho, "BIC": c_tr + k * 1.386, "k": k}
+
+    h = _append_history(tmp_path, [v("base", "a", 80.0, 5.0964, 1), v("+X", "b", 16.0, 5.0964, 2)])
+    d = h.set_index("version").loc["+X", "decision"]
+    assert h.set_index("version").loc["+X", "accepted"] in (False, "False")
+    assert "refused" in d and "cannot test it" in d
+    h = _append_history(tmp_path, [v("+Y", "c", 16.0, 2.0, 2)])  # the held-out rows moved: accepted, no note
+    d = h.set_index("version").loc["+Y", "decision"]
+    assert "accepted" in d and "cannot test" not in d

@@ -272,9 +272,15 @@ def _append_history(out: Path, versions) -> pd.DataFrame:
             ho_ref, ho = ref["chi2_per_dof_held_out"], v["chi2_per_dof_held_out"]
             drop = (ho_ref - ho) / ho_ref if ho_ref and math.isfinite(ho_ref) and math.isfinite(ho) else float("nan")
             ok = d_bic < -BIC_DROP and drop > HELD_OUT_DROP
+            blind_spot = ""
+            if not ok and math.isfinite(ho) and abs(ho - ho_ref) <= 1e-9 * abs(ho_ref) \
+                    and v["chi2_train"] != ref["chi2_train"]:
+                blind_spot = ("; the held-out rows did not move at all with this change (identical chi^2), so "
+                              "the held-out check cannot test it: hold out a condition it moves (--holdout "
+                              "COLUMN=VALUE)")
             v.update(accepted=bool(ok), decision=f"BIC {d_bic:+.1f} vs {ref['version']}, held-out chi^2/dof "
                                                  f"{ho_ref:.3g} -> {ho:.3g} ({100 * drop:+.0f} % fall): "
-                                                 + ("accepted" if ok else "refused"))
+                                                 + ("accepted" if ok else "refused") + blind_spot)
         rows.append(v)
     df = pd.DataFrame(rows)
     df.to_csv(path, index=False)
