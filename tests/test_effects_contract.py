@@ -211,3 +211,13 @@ def test_cpu_platform_agrees_with_reference(name):
     scale = max(1.0, np.abs(ref[1]).max())
     assert got[0] == pytest.approx(ref[0], rel=1e-4, abs=1e-4)
     np.testing.assert_allclose(got[1], ref[1], rtol=1e-4, atol=1e-4 * scale)
+
+
+def test_a_bad_plausible_strength_or_plugin_kind_is_refused_at_class_definition():
+    from riceomm.effects import Effect
+
+    for bad in ((10.0, 0.0), (-1.0, 2.0), "0-10", (0.0,), (0.0, "x")):
+        with pytest.raises(TypeError, match="plausible_strength"):
+            type("BadRange", (Effect,), {"stress_role": "none", "plausible_strength": bad})
+    with pytest.raises(TypeError, match="plugin_kind='nosuch'"):
+        type("BadKind", (Effect,), {"stress_role": "none", "plugin_kind": "nosuch"})

@@ -86,6 +86,9 @@ STRESS_ROLES = {
 #: source suggests (shared/references/loop-and-effects.md); ten times it is the team's prior bound
 #: (a stated judgement, not a measurement).
 LIBRARY_PLAUSIBLE_STRENGTH = (0.0, 10.0)
+#: How an effect may ride on riceomm's C++ GrainBondedForce (riceomm.model.assembly.build_system):
+#: "angles" / "cores" (the model's own hardness and core), "own_angles" (a force of its own angles).
+PLUGIN_KINDS = (None, "angles", "cores", "own_angles")
 
 
 class Effect:
@@ -125,6 +128,16 @@ class Effect:
         if register:
             if cls.stress_role not in STRESS_ROLES:
                 raise TypeError(f"{cls.__name__}.stress_role={cls.stress_role!r}; choose one of {sorted(STRESS_ROLES)}")
+            rng = cls.plausible_strength
+            if rng is not None and not (isinstance(rng, (tuple, list)) and len(rng) == 2
+                                        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rng)
+                                        and 0 <= rng[0] <= rng[1]):
+                raise TypeError(f"{cls.__name__}.plausible_strength={rng!r}; give (low, high) with 0 <= low <= high, "
+                                "or None")
+            kind = getattr(cls, "plugin_kind", None)
+            if kind not in PLUGIN_KINDS:
+                raise TypeError(f"{cls.__name__}.plugin_kind={kind!r}; choose one of {sorted(k for k in PLUGIN_KINDS if k)}"
+                                " or leave it unset")
             registry.register(cls)
 
     def __init__(self, strength: float = 1.0, **params):
