@@ -43,7 +43,11 @@ ARCHIVED = ("step", "time [tau]", "strain", STRESS, "stress_zz_virial [epsilon/s
 
 def load_archive(paths: str) -> pd.DataFrame:
     """Frames of archived runs (comma-separated .csv.gz files); a run in two files is refused."""
-    parts = [pd.read_csv(p) for p in paths.split(",") if p]
+    parts = []
+    for p in (p for p in paths.split(",") if p):
+        if not Path(p).is_file():
+            raise SystemExit(f"{p}: no such archive")
+        parts.append(pd.read_csv(p))
     df = pd.concat(parts, ignore_index=True)
     runs = [set(map(tuple, p[["value", "seed"]].drop_duplicates().to_numpy())) for p in parts]
     twice = set.intersection(*runs) if len(runs) > 1 else set()
@@ -150,8 +154,19 @@ def main(argv=None):
     ap.add_argument("--trend-strains", default="0.1,0.2,0.3,0.4,0.5,0.6,0.7",
                     help="strains [1] at which the trend of stress with the swept value is tested")
     ap.add_argument("--log-x", action="store_true", help="test the trend against log(value) (rates)")
-    ap.add_argument("--archive", help="also write the finished runs' frames to this .csv.gz")
-    ap.add_argument("--onset", default="", help="stress thresholds [epsilon/sigma^3], comma-separated: the strain "
+    def thresholds(text):
+        try:
+            return [float(x) for x in text.split(",")] if text else []
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: give numbers [epsilon/sigma^3] joined by commas") from None
+
+    def archive(text):
+        if not text.endswith(".csv.gz"):
+            raise argparse.ArgumentTypeError(f"{text!r}: an archive's name ends in .csv.gz (so it is read back as one)")
+        return text
+
+    ap.add_argument("--archive", type=archive, help="also write the finished runs' frames to this .csv.gz")
+    ap.add_argument("--onset", type=thresholds, default=[], help="stress thresholds [epsilon/sigma^3], comma-separated: the strain "
                                                "at which each run first reaches each (OUT_onset.csv, OUT_onset_trend.csv)")
     a = ap.parse_args(argv)
     df = load(Path(a.sweep), a.param)
@@ -190,7 +205,7 @@ def main(argv=None):
     print(summ.to_string(index=False))
     print(tr.to_string(index=False))
     if a.onset:
-        per_run, otr = onset(df, [float(x) for x in a.onset.split(",")])
+        per_run, otr = onset(df, a.onset)
         summ_on = per_run.groupby(["threshold [epsilon/sigma^3]", "value"])["onset_strain"].agg(
             ["mean", "std", "count"]).reset_index().rename(columns={"value": f"{a.param} [{a.unit}]" if a.unit else a.param})
         summ_on.to_csv(f"{out}_onset.csv", index=False)

@@ -51,3 +51,12 @@ def test_archive_round_trip_and_figure_from_archives(tmp_path):
     assert pd.read_csv(tmp_path / "all.csv.gz").groupby(["value", "seed"]).ngroups == 6
     with pytest.raises(SystemExit, match="more than one archive"):
         sf.load(Path(f"{a},{a}"), "free_volume")
+
+
+def test_bad_archive_and_onset_inputs_are_refused(tmp_path):
+    for argv in (["--onset", "one,two"], ["--archive", str(tmp_path / "x.csv")]):
+        with pytest.raises(SystemExit) as e:
+            sf.main([str(tmp_path), "--param", "K", "--out", str(tmp_path / "o"), *argv])
+        assert e.value.code == 2
+    with pytest.raises(SystemExit, match="no such archive"):
+        sf.load(Path(str(tmp_path / "none.csv.gz")), "K")

@@ -48,10 +48,15 @@ def candidate_names(text: str = "all") -> list[str]:
     return names
 
 
+def _plausible_range(name: str):
+    """The class's stated ``plausible_strength`` of effect ``name`` (None: not stated)."""
+    return getattr(available().get(name), "plausible_strength", None)
+
+
 def plausibility(name: str, strength: float, sd: float) -> tuple[float, str]:
     """(upper plausible strength or NaN, "yes" / "no" / "not stated") of candidate ``name`` at the implied
     ``strength`` +- 2 ``sd`` (its class's ``plausible_strength``; strengths are >= 0)."""
-    rng = getattr(available().get(name), "plausible_strength", None)
+    rng = _plausible_range(name)
     if rng is None:
         return float("nan"), "not stated"
     lo, hi = rng
@@ -60,7 +65,7 @@ def plausibility(name: str, strength: float, sd: float) -> tuple[float, str]:
 
 
 def _implausible_note(name: str, strength: float) -> str:
-    rng = getattr(available().get(name), "plausible_strength", None)
+    rng = _plausible_range(name)
     if rng is None or rng[0] <= strength <= rng[1]:
         return ""
     return (f"; caution: strength {strength:.3g} lies outside the {rng[0]:g}-{rng[1]:g} its author holds "
