@@ -154,6 +154,12 @@ def main(argv=None) -> int:
     if unknown:
         ap.error(f"unknown variant(s) {unknown}; known: {', '.join(VARIANTS)}")
     variants = [ref_name] + [v for v in variants if v != ref_name]
+    try:  # the model and the packing's free volume checked before any run
+        Model(K=a.K, epsilon=a.epsilon)
+        if a.free_volume is not None:
+            replace(load_system(a.system)[1], free_volume=a.free_volume)
+    except ValueError as exc:
+        ap.error(str(exc))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
 

@@ -29,6 +29,8 @@ def test_equivalence_builds_its_runs_at_the_asked_corner():
     with pytest.raises(SystemExit) as e:
         eq.main(["--help"])
     assert e.value.code == 0
-    with pytest.raises(SystemExit) as e:  # refused before any run
-        eq.main(["--reference", "nosuch", "--out", "/nonexistent/never-written"])
-    assert e.value.code == 2
+    for bad in (["--reference", "nosuch"], ["--epsilon", "-1"], ["--free-volume", "1.5"]):
+        with pytest.raises(SystemExit) as e:  # refused before any run
+            eq.main([*bad, "--out", "/nonexistent/never-written"])
+        assert e.value.code == 2
+    assert not Path("/nonexistent").exists()
