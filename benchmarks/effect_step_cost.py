@@ -7,25 +7,18 @@ the best of 3 x 1000 steps (no reporters, no box rescale). Run two trees alterna
 """
 
 import sys
-import time
 
-from riceomm.effects import Model
-from riceomm.engine import EngineSettings, make_simulation
-from riceomm.protocols.compression import get_packing
-from riceomm.protocols.sweep import Protocol
+from riceomm.effects import Model, available
+from riceomm.engine import make_simulation
+from step_rate import best_steps_per_s, sim1_packing  # benchmarks/ is the script's own folder
 
 scale = sys.argv[1] if len(sys.argv) > 1 else "full"
 names = (sys.argv[2] if len(sys.argv) > 2 else "MoistureHardness").split(",")
-cfg = Protocol("sim1", scale=scale).configs(EngineSettings(platform="CPU", threads=1))[2]
-single, _ = get_packing(cfg, "/tmp/riceomm-packcache", log=lambda *a: None)
+if scale not in ("full", "quick") or set(names) - set(available()):
+    sys.exit(f"usage: effect_step_cost.py full|quick [EFFECT,...]; known effects: {', '.join(available())}")
+cfg, single = sim1_packing(scale, 1)
 out = []
 for label, model in [("base", Model())] + [(n, Model().with_effects({"type": n})) for n in names]:
-    sim = make_simulation(single, model.effects(), cfg.engine, 1)
-    sim.step(200)
-    best = 0.0
-    for _ in range(3):
-        t = time.perf_counter()
-        sim.step(1000)
-        best = max(best, 1000 / (time.perf_counter() - t))
+    best = best_steps_per_s(make_simulation(single, model.effects(), cfg.engine, 1), 1000)
     out.append(f"{label} {1e3 / best:.3f} ms/step")
 print(f"{scale} ({single.n_grains} grains), 1 thread: " + "; ".join(out))

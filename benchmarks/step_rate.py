@@ -3,6 +3,7 @@
 The packing of Simulation 1 (seed 1; quick: 8 grains, full: 27 grains x 125 beads) is built once
 into /tmp/riceomm-packcache; the Simulation steps 200 steps to warm up, then 3 x 2000 steps; the
 best rate is printed. Use it side by side (same machine, same minute) to compare kernel changes.
+``sim1_packing`` and ``best_steps_per_s`` also serve ``effect_step_cost.py``.
 """
 
 import sys
@@ -12,15 +13,28 @@ from riceomm.engine import EngineSettings, make_simulation
 from riceomm.protocols.compression import get_packing
 from riceomm.protocols.sweep import Protocol
 
-threads = int(sys.argv[1]) if len(sys.argv) > 1 else 1
-scale = sys.argv[2] if len(sys.argv) > 2 else "full"
-cfg = Protocol("sim1", scale=scale).configs(EngineSettings(platform="CPU", threads=threads))[2]  # K = 100
-single, _ = get_packing(cfg, "/tmp/riceomm-packcache", log=lambda *a: None)
-sim = make_simulation(single, cfg.effects(), cfg.engine, 1)
-sim.step(200)
-best = 0.0
-for _ in range(3):
-    t = time.perf_counter()
-    sim.step(2000)
-    best = max(best, 2000 / (time.perf_counter() - t))
-print(f"{scale} ({single.n_grains} grains), {threads} thread(s): {best:.0f} steps/s ({1e3 / best:.3f} ms/step)")
+
+def sim1_packing(scale: str, threads: int):
+    """(config, packing) of Simulation 1 at K = 100, seed 1, on the CPU platform at ``threads``."""
+    cfg = Protocol("sim1", scale=scale).configs(EngineSettings(platform="CPU", threads=threads))[2]
+    single, _ = get_packing(cfg, "/tmp/riceomm-packcache", log=lambda *a: None)
+    return cfg, single
+
+
+def best_steps_per_s(sim, steps: int, rounds: int = 3) -> float:
+    """200 warm-up steps, then the best of ``rounds`` x ``steps`` steps [steps/s]."""
+    sim.step(200)
+    best = 0.0
+    for _ in range(rounds):
+        t = time.perf_counter()
+        sim.step(steps)
+        best = max(best, steps / (time.perf_counter() - t))
+    return best
+
+
+if __name__ == "__main__":
+    threads = int(sys.argv[1]) if len(sys.argv) > 1 else 1
+    scale = sys.argv[2] if len(sys.argv) > 2 else "full"
+    cfg, single = sim1_packing(scale, threads)
+    best = best_steps_per_s(make_simulation(single, cfg.effects(), cfg.engine, 1), 2000)
+    print(f"{scale} ({single.n_grains} grains), {threads} thread(s): {best:.0f} steps/s ({1e3 / best:.3f} ms/step)")
