@@ -2,7 +2,8 @@
 //
 // Exactly the energies and forces of OpenMM's HarmonicBondForce (E = k/2 (r - b)^2),
 // HarmonicAngleForce (E = K/2 (theta - theta0)^2, scaled by the global parameter
-// "hardness_strength", or another name: a second force of angles alone is another effect's) and riceomm's GrainCore CustomBondForce (WCA between 1-3 beads,
+// "hardness_strength", or another name: a second force of angles alone is another effect's) and
+// riceomm's GrainCore CustomBondForce (WCA between 1-3 beads,
 // E = 4 eps [(s/r)^12 - (s/r)^6 + 1/4] for r < 2^(1/6) s, scaled by "core_strength"), in double
 // precision, without periodic images (grains are whole). One kernel serves the Reference and
 // CPU platforms (both keep double positions and forces in ReferencePlatform::PlatformData);

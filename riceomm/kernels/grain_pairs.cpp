@@ -16,7 +16,8 @@
 //
 // One kernel serves the Reference and CPU platforms (ReferencePlatform::PlatformData); rows are
 // split in SLICES fixed slices spread over the platform's threads, a force buffer per slice, summed
-// in slice order (bit for bit the same on any thread count). Built and loaded by riceomm/kernels/plugin.py, created through XmlSerializer.
+// in slice order (bit for bit the same on any thread count). Built and loaded by
+// riceomm/kernels/plugin.py, created through XmlSerializer.
 
 #include "openmm/Force.h"
 #include "openmm/Kernel.h"

@@ -139,7 +139,7 @@ constexpr int SLICES = 8;
 using SliceRanges = std::vector<std::pair<int, int>>;
 
 // body(out, s) for every slice s of SLICES, returning that slice's energy: slice 0 adds into f
-// itself (includeForces; it is always thread 0's), every other slice into its own force buffer of
+// itself (includeForces; one thread runs it, and no other writes f meanwhile), every other slice into its own force buffer of
 // f's size, zeroed over ranges[s] (the beads it may write); the buffers are then added into f and
 // the energies summed, both in slice order, so the result depends neither on the thread count nor
 // on thread timing. buffers and energies are the caller's, kept between calls.
