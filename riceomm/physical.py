@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .effects.base import check_number
-from .model.grain import TABLE1_AXES_MM, GrainSpec, build_grain
+from .model.grain import GrainSpec, build_grain, grain_axes_mm
 
 #: Mould of the paper: cylinder 40 mm diameter x 20 mm height.
 MOULD_DIAMETER_MM = 40.0
@@ -97,10 +97,10 @@ class PhysicalScale:
 def sigma_mm_for(spec: GrainSpec) -> float:
     """Length unit [mm] that gives the model grain its Table 1 length."""
     g = build_grain(spec)
-    return TABLE1_AXES_MM[spec.water_ratio][0] / (float(g.extent[0]) + 1.0)
+    return grain_axes_mm(spec.water_ratio)[0] / (float(g.extent[0]) + 1.0)
 
 
 def bead_mass_g_for(spec: GrainSpec) -> float:
-    a, b, c = TABLE1_AXES_MM[spec.water_ratio]
+    a, b, c = grain_axes_mm(spec.water_ratio)
     volume_cm3 = np.pi / 6 * a * b * c * 1e-3
     return GRAIN_DENSITY_G_CM3 * volume_cm3 / spec.n_beads

@@ -206,3 +206,25 @@ def test_a_refusal_says_when_the_held_out_rows_cannot_see_the_effect(tmp_path):
     h = _append_history(tmp_path, [v("+Y", "c", 16.0, 2.0, 2)])  # the held-out rows moved: accepted, no note
     d = h.set_index("version").loc["+Y", "decision"]
     assert "accepted" in d and "cannot test" not in d
+
+
+def test_synth_on_a_condition_grid_with_a_hidden_effects_own_parameter(tmp_path):
+    """--conditions water_ratio=1.3,1.5 writes the moduli at those water ratios with the relative sd
+    of the nearest paper row; --param n=4 sets the hidden effect's exponent (in truth.json), and a drier
+    grain comes out stiffer; bad grids and parameters are refused with the option named."""
+    out = tmp_path / "grid"
+    assert main(["synth", "--effect", "MoistureHardness", "--param", "n=4", "--conditions", "water_ratio=1.3,1.5",
+                 "--targets", "modulus", "--seeds", "1", "--sd-scale", "0", "--out", str(out)]) == 0
+    m = pd.read_csv(out / "measurements.csv").set_index("water_ratio")
+    assert sorted(m.index) == [1.3, 1.5] and set(m["observable"]) == {"grain_apparent_modulus"}
+    assert m.loc[1.3, "mean"] > m.loc[1.5, "mean"] > 0
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["hidden"][0]["n"] == 4.0 and truth["conditions"] == {"water_ratio": [1.3, 1.5]}
+    base = ["synth", "--targets", "modulus", "--seeds", "1", "--out", str(tmp_path / "bad")]
+    assert main([*base, "--effect", "MoistureHardness", "--conditions", "water_ratio=1.8"]) == 2
+    assert main([*base, "--effect", "MoistureHardness", "--conditions", "nosuch=1"]) == 2
+    assert main([*base, "--effect", "MoistureHardness", "--conditions", "water_ratio=a"]) == 2
+    assert main([*base, "--effect", "MoistureHardness", "--param", "n=x"]) == 2
+    assert main([*base, "--effect", "MoistureHardness", "--param", "nosuch=1"]) == 2
+    assert main([*base, "--effect", "none", "--param", "n=4"]) == 2
+    assert not (tmp_path / "bad" / "measurements.csv").exists()

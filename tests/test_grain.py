@@ -112,3 +112,21 @@ def test_single_grain_modulus_rises_with_K(small_grain, platform):
             for K in (10.0, 100.0, 1000.0)]
     assert mods[0] > 0
     assert mods[0] < mods[1] < mods[2]
+
+
+def test_a_water_ratio_between_table_1_rows_gets_interpolated_axes():
+    """1.3 lies halfway between Table 1's 1.2 and 1.4 rows: its axes are their mean, its grain and its
+    length unit lie between theirs; outside 1.2-1.6 the shape is refused, not extrapolated."""
+    from riceomm.model.grain import grain_axes_mm
+    from riceomm.physical import sigma_mm_for
+
+    mid = np.mean([TABLE1_AXES_MM[1.2], TABLE1_AXES_MM[1.4]], axis=0)
+    np.testing.assert_allclose(grain_axes_mm(1.3), mid, rtol=1e-12)
+    assert grain_axes_mm(1.4) == TABLE1_AXES_MM[1.4]
+    g = build_grain(GrainSpec(water_ratio=1.3))
+    assert g.n_beads == 125
+    lo, hi = sorted((sigma_mm_for(GrainSpec(water_ratio=1.2)), sigma_mm_for(GrainSpec(water_ratio=1.4))))
+    assert lo * 0.95 <= sigma_mm_for(GrainSpec(water_ratio=1.3)) <= hi * 1.05
+    for bad in (1.1, 1.7):
+        with pytest.raises(ValueError, match="outside Table 1's range 1.2-1.6"):
+            GrainSpec(water_ratio=bad)

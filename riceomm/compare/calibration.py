@@ -45,6 +45,9 @@ def calibrate(model: Model | None = None, spec: GrainSpec = GrainSpec(), tau_s: 
     if not e_sim > 0:
         raise ValueError(f"calibration: the model's grain modulus is {e_sim:.4g} epsilon/sigma^3 (not > 0); "
                          f"no stress unit can be fitted ({model})")
+    if modulus_kpa is None and spec.water_ratio not in REFERENCE_MODULUS_KPA:
+        raise ValueError(f"calibration at water_ratio={spec.water_ratio:g}: the paper measured the grain modulus "
+                         f"only at {sorted(REFERENCE_MODULUS_KPA)}; give the measured modulus [kPa]")
     e_meas = REFERENCE_MODULUS_KPA[spec.water_ratio] if modulus_kpa is None else modulus_kpa
     return PhysicalScale(sigma_mm=sigma_mm_for(spec), stress_kpa=e_meas / e_sim, tau_s=tau_s,
                          bead_mass_g=bead_mass_g_for(spec))

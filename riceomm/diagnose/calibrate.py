@@ -1,14 +1,19 @@
-"""Calibrate: add effects to the model, fit their strengths (and optionally base parameters) on
-training conditions, check on held-out ones, and keep a history of model versions with a rule
-that accepts an effect only when it earns its parameters.
+"""Calibrate: add effects to the model, fit their strengths (and optionally base parameters and the
+added effects' own parameters, ``EFFECT.PARAM``) on training conditions, check on held-out ones, and
+keep a history of model versions with a rule that accepts an effect only when it earns its parameters.
 
 The objective, chi^2 of the z-scores of the training rows (riceomm.compare), is noisy and each
-value costs simulations. It is fitted through a **surrogate**: the model is simulated on a seeded
-Latin-hypercube design of ``4 d + 2`` points in the d fitted parameters (plus the current model),
-with common random numbers (the same replicate seeds for every point), a quadratic is fitted to
-chi^2 by least squares and its bounded minimum simulated; then the same in a box a fifth as wide
-around the best point, whose quadratic gives the estimate. Parameter uncertainties
-are the curvature of that quadratic: covariance = 2 H^-1 (Delta chi^2 = 1), correlations from it.
+value costs simulations. It is fitted through a **surrogate of the residuals** (Gauss-Newton): the
+model is simulated on a seeded Latin-hypercube design of ``4 d + 2`` points in the d fitted
+parameters (plus the current model), with common random numbers (the same replicate seeds for every
+point); every training residual is fitted by least squares as a quadratic in the parameters (linear
+where too few points are near), and the sum of their squares is minimised in the box and the minimum
+simulated. Then three trust boxes around the best simulated point, each with ``2 d + 1``
+new points, shrunk when the minimum lies inside and moved when it lies on an edge.
+A residual is far closer to linear in a parameter than chi^2 is to quadratic, so a curved valley
+(a strength traded against an exponent) is followed where a quadratic of chi^2 is not. Parameter
+uncertainties from the residuals' Jacobian J at the estimate: covariance = (J^T J)^-1
+(Delta chi^2 = 1), correlations from it.
 
 Held-out conditions: by default whole condition groups (a unique set of the controlled variables
 of an observable) are split reproducibly, every third group in sorted order held out; or
@@ -39,14 +44,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import optimize
-from scipy.stats import qmc
 
 from ..compare.core import CONDITION_COLUMNS, residual_table
 from ..compare.evaluate import evaluate
 from ..effects import GrainHardness, LJAdhesion, Model
+from ..effects.base import interval
 from ..effects.registry import get as get_effect
 from ..sweeps.runner import TaskRunner
+from .surrogate import minimise_residuals
 
 BIC_DROP, HELD_OUT_DROP = 10.0, 0.20
 HISTORY = "history.csv"
@@ -94,10 +99,36 @@ def split(residuals: pd.DataFrame, holdout: dict | None) -> pd.Series:
     return test & condition_groups(residuals).isin(held)
 
 
+def _box(spec: str, default: float, low, high, unit: str) -> tuple[float, float]:
+    """The fitted box of ``spec`` (NAME or NAME=LOW:HIGH) within the parameter's bounds [low, high]."""
+    name, eq, box = spec.partition("=")
+    lo = low if low is not None else -math.inf
+    hi = high if high is not None else math.inf
+    if eq:
+        a, colon, b = box.partition(":")
+        try:
+            if not colon:
+                raise ValueError
+            a, b = float(a), float(b)
+        except ValueError:
+            raise ValueError(f"--fit {spec}: the box is LOW:HIGH, two numbers") from None
+        if not (lo <= a < b <= hi):
+            raise ValueError(f"--fit {spec}: the box must lie within {name}'s bounds "
+                             f"{interval(low, high)} [{unit}] with LOW < HIGH")
+        return a, b
+    if default == 0 or not math.isfinite(default):
+        raise ValueError(f"--fit {name}: its default is {default:g}, so no default box; give one, {name}=LOW:HIGH")
+    a, b = sorted((0.1 * default, 5 * default))
+    return max(lo, a), min(hi, b)
+
+
 def parse_parameters(effects: list[str], fit_base: list[str]) -> list[dict]:
-    """The fitted parameters: each effect's strength [0, 5] (x its defaults) and base ones by their bounds."""
-    for what, names in (("--effects", effects), ("--fit", fit_base)):
-        twice = sorted({n for n in names if names.count(n) > 1})
+    """The fitted parameters: each effect's strength [0, 5] (x its defaults), base ones (K, epsilon,
+    stress_scale) and added effects' own parameters (EFFECT.PARAM), each in its box: NAME=LOW:HIGH or
+    by default its bounds within 0.1-5 x its default."""
+    names = [f.partition("=")[0] for f in fit_base]
+    for what, given in (("--effects", effects), ("--fit", names)):
+        twice = sorted({n for n in given if given.count(n) > 1})
         if twice:
             raise ValueError(f"{what}: {', '.join(twice)} given twice; name each once")
     if not effects and not fit_base:
@@ -107,25 +138,58 @@ def parse_parameters(effects: list[str], fit_base: list[str]) -> list[dict]:
         get_effect(name, "--effects")
         out.append({"name": f"{name}.strength", "effect": name, "low": 0.0, "high": 5.0, "unit": "x defaults"})
     table = {"K": GrainHardness.parameters["K"], "epsilon": LJAdhesion.parameters["epsilon"]}
-    for name in fit_base:
+    for spec, name in zip(fit_base, names):
         if name == SCALE:
-            out.append({"name": SCALE, "effect": None, "scale": True, "low": 0.5, "high": 2.0,
+            lo, hi = _box(spec, 1.0, 0.5, 2.0, "1") if "=" in spec else (0.5, 2.0)
+            out.append({"name": SCALE, "effect": None, "scale": True, "low": lo, "high": hi,
                         "unit": "x the anchored stress unit"})
             continue
+        eff, dot, param = name.partition(".")
+        if dot:
+            if eff not in effects:
+                raise ValueError(f"--fit {name}: {eff} is not among the added effects (--effects "
+                                 f"{','.join(effects) or '-'}); add it there to fit its parameter")
+            declared = get_effect(eff, "--fit").parameters
+            p = declared.get(param)
+            if p is None or not isinstance(p.default, float):
+                fit = sorted(k for k, q in declared.items() if isinstance(q.default, float))
+                raise ValueError(f"--fit {name}: {eff} has no real-valued parameter {param!r} to fit "
+                                 f"(its real-valued ones: {', '.join(fit) or 'none'}; its strength is fitted anyway)")
+            lo, hi = _box(spec, p.default, p.low, p.high, p.unit)
+            out.append({"name": name, "effect": None, "of_effect": eff, "param": param, "low": lo, "high": hi,
+                        "default": p.default, "unit": p.unit})
+            continue
         if name not in table:
-            raise ValueError(f"--fit {name}: only K, epsilon and {SCALE} can be fitted with the effects")
+            raise ValueError(f"--fit {name}: fit K, epsilon, {SCALE} or an added effect's EFFECT.PARAM")
         p = table[name]
-        lo = p.low if p.low is not None else 0.0
-        hi = p.high if p.high is not None and math.isfinite(p.high) else 10 * p.default
-        out.append({"name": name, "effect": None, "low": max(lo, 0.1 * p.default), "high": min(hi, 5 * p.default),
-                    "unit": p.unit})
+        lo, hi = _box(spec, p.default, p.low, p.high, p.unit)
+        out.append({"name": name, "effect": None, "low": lo, "high": hi, "unit": p.unit})
     return out
 
 
+def _initial(base: Model, p: dict) -> float:
+    """A parameter's value in the current model (an effect's strength 0: not yet added)."""
+    if p["effect"]:
+        return 0.0
+    if p.get("scale"):
+        return 1.0
+    if p.get("of_effect"):
+        return float(p["default"])
+    return float(getattr(base, p["name"]))
+
+
 def model_at(base: Model, params: list[dict], x) -> Model:
-    kw = {p["name"]: float(v) for p, v in zip(params, x) if p["effect"] is None and not p.get("scale")}
+    """``base`` with the fitted values ``x``: base parameters replaced, effects added at their strengths
+    with their fitted own parameters."""
+    kw = {p["name"]: float(v) for p, v in zip(params, x) if p["effect"] is None and not p.get("scale")
+          and not p.get("of_effect")}
     m = base.replace(**kw) if kw else base
-    extra = [{"type": p["effect"], "strength": float(v)} for p, v in zip(params, x) if p["effect"]]
+    own = {}
+    for p, v in zip(params, x):
+        if p.get("of_effect"):
+            own.setdefault(p["of_effect"], {})[p["param"]] = float(v)
+    extra = [{"type": p["effect"], "strength": float(v), **own.get(p["effect"], {})}
+             for p, v in zip(params, x) if p["effect"]]
     return m.with_effects(*extra) if extra else m
 
 
@@ -135,18 +199,9 @@ def _chi2(res: pd.DataFrame, rows: pd.Series) -> tuple[float, int]:
     return float((z ** 2).sum()), int(len(z))
 
 
-def _quadratic_fit(X: np.ndarray, y: np.ndarray):
-    """Least-squares quadratic y ~ c + g.x + x.A.x/2 (A symmetric); returns (c, g, A)."""
-    n, d = X.shape
-    cols = [np.ones(n)] + [X[:, i] for i in range(d)] + [X[:, i] * X[:, j] for i in range(d) for j in range(i, d)]
-    coef, *_ = np.linalg.lstsq(np.column_stack(cols), y, rcond=None)
-    c, g = coef[0], coef[1:1 + d]
-    A, k = np.zeros((d, d)), 1 + d
-    for i in range(d):
-        for j in range(i, d):
-            A[i, j] = A[j, i] = coef[k] * (2.0 if i == j else 1.0)
-            k += 1
-    return c, g, A
+def _train_z(res: pd.DataFrame, groups: set) -> pd.Series:
+    """The training rows' z-scores (whole curves: their whitened residuals), indexed by row."""
+    return res.loc[_rows(res, groups), "zw" if "zw" in res else "z"].dropna()
 
 
 def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out_dir, engine, fit_base=(),
@@ -173,7 +228,7 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
         f = [float(v) for p, v in zip(params, x) if p.get("scale")]
         return m, (rescaled(e, meas, f[0]) if f else e)
 
-    x0 = np.array([0.0 if p["effect"] else (1.0 if p.get("scale") else getattr(base, p["name"])) for p in params])
+    x0 = np.array([_initial(base, p) for p in params])
     m0, e0 = base, ev(x0)[1]
     r0 = e0.residuals
     held_mask = split(r0, holdout)
@@ -182,50 +237,23 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
     if not train:
         raise ValueError("no training rows left: every test condition is held out")
     lo, hi = np.array([p["low"] for p in params]), np.array([p["high"] for p in params])
-    design, values = [], []
-
-    def chi2_train(x):
-        _m, e = ev(x)
-        v = _chi2(e.residuals, _rows(e.residuals, train))[0]
-        design.append(np.array(x, dtype=float))
-        values.append(v)
-        return v
-
-    # round 1: the whole box; round 2: a box around the best point, a fifth of the range wide
-    centre, half = (lo + hi) / 2, (hi - lo) / 2
-    for rnd in range(2):
-        a, b = np.maximum(lo, centre - half), np.minimum(hi, centre + half)
-        U = qmc.LatinHypercube(d=d, seed=design_seed + rnd).random(4 * d + 2)
-        pts = [a + u * (b - a) for u in U] + ([x0] if rnd == 0 else [centre])
-        local = [chi2_train(x) for x in pts]
-        X, y = np.array(pts), np.array(local)
-        scale = b - a
-        c, g, A = _quadratic_fit((X - a) / scale, y)
-        starts = [(X[i] - a) / scale for i in np.argsort(y)[:3]]
-        fit = min((optimize.minimize(lambda u: c + g @ u + 0.5 * u @ A @ u, s, bounds=[(0, 1)] * d,
-                                     method="L-BFGS-B") for s in starts), key=lambda r: r.fun)
-        x_hat = a + fit.x * scale
-        if chi2_train(x_hat) > min(values):  # the surrogate's minimum is worse than a simulated point
-            x_hat = design[int(np.argmin(values))]
-        centre, half = x_hat, (hi - lo) / 10
+    fit = minimise_residuals(lambda x: _train_z(ev(x)[1].residuals, train), x0, lo, hi, design_seed)
+    x_hat, cov, design, values = fit.x, fit.cov, fit.design, fit.values
     m_hat, e_hat = ev(x_hat)
-    H = A / np.outer(scale, scale)  # Hessian of chi^2 (local surrogate) in the parameters' own units
-    try:
-        cov = 2.0 * np.linalg.inv(H) if np.all(np.linalg.eigvalsh(H) > 0) else np.full((d, d), np.nan)
-    except np.linalg.LinAlgError:
-        cov = np.full((d, d), np.nan)
     sd = np.sqrt(np.diag(cov))
     corr = cov / np.outer(sd, sd) if np.all(np.isfinite(sd)) and np.all(sd > 0) else np.full((d, d), np.nan)
-    k0 = len(base.extra)  # a current model's own effects were fitted before
+    k0 = _fitted_count(out, base)  # a current model's own parameters were fitted before
     name0 = "base" if not base.extra else " + ".join(base.names()[3:])
     f_hat = [float(v) for p, v in zip(params, x_hat) if p.get("scale")]
     versions = [_version(name0, m0, e0, train, held, k0, 1.0 if f_hat else None),
-                _version(" + ".join(base.names()[3:] + effects + list(fit_base)), m_hat, e_hat, train, held, k0 + d,
+                _version(" + ".join(base.names()[3:] + effects + [n.partition("=")[0] for n in fit_base]), m_hat,
+                         e_hat, train, held, k0 + d,
                          f_hat[0] if f_hat else None)]
     history = _append_history(out, versions)
-    result = {"surrogate": f"quadratic in the fitted parameters, fitted twice: over a seeded Latin hypercube of the "
-                           f"whole box, then of a box a fifth as wide around the best point ({len(cache)} simulated "
-                           f"models in all), common random numbers (seeds {list(seeds)})",
+    result = {"surrogate": f"each training residual quadratic (or linear) in the fitted parameters, their sum of "
+                           f"squares minimised (Gauss-Newton): a seeded Latin hypercube of the whole box, then "
+                           f"{fit.rounds} trust boxes around the best point ({len(design)} points, {len(cache)} "
+                           f"simulated models), common random numbers (seeds {list(seeds)})",
               "parameters": [{**p, "value": float(v), "sd": float(s)} for p, v, s in zip(params, x_hat, sd)],
               "correlation": corr.tolist(),
               "design": [{"x": x.tolist(), "chi2_train": float(v)} for x, v in zip(design, values)],
@@ -236,6 +264,17 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
     (out / "calibration.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     _plot_history(history, out / "history.png")
     return result
+
+
+def _fitted_count(out: Path, base: Model) -> int:
+    """Fitted parameters of ``base``: its k in the history where it is a version, else one per effect."""
+    path = out / HISTORY
+    if path.exists():
+        h = pd.read_csv(path)
+        same = h[h["model_key"].astype(str) == base.key()]
+        if len(same):
+            return int(same["k"].iloc[-1])
+    return len(base.extra)
 
 
 def _rows(res: pd.DataFrame, groups: set) -> pd.Series:

@@ -93,11 +93,26 @@ def run(args) -> int:
     return 0
 
 
+def _key_number(text: str, option: str) -> tuple[str, float]:
+    key, eq, val = text.partition("=")
+    try:
+        if not eq or not key:
+            raise ValueError
+        return key, float(val)
+    except ValueError:
+        raise ValueError(f"{option} {text!r} must be NAME=NUMBER") from None
+
+
 def register_synth(sub):
     p = sub.add_parser("synth", help="synthetic measurements from the model with a hidden effect (truth kept apart)")
     add_model_arguments(p)
     p.add_argument("--effect", required=True, help="hidden effect NAME, or 'none' for a null set")
     p.add_argument("--strength", type=float, default=1.0, help="its strength (its defaults x strength)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a parameter of the hidden effect other than its default (repeatable), e.g. n=4")
+    p.add_argument("--conditions", action="append", default=[], metavar="COLUMN=V1,V2,...",
+                   help="a condition grid over the template (repeatable), e.g. water_ratio=1.2,1.3,1.4,1.5,1.6: "
+                        "each measurement with that condition is written at every value (its relative sd kept)")
     p.add_argument("--targets", default="modulus", help="compare targets to simulate")
     p.add_argument("--seeds", type=int, default=3, help="replicate seeds of the truth simulation")
     p.add_argument("--sd-scale", type=float, default=1.0, help="measurement sd as a multiple of the paper's relative sd")
@@ -118,13 +133,27 @@ def run_synth(args) -> int:
     if "ball_curve" in parse_targets(args.targets) and args.seeds < 2:
         raise ValueError(f"--seeds {args.seeds}: a ball curve's specimens are the truth's packings; use --seeds >= 2")
     model = model_from_args(args)
-    truth = model if args.effect == "none" else model.with_effects({"type": args.effect, "strength": args.strength})
+    params = dict(_key_number(p, "--param") for p in args.param)
+    if params and args.effect == "none":
+        raise ValueError(f"--param {args.param[0]}: a null set (--effect none) has no effect parameters")
+    conditions = {}
+    for c in args.conditions:
+        key, eq, vals = c.partition("=")
+        try:
+            conditions[key] = [float(v) for v in vals.split(",")]
+        except ValueError:
+            raise ValueError(f"--conditions {c!r} must be COLUMN=NUMBER,NUMBER,...") from None
+        if not eq or not key:
+            raise ValueError(f"--conditions {c!r} must be COLUMN=NUMBER,NUMBER,...")
+    truth = model if args.effect == "none" else \
+        model.with_effects({"type": args.effect, "strength": args.strength, **params})
     targets = parse_targets(args.targets)
     workers = loop_workers(args.workers, targets)
     with local_client(workers) as client:
         rows = synth(truth, targets, list(range(1, args.seeds + 1)), Path(args.out),
                      EngineSettings(platform=args.platform, threads=1 if workers else None), quick=args.scale == "quick",
-                     sd_scale=args.sd_scale, data_seed=args.data_seed, specimens=args.specimens, client=client)
+                     sd_scale=args.sd_scale, data_seed=args.data_seed, specimens=args.specimens, client=client,
+                     conditions=conditions or None)
     print(f"wrote {len(rows)} synthetic measurements to {Path(args.out) / 'measurements.csv'} (truth: truth.json)")
     return 0
 
@@ -174,8 +203,11 @@ def register_calibrate(sub):
     p.add_argument("--file", action="append", default=[], help="measurement CSV file(s)")
     p.add_argument("--no-paper", action="store_true", help="use only --file measurements")
     p.add_argument("--effects", default="", help="effects to add and fit: NAME[,NAME] (none: fit --fit alone)")
-    p.add_argument("--fit", default="", help="base parameters fitted with them: K, epsilon, stress_scale (a factor "
-                                              "on the anchored stress unit; the anchor row is then scored)")
+    p.add_argument("--fit", default="", metavar="NAME[=LOW:HIGH],...",
+                   help="parameters fitted with the strengths: K, epsilon, stress_scale (a factor on the anchored "
+                        "stress unit; the anchor row is then scored), or an added effect's parameter EFFECT.PARAM "
+                        "(e.g. MoistureHardness.n); =LOW:HIGH sets the fitted box (default: the parameter's "
+                        "bounds within 0.1-5 x its default)")
     p.add_argument("--holdout", action="append", default=[], metavar="CONDITION=VALUE",
                    help="hold out the rows with this condition (default: every third condition group)")
     p.add_argument("--model", default=None, metavar="FILE.json", help="the current model (default: the base model)")
@@ -201,13 +233,8 @@ def run_calibrate(args) -> int:
     fit = [f for f in args.fit.split(",") if f]
     holdout = {}
     for h in args.holdout:
-        key, eq, val = h.partition("=")
-        try:
-            holdout[key] = float(val)
-        except ValueError:
-            raise ValueError(f"--holdout {h!r} must be CONDITION=NUMBER") from None
-        if not eq:
-            raise ValueError(f"--holdout {h!r} must be CONDITION=NUMBER")
+        key, val = _key_number(h, "--holdout")
+        holdout[key] = val
     base = Model()
     history = Path(args.out) / "history.csv"
     if not args.model and history.exists():  # build on the last accepted version

@@ -53,20 +53,52 @@ def curve_template(targets) -> pd.DataFrame:
     return validate(pd.DataFrame(rows), source="riceomm synth curve template") if rows else pd.DataFrame()
 
 
+def expand_template(template: pd.DataFrame, grid: dict) -> pd.DataFrame:
+    """``template`` on a condition grid: for each column -> values of ``grid`` (a condition other than
+    strain), every group of rows that has the column set (same observable and other conditions) is
+    replaced by one row per value, copied from the group's row nearest in that column (so its relative
+    sd carries over). Rows without the column are kept as they are. Raises ValueError naming the column
+    where no row has it or a value is not a positive number."""
+    out = template.copy()
+    for col, values in grid.items():
+        if col not in CONDITIONS[:-1]:
+            raise ValueError(f"--conditions {col}=...: {col!r} is not a condition ({', '.join(CONDITIONS[:-1])})")
+        vals = [float(v) for v in values]
+        bad = [v for v in vals if not (np.isfinite(v) and v > 0)]
+        if bad or not vals:
+            raise ValueError(f"--conditions {col}={','.join(map(str, values))}: give positive numbers")
+        has = out[col].notna()
+        if not has.any():
+            raise ValueError(f"--conditions {col}=...: no template measurement has a {col} to vary")
+        others = [c for c in ["observable", *CONDITIONS] if c != col and c in out]
+        rows = []
+        for _, grp in out[has].groupby(others, dropna=False, sort=False):
+            x = grp[col].astype(float).to_numpy()
+            for v in vals:
+                row = grp.iloc[int(np.argmin(np.abs(x - v)))].copy()
+                row[col] = v
+                rows.append(row)
+        out = pd.concat([out[~has], pd.DataFrame(rows)], ignore_index=True)
+    return out
+
+
 def synth(truth: Model, targets, seeds, out_dir, engine, quick: bool = True, sd_scale: float = 1.0,
           data_seed: int = 1, log=print, template: pd.DataFrame | None = None,
-          specimens: int = MIN_SPECIMENS, client=None) -> pd.DataFrame:
+          specimens: int = MIN_SPECIMENS, client=None, conditions: dict | None = None) -> pd.DataFrame:
     """Write ``measurements.csv`` (the truth model's observables with noise) and ``truth.json`` into ``out_dir``.
 
     ``template``: measurement rows whose conditions are simulated (their values unused); default the
     paper's measurements and the curve grid :data:`CURVE_GRID` of the curve targets. ``specimens``:
     specimens per curve of a deterministic test (a stochastic one has one per truth seed). ``client``: a
-    Dask client to run the truth's simulations on (default: in this process)."""
+    Dask client to run the truth's simulations on (default: in this process). ``conditions``: a condition
+    grid {column: values} laid over the template (:func:`expand_template`)."""
     out = Path(out_dir)
     seeds = [TRUTH_SEED_OFFSET + int(s) for s in seeds]  # independent of the diagnosis' seeds 1..N
     if template is None:
         curves = curve_template(targets)
         template = load_paper_measurements() if curves.empty else combine(load_paper_measurements(), curves)
+    if conditions:
+        template = expand_template(template, conditions)
     sims = out / "truth-simulation"
     runner = TaskRunner(sims, client=client, workers=None, log=log) if client is not None else None
     ev = evaluate(truth, template, targets, seeds, sims, engine, quick=quick, log=log, runner=runner)
@@ -84,7 +116,8 @@ def synth(truth: Model, targets, seeds, out_dir, engine, quick: bool = True, sd_
     out.mkdir(parents=True, exist_ok=True)
     rows.to_csv(out / MEASUREMENTS, index=False)
     (out / TRUTH).write_text(json.dumps({"model": truth.to_dict(), "hidden": truth.extra, "targets": list(targets),
-                                         "seeds": list(seeds), "sd_scale": sd_scale, "data_seed": data_seed},
+                                         "seeds": list(seeds), "sd_scale": sd_scale, "data_seed": data_seed,
+                                         "conditions": conditions or {}},
                                         indent=1) + "\n")
     return rows
 

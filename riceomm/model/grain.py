@@ -49,6 +49,24 @@ TABLE1_AXES_MM = {
     1.6: (8.76, 3.23, 2.27),
 }
 
+
+
+def grain_axes_mm(water_ratio: float) -> tuple[float, float, float]:
+    """Grain axes [mm] at ``water_ratio``: Table 1's row, or the straight line between its two nearest
+    rows for a water ratio between them (1.2-1.6). Raises ValueError outside Table 1's range."""
+    known = sorted(TABLE1_AXES_MM)
+    w = float(water_ratio)
+    if not known[0] <= w <= known[-1]:
+        raise ValueError(f"water_ratio={water_ratio!r}: outside Table 1's range {known[0]}-{known[-1]} "
+                         "(the grain's shape is interpolated between its rows, not extrapolated)")
+    if w in TABLE1_AXES_MM:
+        return TABLE1_AXES_MM[w]
+    hi = next(k for k in known if k > w)
+    lo = known[known.index(hi) - 1]
+    t = (w - lo) / (hi - lo)
+    return tuple(float(a + t * (b - a)) for a, b in zip(TABLE1_AXES_MM[lo], TABLE1_AXES_MM[hi]))
+
+
 PRIMITIVE_DIRECTIONS = np.array([[1, 1, 0], [1, 0, 1], [0, 1, 1]], dtype=float) / 2.0
 
 
@@ -59,7 +77,8 @@ class GrainSpec:
     Parameters
     ----------
     water_ratio : float
-        Water-to-rice mass ratio of Table 1 (1.2, 1.4 or 1.6); sets the axis ratios.
+        Water-to-rice mass ratio, 1.2-1.6 (Table 1's rows 1.2, 1.4, 1.6; between them the axes are
+        interpolated, :func:`grain_axes_mm`); sets the axis ratios.
     n_beads : int
         Beads per grain (paper: 125).
     bond_length : float
@@ -77,10 +96,7 @@ class GrainSpec:
     lattice_cells: int = 10
 
     def __post_init__(self):
-        if self.water_ratio not in TABLE1_AXES_MM:
-            raise ValueError(
-                f"water_ratio={self.water_ratio!r}: Table 1 has only {sorted(TABLE1_AXES_MM)}"
-            )
+        grain_axes_mm(self.water_ratio)  # in Table 1's range
         if not (isinstance(self.n_beads, (int, np.integer)) and 4 <= self.n_beads <= 4 * self.lattice_cells**3):
             raise ValueError(f"n_beads={self.n_beads!r} must be an integer in [4, {4 * self.lattice_cells**3}]")
         if not self.bond_length > 0:
@@ -148,7 +164,8 @@ def build_grain(spec: GrainSpec = GrainSpec()) -> Grain:
     sites = fcc_sites(spec.lattice_cells, b)
     centre = np.full(3, 0.5 * a * (spec.lattice_cells - 1) + 0.25 * a)
     site_of = {tuple(np.rint(s / (a / 2)).astype(int)): i for i, s in enumerate(sites)}
-    axes = np.asarray(TABLE1_AXES_MM[spec.water_ratio]) / TABLE1_AXES_MM[spec.water_ratio][2]
+    axes = np.asarray(grain_axes_mm(spec.water_ratio))
+    axes = axes / axes[2]
     rel = sites - centre
     r_ell = np.sqrt(((rel / axes) ** 2).sum(axis=1))
     steps = np.vstack([PRIMITIVE_DIRECTIONS, -PRIMITIVE_DIRECTIONS]) * 2  # in units of a/2
