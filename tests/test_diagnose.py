@@ -170,7 +170,7 @@ def test_calibrate_fits_the_stress_scale_instead_of_the_anchor(tmp_path):
 
 def test_an_implied_strength_beyond_the_stated_plausible_range_is_reported_not_dropped():
     """plausibility() reads the class's plausible_strength with 2 sd of slack; a plugin that states none
-    says so; the verdict names the candidate and adds the caution (it never drops it)."""
+    says so; the verdict names the candidate and adds the caution by the same rule (it never drops it)."""
     import pandas as pd
     from riceomm.diagnose.loop import plausibility, verdict
     from riceomm.effects import Effect
@@ -186,6 +186,10 @@ def test_an_implied_strength_beyond_the_stated_plausible_range_is_reported_not_d
     alarm = {"alarm": True}
     text = verdict(alarm, ranking, {"strength": 29.0, "misfit_remains": False, "chi2_per_dof_after": 1.0}, 2.0)
     assert text.startswith("PlasticCreep explains it (strength 29)") and "outside the 0-10" in text
+    # the verdict and the ranking use one rule: 11 +- 1 reaches 10 within 2 sd, so no caution; 13 +- 1 does not
+    refit = {"strength": 11.0, "strength_sd": 1.0, "misfit_remains": False, "chi2_per_dof_after": 1.0}
+    assert "caution" not in verdict(alarm, ranking, refit, 2.0)
+    assert "caution: strength 13 +- 1" in verdict(alarm, ranking, {**refit, "strength": 13.0}, 2.0)
     text = verdict(alarm, ranking, {"strength": 3.0, "misfit_remains": False, "chi2_per_dof_after": 1.0}, 2.0)
     assert text == "PlasticCreep explains it (strength 3)"
 

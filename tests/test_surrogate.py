@@ -86,3 +86,18 @@ def test_an_added_effects_own_parameter_is_fitted_with_its_strength():
 def test_a_bad_fitted_parameter_is_refused_with_its_name(fit, message):
     with pytest.raises(ValueError, match=message):
         parse_parameters(["MoistureHardness"], fit)
+
+
+def test_the_default_holdout_split_checks_every_observable_with_two_groups_or_more():
+    """Per observable: of its condition groups in sorted order every third is held out, the last of two,
+    none of one; whole curves stay together."""
+    from riceomm.diagnose.calibrate import split
+
+    rows = [("a", f"c{i}", "") for i in range(6)] + [("b", "c0", ""), ("b", "c1", "")] + [("c", "c0", "")] \
+        + [("d", "w1", "curve1")] * 3 + [("d", "w2", "curve2")] * 3
+    res = pd.DataFrame(rows, columns=["observable", "condition", "curve"]).assign(role="test")
+    res.loc[0, "role"] = "anchor"
+    held = split(res, None)
+    got = sorted(set(zip(res.loc[held, "observable"], res.loc[held, "condition"])))
+    assert got == [("a", "c3"), ("b", "c1"), ("d", "w2")]  # a: c1..c5 -> third is c3; b: last of two; c: none
+    assert held[res["curve"] == "curve2"].all() and not held[res["curve"] == "curve1"].any()

@@ -16,7 +16,9 @@ uncertainties from the residuals' Jacobian J at the estimate: covariance = (J^T 
 (Delta chi^2 = 1), correlations from it.
 
 Held-out conditions: by default whole condition groups (a unique set of the controlled variables
-of an observable) are split reproducibly, every third group in sorted order held out; or
+of an observable, or a whole curve) are split reproducibly, per observable: of its groups in sorted
+order every third is held out (the last of two; an observable with one group is only trained on),
+so every observable with two groups or more is both fitted and checked; or
 ``holdout`` = {column: value} holds out the rows with that condition.
 
 The physical scale. By default the stress unit is anchored: it makes the simulated grain modulus at
@@ -94,9 +96,12 @@ def split(residuals: pd.DataFrame, holdout: dict | None) -> pd.Series:
         if not (mask & test).any():
             raise ValueError(f"--holdout {holdout}: no test row has that condition")
         return mask & test
-    groups = sorted(condition_groups(residuals[test]).unique())
-    held = set(groups[2::3]) if len(groups) >= 3 else set(groups[-1:]) if len(groups) == 2 else set()
-    return test & condition_groups(residuals).isin(held)
+    labels = condition_groups(residuals)
+    held = set()
+    for _obs, lab in labels[test].groupby(residuals.loc[test, "observable"], sort=True):
+        groups = sorted(lab.unique())
+        held |= set(groups[2::3]) if len(groups) >= 3 else set(groups[-1:]) if len(groups) == 2 else set()
+    return test & labels.isin(held)
 
 
 def _box(spec: str, default: float, low, high, unit: str) -> tuple[float, float]:

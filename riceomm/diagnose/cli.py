@@ -209,7 +209,8 @@ def register_calibrate(sub):
                         "(e.g. MoistureHardness.n); =LOW:HIGH sets the fitted box (default: the parameter's "
                         "bounds within 0.1-5 x its default)")
     p.add_argument("--holdout", action="append", default=[], metavar="CONDITION=VALUE",
-                   help="hold out the rows with this condition (default: every third condition group)")
+                   help="hold out the rows with this condition (default: per observable, every third of its condition "
+                        "groups in sorted order, the last of two)")
     p.add_argument("--model", default=None, metavar="FILE.json", help="the current model (default: the base model)")
     p.add_argument("--plugin", action="append", default=[], metavar="FILE.py", help="load a user's effects file")
     p.add_argument("--targets", default="auto", help=TARGETS_HELP)

@@ -64,12 +64,22 @@ def plausibility(name: str, strength: float, sd: float) -> tuple[float, str]:
     return float(hi), "yes" if inside else "no"
 
 
-def _implausible_note(name: str, strength: float) -> str:
-    rng = _plausible_range(name)
-    if rng is None or rng[0] <= strength <= rng[1]:
+def _implausible_note(name: str, strength: float, sd: float) -> str:
+    """The verdict's caution where the ranking's rule (:func:`plausibility`, 2 sd of slack) says "no"."""
+    if plausibility(name, strength, sd)[1] != "no":
         return ""
-    return (f"; caution: strength {strength:.3g} lies outside the {rng[0]:g}-{rng[1]:g} its author holds "
-            f"physical, so read {name} as a stand-in with the right signature, not as the mechanism")
+    lo, hi = _plausible_range(name)
+    return (f"; caution: strength {strength:.3g} +- {sd:.2g} lies outside the {lo:g}-{hi:g} its author holds "
+            f"physical (2 sd included), so read {name} as a stand-in with the right signature, not as the mechanism")
+
+
+def _finite(x) -> float:
+    """``x`` as a float, 0 where it is missing or not finite (an sd not known: no slack)."""
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return 0.0
+    return x if np.isfinite(x) else 0.0
 
 
 def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
@@ -88,7 +98,7 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
         return "something outside the candidate list remains: no candidate is significant"
     if refit is not None and not refit.get("misfit_remains", refit["chi2_per_dof_after"] > chi2_99):
         return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
-                + _implausible_note(best["candidate"], refit["strength"]))
+                + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd"))))
     after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
     where = ""
     if refit is not None and refit.get("remaining"):
