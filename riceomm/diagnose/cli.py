@@ -177,8 +177,9 @@ def run_blind(args) -> int:
     for d in args.datasets:
         if not (Path(d) / "measurements.csv").is_file() or not (Path(d) / "truth.json").is_file():
             raise ValueError(f"{d}: not a synth folder (measurements.csv and truth.json)")
+    measured = [load_measurements(Path(d) / "measurements.csv") for d in args.datasets]  # all checked first
     if args.targets.strip() == "auto":
-        used = set().union(*(targets_for(load_measurements(Path(d) / "measurements.csv")) for d in args.datasets))
+        used = set().union(*(targets_for(m) for m in measured))
     else:
         used = parse_targets(args.targets)
     workers = loop_workers(args.workers, used)
@@ -186,7 +187,8 @@ def run_blind(args) -> int:
     with local_client(workers) as client:
         s = blind(args.datasets, candidate_names(args.candidates),
                   args.targets.strip() if args.targets.strip() == "auto" else parse_targets(args.targets),
-                  list(range(1, args.seeds + 1)), Path(args.out), engine, quick=args.scale == "quick", client=client)
+                  list(range(1, args.seeds + 1)), Path(args.out), engine, quick=args.scale == "quick", client=client,
+                  measurements=measured)
     print(pd.DataFrame(s["cases"])[["kind", "hidden", "verdict", "correct"]].to_string(index=False))
     print(f"identification accuracy {s['identification_accuracy']}, false-alarm rate {s['false_alarm_rate']}, "
           f"outside-library flagged {s['outside_library_flagged']}; wrote {Path(args.out) / 'blind.json'}")

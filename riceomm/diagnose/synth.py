@@ -191,16 +191,18 @@ def summarize_cases(cases: list, candidates, targets, seeds) -> dict:
             "seeds": list(seeds)}
 
 
-def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = True, log=print, client=None) -> dict:
+def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = True, log=print, client=None,
+          measurements=None) -> dict:
     """Diagnose each dataset (its measurements only), then score against its truth: effect named, strength
     recovered, misfit before and after; identification accuracy and false-alarm rate over the sets.
-    ``blind.json`` is rewritten after every set (an interrupted benchmark keeps what it scored)."""
+    ``blind.json`` is rewritten after every set (an interrupted benchmark keeps what it scored).
+    ``measurements``: the data sets' measurement frames, where the caller has read them already."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cases = []
     for k, d in enumerate(datasets):
         d = Path(d)
-        meas = load_measurements(d / MEASUREMENTS)
+        meas = load_measurements(d / MEASUREMENTS) if measurements is None else measurements[k]
         used = targets_for(meas) if targets == "auto" else targets
         result = diagnose(Model(), meas, candidates, used, seeds, out / f"set{k}", engine, quick=quick, log=log,
                           client=client, sim_dir=out / "simulations")

@@ -4,8 +4,9 @@
 # and committed, so every sweep is archived when it ends and `archive_loop.sh` archives the
 # finished runs of the unfinished ones every 10 minutes. Archives of one seed per sweep, so that
 # a figure combines them (--archive a,b,c) and a rerun of a seed overwrites only its own file.
-# Runs are deterministic (one seed, one run, at any thread count): a seed rerun on another machine
-# of the same kind gives the same frames.
+# Runs are deterministic (one seed, one run, at any thread count) on one CPU kind only: the seed-1
+# Fig. 8 runs redone on 2026-12-17 on an AMD EPYC VM differ from the Intel Xeon ones of 2026-12-16
+# from strain 0 on (other SIMD rounding, then chaos): another packing realisation, not the same run.
 set -u
 R=/work/paper-runs
 mkdir -p $R
