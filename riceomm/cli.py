@@ -7,6 +7,7 @@ blows up) end with a one-line message and exit code 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -148,6 +149,41 @@ def _run_sections(args) -> int:
     return 0
 
 
+def _add_contacts(sub):
+    p = sub.add_parser("contacts", help="contact areas between grains per frame of a run (the paper's Fig. 5)",
+                       description="Per frame of a finished run: the touching grain pairs and their contact areas "
+                                   "(the patch of each grain's beads within the contact distance of the other, "
+                                   "times the area one bead stands for; riceomm.analysis.contacts), per pair and "
+                                   "per grain, in sigma^2 and in mm^2 through the grain's Table 1 length (the "
+                                   "run's grain, from its run.json).")
+    p.add_argument("run", help="a run folder (run.json, trajectory.h5, frames.csv), e.g. runs/sim1-quick/K100")
+    p.add_argument("--out", default=None, help="CSV (default: RUN/contact_areas.csv)")
+    p.set_defaults(func=_run_contacts)
+
+
+def _run_contacts(args) -> int:
+    from .analysis.contacts import run_contact_areas
+    from .model.grain import GrainSpec
+    from .physical import sigma_mm_for
+
+    info = Path(args.run) / "run.json"
+    try:
+        grain = GrainSpec.from_dict(json.loads(info.read_text())["config"]["grain"])
+    except FileNotFoundError:
+        raise ValueError(f"{args.run}: no run.json (a run folder of `python -m riceomm protocol`)") from None
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{info}: no readable config.grain ({exc})") from None
+    sigma_mm = sigma_mm_for(grain)
+    df = run_contact_areas(args.run, sigma_mm=sigma_mm, bond_length=grain.bond_length)
+    out = Path(args.out) if args.out else Path(args.run) / "contact_areas.csv"
+    df.to_csv(out, index=False)
+    last = df.iloc[-1]
+    print(f"{len(df)} frames; last (strain {last['strain']:.3f}): {int(last['n_contacts'])} contacts, "
+          f"{last['contact_area_per_pair [mm^2]']:.3g} mm^2 per pair, {last['contact_area_per_grain [mm^2]']:.3g} "
+          f"mm^2 per grain (sigma = {sigma_mm:.4g} mm); wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m riceomm",
                                      description="riceomm: coarse-grained dynamics of rice-ball grain packing.")
@@ -155,6 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_protocol(sub)
     _add_sections(sub)
+    _add_contacts(sub)
     from .measurements.cli import register as register_measurements
     register_measurements(sub)
     from .compare.cli import register as register_compare

@@ -146,6 +146,10 @@ molding_stress = [1.0, 8.0]   # epsilon/sigma^3
     assert units["hold_end_stress"] == "epsilon/sigma^3" and units["compression_rate"] == "1/tau"
     cn = df[df["observable"] == "coordination_number"]["value"]
     assert np.all(cn > 0)
+    # Fig. 5's quantity: a harder-pressed ball has more contact area per grain (mm^2 via the grain's length)
+    area = df[df["observable"] == "contact_area_per_grain"].set_index("molding_stress [epsilon/sigma^3]")["value"]
+    assert units["contact_area_per_grain"] == units["contact_area_per_pair"] == "mm^2"
+    assert area[8.0] > area[1.0] > 0
     # rerunning reuses the finished points
     again = run_virtual_protocol(Protocol(str(toml)), tmp_path / "runs", CPU, **QUIET)
     pd.testing.assert_frame_equal(again, df)

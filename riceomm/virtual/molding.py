@@ -28,8 +28,10 @@ The model (reduced units; Langevin NVT at the engine's temperature):
 
 Observables (dimensionless unless stated): ``void_fraction`` (Eq. 1 analogue:
 1 - grain body volume / cell volume, :func:`riceomm.analysis.freevolume.void_fraction`),
-``free_volume_fraction`` (probe-bead measure of the packings), ``coordination_number``
-(:mod:`riceomm.analysis.contacts`), all after the release; ``void_fraction_molded`` at the end
+``free_volume_fraction`` (probe-bead measure of the packings), ``coordination_number``,
+``contact_area_per_pair`` and ``contact_area_per_grain`` [mm^2] (the paper's Fig. 5; the patch
+definition of :func:`riceomm.analysis.contacts.contact_areas`, sigma in mm from the grain's Table 1
+length, :func:`riceomm.physical.sigma_mm_for`), all after the release; ``void_fraction_molded`` at the end
 of the hold; ``initial_free_volume``, ``initial_void_fraction`` of the fill;
 ``molding_strain`` (largest engineering strain), ``final_strain`` (after release),
 ``spring_back`` (their difference); ``molding_stress_reached`` and ``hold_end_stress``
@@ -68,7 +70,7 @@ import numpy as np
 import openmm
 import pandas as pd
 
-from ..analysis.contacts import coordination_number, grain_contacts
+from ..analysis.contacts import contact_area_summary, contact_areas, coordination_number, grain_contacts
 from ..analysis.freevolume import free_volume_fraction, void_fraction
 from ..analysis.stress import grain_stress
 from ..effects import Model, Parameter
@@ -77,7 +79,7 @@ from ..io import atomic_write_json
 from ..model.assembly import check_box
 # Mould (40 mm x 20 mm) and grain density (0.845 g/cm^3 bulk / (1 - 0.30) void) are the
 # physical-unit module's, so both use the same numbers.
-from ..physical import GRAIN_DENSITY_G_CM3, MOULD_DIAMETER_MM, MOULD_HEIGHT_MM
+from ..physical import GRAIN_DENSITY_G_CM3, MOULD_DIAMETER_MM, MOULD_HEIGHT_MM, sigma_mm_for
 from ..protocols.compression import RunConfig, get_packing, replication_needed
 from ..protocols.sweep import load_system
 from ..protocols.updaters import rescale_grains
@@ -252,12 +254,16 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     vf = void_fraction(x, box, grain_spec.bond_length)
     fv = free_volume_fraction(x, box)
     cn = coordination_number(grain_contacts(x, box, nb), ng)
+    area = contact_area_summary(contact_areas(x, box, nb, bond_length=grain_spec.bond_length), ng,
+                                sigma_mm_for(grain_spec))
     pd.DataFrame(trace).to_csv(out / "trace.csv", index=False)
     np.savez(out / "final.npz", positions=x, box=box, n_beads=nb)
     rows = [
         {"observable": "void_fraction", "value": vf, "unit": "1"},
         {"observable": "free_volume_fraction", "value": fv, "unit": "1"},
         {"observable": "coordination_number", "value": cn, "unit": "1"},
+        {"observable": "contact_area_per_pair", "value": area["contact_area_per_pair [mm^2]"], "unit": "mm^2"},
+        {"observable": "contact_area_per_grain", "value": area["contact_area_per_grain [mm^2]"], "unit": "mm^2"},
         {"observable": "void_fraction_molded", "value": void_molded, "unit": "1"},
         {"observable": "initial_free_volume", "value": float(pack_info.get("free_volume_measured", np.nan)),
          "unit": "1"},
