@@ -111,3 +111,25 @@ def test_pair_virial_counts_pairs_of_two_grains_less_their_exclusions():
     ex = np.array([[0, 1], [1, 2]])  # one pair inside grain 0, one of two grains
     np.testing.assert_allclose(effects_virial([eff], x, box, 2, ex), brute(skip={(1, 2)}), rtol=1e-12, atol=1e-14)
     assert not np.allclose(brute(), brute(skip={(1, 2)}))
+
+
+def test_a_grain_touching_its_own_periodic_image_stresses_the_cell():
+    """One grain of two beads 2.4 sigma apart in a 3 sigma box: their minimum image is 0.6 sigma
+    across the boundary, so the pair acts between the grain and its own image, R = the box vector
+    (a compressed cell allows it). The virial is R (x) f, not zero (the pair was dropped as 'inside
+    one grain' before); an excluded pair still adds nothing; the same pair inside the box, R = 0."""
+    from types import SimpleNamespace
+
+    from riceomm.analysis.stress import effects_virial
+
+    eff = SimpleNamespace(stress_role="pair", cutoff=1.5, pair_energy_force=lambda r: (np.zeros_like(r), 1.0 - r))
+    box = np.array([3.0, 3.0, 3.0])
+    x = np.array([[0.2, 1.0, 1.0], [2.6, 1.0, 1.0]])
+    rij = np.array([0.6, 0.0, 0.0])  # x0 - x1 in the minimum image
+    f = rij * (1.0 - 0.6) / 0.6
+    R = np.array([3.0, 0.0, 0.0])  # the grain's centre minus its image's: one box vector
+    none = np.zeros((0, 2), int)
+    np.testing.assert_allclose(effects_virial([eff], x, box, 2, none), np.outer(R, f), rtol=1e-12)
+    assert np.all(effects_virial([eff], x, box, 2, np.array([[0, 1]])) == 0)
+    inside = np.array([[0.2, 1.0, 1.0], [1.2, 1.0, 1.0]])
+    assert np.all(effects_virial([eff], inside, box, 2, none) == 0)

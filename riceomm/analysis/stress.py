@@ -114,31 +114,35 @@ def effects_virial(effects, positions, box, n_beads: int, excluded, velocities=N
 def _pair_virial(x, box, d, eff, excluded, n_beads: int) -> np.ndarray:
     """sum R f of one pair effect; ``d`` (n, 3) [sigma]: each bead's offset from its grain centre.
 
-    Only pairs of two grains count: for two beads of one (whole) grain R = r_ij - d_i + d_j is zero, so
-    they are dropped before the exclusions are looked up (those of two grains only, kept sorted)."""
+    R = r_ij - d_i + d_j is the separation of the two beads' grain centres. For two beads of one grain
+    it is zero, unless the pair's minimum image crosses the box (a grain touching its own periodic
+    image, as a compressed cell allows): then R is a box vector and the pair counts. So pairs of one
+    grain are dropped where R vanishes, before the exclusions are looked up (kept sorted per array)."""
     i, j, rij = interacting_pairs(x, box, eff.cutoff)
-    between = (i // n_beads) != (j // n_beads)
-    i, j, rij = i[between], j[between], rij[between]
-    ex = _inter_grain_exclusions(excluded, n_beads, len(x))
+    same = (i // n_beads) == (j // n_beads)
+    R = rij - d[i] + d[j]
+    own_image = same & (np.abs(R).max(axis=1) > 1e-6)
+    keep = ~same | own_image
+    i, j, rij, R = i[keep], j[keep], rij[keep], R[keep]
+    ex = _sorted_exclusions(excluded, n_beads, len(x))
     if len(ex) and len(i):
         keys = _pair_keys(i, j, len(x))
         at = np.minimum(np.searchsorted(ex, keys), len(ex) - 1)
         keep = ex[at] != keys
-        i, j, rij = i[keep], j[keep], rij[keep]
+        i, j, rij, R = i[keep], j[keep], rij[keep], R[keep]
     if not len(i):
         return np.zeros((3, 3))
     r = np.linalg.norm(rij, axis=1)
     _, fmag = eff.pair_energy_force(r)
     f = rij * (fmag / r)[:, None]
-    return (rij - d[i] + d[j]).T @ f
+    return R.T @ f
 
 
 _EXCLUSIONS: dict = {}
 
 
-def _inter_grain_exclusions(excluded, n_beads: int, n: int) -> np.ndarray:
-    """Sorted pair keys (int64) of the excluded pairs between two grains; cached per array (a run's
-    frames share one)."""
+def _sorted_exclusions(excluded, n_beads: int, n: int) -> np.ndarray:
+    """Sorted pair keys (int64) of the excluded pairs; cached per array (a run's frames share one)."""
     if excluded is None or not len(excluded):
         return np.zeros(0, np.int64)
     ex = np.asarray(excluded)
@@ -146,8 +150,7 @@ def _inter_grain_exclusions(excluded, n_beads: int, n: int) -> np.ndarray:
     hit = _EXCLUSIONS.get(key)
     if hit is not None and hit[0] is excluded:
         return hit[1]
-    between = (ex[:, 0] // n_beads) != (ex[:, 1] // n_beads)
-    keys = np.unique(_pair_keys(ex[between, 0], ex[between, 1], n))
+    keys = np.unique(_pair_keys(ex[:, 0], ex[:, 1], n))
     _EXCLUSIONS.clear()
     _EXCLUSIONS[key] = (excluded, keys)
     return keys
