@@ -1,4 +1,5 @@
-"""Bare steps/s of the default model (no reporters): ``python benchmarks/step_rate.py THREADS [quick|full]``.
+"""Bare steps/s of the default model (no reporters):
+``python benchmarks/step_rate.py THREADS [quick|full] [CPU|Reference]``.
 
 The packing of Simulation 1 (seed 1; quick: 8 grains, full: 27 grains x 125 beads) is built once
 into /tmp/riceomm-packcache; the Simulation steps 200 steps to warm up, then 3 x 2000 steps; the
@@ -14,9 +15,9 @@ from riceomm.protocols.compression import get_packing
 from riceomm.protocols.sweep import Protocol
 
 
-def sim1_packing(scale: str, threads: int):
-    """(config, packing) of Simulation 1 at K = 100, seed 1, on the CPU platform at ``threads``."""
-    cfg = Protocol("sim1", scale=scale).configs(EngineSettings(platform="CPU", threads=threads))[2]
+def sim1_packing(scale: str, threads: int, platform: str = "CPU"):
+    """(config, packing) of Simulation 1 at K = 100, seed 1, on ``platform`` at ``threads``."""
+    cfg = Protocol("sim1", scale=scale).configs(EngineSettings(platform=platform, threads=threads))[2]
     single, _ = get_packing(cfg, "/tmp/riceomm-packcache", log=lambda *a: None)
     return cfg, single
 
@@ -35,6 +36,8 @@ def best_steps_per_s(sim, steps: int, rounds: int = 3) -> float:
 if __name__ == "__main__":
     threads = int(sys.argv[1]) if len(sys.argv) > 1 else 1
     scale = sys.argv[2] if len(sys.argv) > 2 else "full"
-    cfg, single = sim1_packing(scale, threads)
+    platform = sys.argv[3] if len(sys.argv) > 3 else "CPU"
+    cfg, single = sim1_packing(scale, threads, platform)
     best = best_steps_per_s(make_simulation(single, cfg.effects(), cfg.engine, 1), 2000)
-    print(f"{scale} ({single.n_grains} grains), {threads} thread(s): {best:.0f} steps/s ({1e3 / best:.3f} ms/step)")
+    print(f"{scale} ({single.n_grains} grains), {platform}, {threads} thread(s): {best:.0f} steps/s "
+          f"({1e3 / best:.3f} ms/step)")

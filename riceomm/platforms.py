@@ -6,6 +6,8 @@ import os
 
 import openmm
 
+from .kernels import plugin
+
 PLATFORM_NAMES = ("Reference", "CPU", "CUDA", "OpenCL")
 
 
@@ -14,13 +16,17 @@ def available_platforms() -> list[str]:
 
 
 def get_platform(name: str, threads: int | None = None):
-    """Return ``(platform, properties)`` for a platform name (Reference, CPU, CUDA, OpenCL)."""
+    """Return ``(platform, properties)`` for a platform name (Reference, CPU, CUDA, OpenCL); ``threads``
+    (None: one per core) sets the CPU platform's threads and riceomm's kernels' on Reference."""
     if name not in PLATFORM_NAMES:
         raise ValueError(f"platform={name!r} is unknown; choose one of {', '.join(PLATFORM_NAMES)}")
     if name not in available_platforms():
         raise ValueError(f"platform={name!r} is not available on this machine "
                          f"(available: {', '.join(available_platforms())}); for CUDA install openmm-cuda-12")
     props = {}
+    # riceomm's own kernels: ``threads`` on Reference (which has no thread property), the platform's
+    # own setting on CPU
+    plugin.set_threads(threads if name == "Reference" else 0)
     if name == "CPU":
         n = threads or int(os.environ.get("OPENMM_CPU_THREADS", 0)) or os.cpu_count() or 1
         props["Threads"] = str(n)

@@ -184,3 +184,21 @@ def test_spinning_thread_pool_gives_the_same_run_as_one_thread_bit_for_bit(small
     one = final_positions(asm, effects, EngineSettings(platform="CPU", threads=1), 5, 300)
     many = final_positions(asm, effects, EngineSettings(platform="CPU", threads=threads), 5, 300)
     assert np.array_equal(one, many)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_the_reference_platform_runs_riceomms_kernels_on_the_threads_it_is_given(small_packing, threads):
+    """Reference has no thread property; riceomm's kernels take the count from EngineSettings.threads
+    there (riceomm_set_threads) and give the CPU platform's one-thread run bit for bit (the CPU
+    platform only adds its per-step bookkeeping: benchmarks/step_rate.py ... Reference)."""
+    from conftest import final_positions
+    from riceomm.effects import Model
+    from riceomm.kernels import plugin
+
+    asm, effects = small_packing[0], Model(K=100.0, epsilon=1.0).effects()
+    cpu = final_positions(asm, effects, EngineSettings(platform="CPU", threads=1), 5, 300)
+    ref = final_positions(asm, effects, EngineSettings(platform="Reference", threads=threads), 5, 300)
+    assert plugin._state["threads"] == threads
+    assert np.array_equal(cpu, ref)
+    final_positions(asm, effects, EngineSettings(platform="CPU", threads=2), 5, 10)
+    assert plugin._state["threads"] == 0  # the CPU platform's own Threads property rules again

@@ -390,6 +390,8 @@ void registerGrainLangevinIntegrator();  // grain_langevin.cpp
 
 }  // namespace riceomm
 
+extern "C" void riceomm_set_threads(int n) { riceomm::threadOverride().store(n > 0 ? n : 0); }
+
 extern "C" int riceomm_register() {
     static bool done = false;
     if (done)

@@ -187,7 +187,7 @@ private:
         const uint64_t key = (uint64_t) seed, step = stepCounter;
         const int n = (int) x.size();
         ThreadPool& pool = data->threads;
-        const int nt = pool.getNumThreads();
+        const int nt = threadCount(pool);
         parallelFor(pool, [&](ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             for (int i = lo; i < hi; i++) {

@@ -119,7 +119,7 @@ public:
             }
         const double s = context.getParameter(strengthName), eps = context.getParameter(epsilonName);
         ThreadPool& pool = data->threads;
-        const int nt = pool.getNumThreads();
+        const int nt = threadCount(pool);
         wrapAndMeasure(x, L, pool, nt);
         if (needsRebuild(L))
             rebuild(x, L, pool, nt);

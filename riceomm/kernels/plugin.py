@@ -116,6 +116,16 @@ def load() -> None:
         _state["error"] = str(exc)
         raise PluginUnavailable(str(exc)) from None
     _state.update(loaded=True, path=str(path), platforms_registered=n, lib=libh)
+    libh.riceomm_set_threads(ctypes.c_int(_state.get("threads", 0)))
+
+
+def set_threads(n: int | None) -> None:
+    """Threads of riceomm's kernels in this process (None or 0: the platform's pool, one per core on
+    Reference, the Threads property on CPU); applied now if the plugin is loaded, else when it loads.
+    The Reference platform has no thread setting of its own, so its Contexts get theirs here."""
+    _state["threads"] = int(n or 0)
+    if _state.get("loaded"):
+        _state["lib"].riceomm_set_threads(ctypes.c_int(_state["threads"]))
 
 
 def available() -> bool:

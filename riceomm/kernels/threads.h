@@ -109,11 +109,25 @@ inline SpinPool& spinPool(int n) {
     return *p;
 }
 
-// fn(pool, t) for every thread t of the pool's count, returning when all are done: on the calling
-// thread with one thread, else on a SpinPool of that many threads (OpenMM's pool if it is busy).
+// Threads riceomm's kernels use, set from Python (riceomm_set_threads; 0: the platform pool's count).
+// The Reference platform's pool has one thread per core and no property to change it; a sweep's
+// one-run-per-core workers set 1. One value per process: the last one set.
+inline std::atomic<int>& threadOverride() {
+    static std::atomic<int> n{0};
+    return n;
+}
+
+inline int threadCount(OpenMM::ThreadPool& pool) {
+    const int n = threadOverride().load(std::memory_order_relaxed);
+    return n > 0 ? n : pool.getNumThreads();
+}
+
+// fn(pool, t) for every thread t of threadCount(pool), returning when all are done: on the calling
+// thread with one thread, else on a SpinPool of that many threads (one after another on the calling
+// thread if that pool is busy with another Context's step).
 template <class Fn>
 inline void parallelFor(OpenMM::ThreadPool& pool, Fn fn) {
-    const int nt = pool.getNumThreads();
+    const int nt = threadCount(pool);
     if (nt == 1) {
         fn(pool, 0);
         return;
@@ -121,8 +135,8 @@ inline void parallelFor(OpenMM::ThreadPool& pool, Fn fn) {
     SpinPool& sp = spinPool(nt);
     std::unique_lock<std::mutex> lock(sp.busy, std::try_to_lock);
     if (!lock.owns_lock()) {
-        pool.execute(fn);
-        pool.waitForThreads();
+        for (int t = 0; t < nt; t++)
+            fn(pool, t);
         return;
     }
     const std::function<void(int)> task = [&](int t) { fn(pool, t); };
@@ -147,7 +161,7 @@ template <class Body>
 double runBuffered(OpenMM::ThreadPool& pool, std::vector<std::vector<OpenMM::Vec3>>& buffers,
                    std::vector<double>& energies, const SliceRanges& ranges, std::vector<OpenMM::Vec3>& f,
                    bool includeForces, Body body) {
-    const int nt = pool.getNumThreads(), n = (int) f.size();
+    const int nt = threadCount(pool), n = (int) f.size();
     buffers.resize(SLICES);
     energies.assign(SLICES, 0.0);
     parallelFor(pool, [&](OpenMM::ThreadPool&, int t) {
