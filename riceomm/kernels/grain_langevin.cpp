@@ -188,7 +188,7 @@ private:
         const int n = (int) x.size();
         ThreadPool& pool = data->threads;
         const int nt = threadCount(pool);
-        parallelFor(pool, [&](ThreadPool&, int t) {
+        parallelFor(pool, nt, [&](ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             for (int i = lo; i < hi; i++) {
                 if (invMass[i] == 0.0)

@@ -136,7 +136,7 @@ private:
     void wrapAndMeasure(const std::vector<Vec3>& x, const double L[3], ThreadPool& pool, int nt) {
         w.resize(n);
         maxDisp2.assign(2 * nt, 0.0);
-        parallelFor(pool, [&](ThreadPool&, int t) {
+        parallelFor(pool, nt, [&](ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             double m1 = 0.0, m2 = 0.0;
             for (int i = lo; i < hi; i++) {
@@ -235,7 +235,7 @@ private:
         threadRows.resize(nt);
         threadCounts.resize(nt);
         stamps.resize(nt);
-        parallelFor(pool, [&](ThreadPool&, int t) {
+        parallelFor(pool, nt, [&](ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             std::vector<int>& out = threadRows[t];
             std::vector<int>& counts = threadCounts[t];

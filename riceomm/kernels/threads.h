@@ -122,13 +122,12 @@ inline int threadCount(OpenMM::ThreadPool& pool) {
     return n > 0 ? n : pool.getNumThreads();
 }
 
-// fn(pool, t) for every thread t of threadCount(pool), returning when all are done: on the calling
-// thread with one thread, else on a SpinPool of that many threads (one after another on the calling
-// thread if that pool is busy with another Context's step).
+// fn(pool, t) for every thread t in [0, nt) (the caller's threadCount(pool), read once, as its
+// slices are sized by it), returning when all are done: on the calling thread with one thread, else
+// on a SpinPool of nt threads (one after another on the calling thread if that pool is busy).
 template <class Fn>
-inline void parallelFor(OpenMM::ThreadPool& pool, Fn fn) {
-    const int nt = threadCount(pool);
-    if (nt == 1) {
+inline void parallelFor(OpenMM::ThreadPool& pool, int nt, Fn fn) {
+    if (nt <= 1) {
         fn(pool, 0);
         return;
     }
@@ -164,7 +163,7 @@ double runBuffered(OpenMM::ThreadPool& pool, std::vector<std::vector<OpenMM::Vec
     const int nt = threadCount(pool), n = (int) f.size();
     buffers.resize(SLICES);
     energies.assign(SLICES, 0.0);
-    parallelFor(pool, [&](OpenMM::ThreadPool&, int t) {
+    parallelFor(pool, nt, [&](OpenMM::ThreadPool&, int t) {
         const auto [s0, s1] = threadRange(SLICES, t, nt);
         for (int s = s0; s < s1; s++) {
             if (s == 0 && includeForces) {
@@ -179,7 +178,7 @@ double runBuffered(OpenMM::ThreadPool& pool, std::vector<std::vector<OpenMM::Vec
         }
     });
     if (includeForces) {
-        parallelFor(pool, [&](OpenMM::ThreadPool&, int t) {
+        parallelFor(pool, nt, [&](OpenMM::ThreadPool&, int t) {
             const auto [lo, hi] = threadRange(n, t, nt);
             for (int s = 1; s < SLICES; s++) {
                 const int a = std::max(lo, ranges[s].first), b = std::min(hi, ranges[s].second);
