@@ -27,7 +27,7 @@ def _add_protocol(sub):
     p.add_argument("--out", default="runs", help="output folder (default: ./runs); each protocol writes "
                                                  "OUT/NAME[-SCALE]/")
     p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES, help="OpenMM platform (default CPU)")
-    p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all cores)")
+    p.add_argument("--threads", type=int, default=None, help="threads (default: all cores): the CPU platform's, and riceomm's kernels' on Reference")
     p.add_argument("--seed", type=int, default=None, help="seed of orientations, packing and Langevin noise "
                                                           "(default: the system file's)")
     p.add_argument("--packing-seed", type=int, default=None,
