@@ -101,3 +101,15 @@ def test_the_default_holdout_split_checks_every_observable_with_two_groups_or_mo
     got = sorted(set(zip(res.loc[held, "observable"], res.loc[held, "condition"])))
     assert got == [("a", "c3"), ("b", "c1"), ("d", "w2")]  # a: c1..c5 -> third is c3; b: last of two; c: none
     assert held[res["curve"] == "curve2"].all() and not held[res["curve"] == "curve1"].any()
+
+
+def test_a_version_built_on_keeps_the_parameters_it_was_fitted_with(tmp_path):
+    """The next calibration's k starts from the history's k of the current model (strength and n of
+    MoistureHardness: 2), not one per effect; a model not in the history counts one per effect."""
+    from riceomm.diagnose.calibrate import HISTORY, _fitted_count
+
+    m = Model().with_effects({"type": "MoistureHardness", "strength": 1.0, "n": 3.8})
+    assert _fitted_count(tmp_path, m) == 1
+    pd.DataFrame([{"model_key": m.key(), "k": 2}]).to_csv(tmp_path / HISTORY, index=False)
+    assert _fitted_count(tmp_path, m) == 2
+    assert _fitted_count(tmp_path, Model()) == 0
