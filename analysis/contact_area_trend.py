@@ -18,6 +18,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from riceomm.model.grain import GrainSpec
+from riceomm.physical import sigma_mm_for
+
 OBSERVABLES = {"contact_area_per_pair": "mm^2", "contact_area_per_grain": "mm^2",
                "contact_area_per_pair_sigma2": "sigma^2", "contact_area_per_grain_sigma2": "sigma^2",
                "coordination_number": "1", "void_fraction": "1"}
@@ -26,9 +29,6 @@ OBSERVABLES = {"contact_area_per_pair": "mm^2", "contact_area_per_grain": "mm^2"
 def in_sigma2(df: pd.DataFrame) -> pd.DataFrame:
     """The contact-area rows again in sigma^2 (each run's mm^2 / sigma_mm^2 of its grain: water ratio
     and beads per grain), as ``*_sigma2`` observables: what is left once the grain's size is divided out."""
-    from riceomm.model.grain import GrainSpec
-    from riceomm.physical import sigma_mm_for
-
     rows = df[df["observable"].isin(["contact_area_per_pair", "contact_area_per_grain"])].copy()
     n_beads = rows["n_beads"] if "n_beads" in rows else pd.Series(125, index=rows.index)
     sig = [sigma_mm_for(GrainSpec(water_ratio=float(w), n_beads=int(n))) for w, n in zip(rows["water_ratio"], n_beads)]
@@ -62,6 +62,8 @@ def main(argv=None) -> int:
     ap.add_argument("results", help="CSV of `python -m riceomm sweep results DIR --format csv`")
     ap.add_argument("--out", required=True, help="output prefix")
     a = ap.parse_args(argv)
+    if not Path(a.results).is_file():
+        raise SystemExit(f"{a.results}: no such file")
     df = pd.read_csv(a.results)
     missing = {"observable", "value", "fill_mass_g", "water_ratio", "seed"} - set(df.columns)
     if missing:

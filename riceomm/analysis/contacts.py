@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 
 from .pairs import interacting_pairs
+from .run_folder import load_run
 
 #: Default contact distance [sigma]: 1.1 x the LJ minimum 2^(1/6) sigma, past thermal rattling
 #: (kT = 0.026 epsilon) but well inside the 2.5 sigma cutoff.
@@ -22,16 +21,24 @@ def grain_contacts(positions, box, n_beads: int, contact_distance: float = CONTA
     ndarray of int, shape (n_contacts, 2)
         Grain pairs (I < J).
     """
-    x = np.asarray(positions, dtype=float)
-    i, j, _ = interacting_pairs(x, box, contact_distance)
-    gi, gj = i // n_beads, j // n_beads
-    keep = gi != gj
-    pairs = np.stack([np.minimum(gi, gj)[keep], np.maximum(gi, gj)[keep]], axis=1)
+    _, _, lo, hi = _touching_beads(positions, box, n_beads, contact_distance)
+    pairs = np.stack([lo, hi], axis=1)
     return np.unique(pairs, axis=0) if len(pairs) else pairs.reshape(0, 2)
 
 
+def _touching_beads(positions, box, n_beads: int, contact_distance: float):
+    """Bead pairs (i, j) of two distinct grains closer than ``contact_distance`` [sigma], with their
+    grains (I, J) ordered I < J: four int arrays of one length."""
+    i, j, _ = interacting_pairs(np.asarray(positions, dtype=float), box, contact_distance)
+    gi, gj = i // n_beads, j // n_beads
+    keep = gi != gj
+    i, j, gi, gj = i[keep], j[keep], gi[keep], gj[keep]
+    return i, j, np.minimum(gi, gj), np.maximum(gi, gj)
+
+
 def coordination_number(contacts, n_grains: int) -> float:
-    """Mean contacts per grain (dimensionless): 2 n_contacts / n_grains."""
+    """Mean contacts per grain (dimensionless): 2 n_contacts / n_grains (``contacts``: one row per
+    touching grain pair, :func:`grain_contacts` or :func:`contact_areas`)."""
     return 2.0 * len(contacts) / n_grains
 
 
@@ -57,14 +64,9 @@ def contact_areas(positions, box, n_beads: int, contact_distance: float = CONTAC
     Parameters: ``positions`` (n, 3) [sigma], ``box`` (3,) or (3, 3) [sigma], ``n_beads`` beads per
     grain. Returns a DataFrame with :data:`AREA_COLUMNS` (grain_i < grain_j), empty if none touch.
     """
-    x = np.asarray(positions, dtype=float)
-    i, j, _ = interacting_pairs(x, box, contact_distance)
-    gi, gj = i // n_beads, j // n_beads
-    keep = gi != gj
-    i, j, gi, gj = i[keep], j[keep], gi[keep], gj[keep]
+    i, j, lo, hi = _touching_beads(positions, box, n_beads, contact_distance)
     if not len(i):
         return pd.DataFrame(columns=AREA_COLUMNS)
-    lo, hi = np.minimum(gi, gj), np.maximum(gi, gj)
     # every contact bead with the pair it belongs to: (pair I<J, bead), counted once per pair
     beads = pd.DataFrame({"grain_i": np.concatenate([lo, lo]), "grain_j": np.concatenate([hi, hi]),
                           "bead": np.concatenate([i, j])}).drop_duplicates()
@@ -93,14 +95,7 @@ def run_contact_areas(run_dir, sigma_mm: float | None = None, bond_length: float
     """Per frame of a run folder (trajectory.h5 and frames.csv): strain, contacts and contact areas
     (:func:`contact_area_summary`); the grains are the trajectory's residues (a stacked frame's copies
     included)."""
-    import mdtraj as md
-
-    run_dir = Path(run_dir)
-    for name in ("trajectory.h5", "frames.csv"):
-        if not (run_dir / name).exists():
-            raise ValueError(f"{run_dir}: no {name} (a run folder of `python -m riceomm protocol`)")
-    traj = md.load(str(run_dir / "trajectory.h5"))
-    frames = pd.read_csv(run_dir / "frames.csv")
+    traj, frames = load_run(run_dir)
     sizes = {r.n_atoms for r in traj.topology.residues}
     if len(sizes) != 1:
         raise ValueError(f"{run_dir}: grains of different sizes {sorted(sizes)} in the trajectory")

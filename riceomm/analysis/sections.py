@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .run_folder import load_run
+
 BEAD_DIAMETER = 2 ** (1 / 6)  # sigma
 
 
@@ -84,15 +86,8 @@ def plot_sections(frames: list[tuple[float, np.ndarray, np.ndarray]], grains: np
 
 def run_sections(run_dir, strains, heights, path) -> list[dict]:
     """Sections of a finished run folder (trajectory.h5, frames.csv) at the frames nearest ``strains``."""
-    import mdtraj as md
-    import pandas as pd
-
     run_dir = Path(run_dir)
-    for name in ("trajectory.h5", "frames.csv"):
-        if not (run_dir / name).exists():
-            raise ValueError(f"{run_dir}: no {name} (a run folder of `python -m riceomm protocol`)")
-    traj = md.load(str(run_dir / "trajectory.h5"))
-    frames_csv = pd.read_csv(run_dir / "frames.csv")
+    traj, frames_csv = load_run(run_dir)
     grains = np.array([a.residue.index for a in traj.topology.atoms])
     chosen = []
     for e in strains:

@@ -124,7 +124,7 @@ def _pair_virial(x, box, d, eff, excluded, n_beads: int) -> np.ndarray:
     own_image = same & (np.abs(R).max(axis=1) > 1e-6)
     keep = ~same | own_image
     i, j, rij, R = i[keep], j[keep], rij[keep], R[keep]
-    ex = _sorted_exclusions(excluded, n_beads, len(x))
+    ex = _sorted_exclusions(excluded, len(x))
     if len(ex) and len(i):
         keys = _pair_keys(i, j, len(x))
         at = np.minimum(np.searchsorted(ex, keys), len(ex) - 1)
@@ -141,12 +141,12 @@ def _pair_virial(x, box, d, eff, excluded, n_beads: int) -> np.ndarray:
 _EXCLUSIONS: dict = {}
 
 
-def _sorted_exclusions(excluded, n_beads: int, n: int) -> np.ndarray:
+def _sorted_exclusions(excluded, n: int) -> np.ndarray:
     """Sorted pair keys (int64) of the excluded pairs; cached per array (a run's frames share one)."""
     if excluded is None or not len(excluded):
         return np.zeros(0, np.int64)
     ex = np.asarray(excluded)
-    key = (id(excluded), ex.shape, n_beads, n)
+    key = (id(excluded), ex.shape, n)
     hit = _EXCLUSIONS.get(key)
     if hit is not None and hit[0] is excluded:
         return hit[1]

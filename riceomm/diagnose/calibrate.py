@@ -145,7 +145,7 @@ def parse_parameters(effects: list[str], fit_base: list[str]) -> list[dict]:
     table = {"K": GrainHardness.parameters["K"], "epsilon": LJAdhesion.parameters["epsilon"]}
     for spec, name in zip(fit_base, names):
         if name == SCALE:
-            lo, hi = _box(spec, 1.0, 0.5, 2.0, "1") if "=" in spec else (0.5, 2.0)
+            lo, hi = _box(spec, 1.0, 0.5, 2.0, "1")
             out.append({"name": SCALE, "effect": None, "scale": True, "low": lo, "high": hi,
                         "unit": "x the anchored stress unit"})
             continue
@@ -251,9 +251,8 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
     name0 = "base" if not base.extra else " + ".join(base.names()[3:])
     f_hat = [float(v) for p, v in zip(params, x_hat) if p.get("scale")]
     versions = [_version(name0, m0, e0, train, held, k0, 1.0 if f_hat else None),
-                _version(" + ".join(base.names()[3:] + effects + [n.partition("=")[0] for n in fit_base]), m_hat,
-                         e_hat, train, held, k0 + d,
-                         f_hat[0] if f_hat else None)]
+                _version(" + ".join(base.names()[3:] + effects + [p["name"] for p in params if not p["effect"]]),
+                         m_hat, e_hat, train, held, k0 + d, f_hat[0] if f_hat else None)]
     history = _append_history(out, versions)
     result = {"surrogate": f"each training residual quadratic (or linear) in the fitted parameters, their sum of "
                            f"squares minimised (Gauss-Newton): a seeded Latin hypercube of the whole box, then "

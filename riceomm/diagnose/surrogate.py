@@ -9,8 +9,9 @@ of ``4 d + 2`` points over the whole box (and the start), then trust boxes aroun
 ``2 d + 1`` new points each, shrunk by :data:`SHRINK` when the surrogate's minimum lies inside and
 moved when it lies on an edge that is not a bound; it stops early when the surrogate predicted the
 sum of squares at its minimum within :data:`AGREE` (and it is the best point), or once a box's
-half-width is below the estimate's sd in every parameter (refining within the noise gains nothing). Covariance (J^T J)^-1 from the local surrogate's
-Jacobian at the estimate (Delta chi^2 = 1 when the residuals are z-scores).
+half-width is below the estimate's sd in every parameter (refining within the noise gains nothing).
+Covariance (J^T J)^-1 from the local surrogate's Jacobian at the estimate (Delta chi^2 = 1 when the
+residuals are z-scores).
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def minimise_residuals(residuals_at, x0, lo, hi, seed: int = 0, rounds: int = RO
         U = qmc.LatinHypercube(d=d, seed=seed + rnd).random(4 * d + 2 if rnd == 0 else 2 * d + 1)
         for x in [a + u * (b - a) for u in U] + ([x0] if rnd == 0 else []):
             evaluate(x)
-        x_try, predicted, on_edge = _surrogate_minimum(design, resid, a, b, lo, hi)
+        x_try, predicted, on_edge = _surrogate_minimum(design, resid, values, a, b, lo, hi)
         evaluate(x_try)
         x_hat = design[int(np.argmin(values))]
         done = rnd
@@ -112,9 +113,9 @@ def _local_fit(design, resid, centre, width):
     return coef, quad
 
 
-def _surrogate_minimum(design, resid, a, b, lo, hi):
-    """Minimum over [a, b] of the fitted residuals' sum of squares: (x, the predicted sum, on an edge
-    that is not a bound?)."""
+def _surrogate_minimum(design, resid, values, a, b, lo, hi):
+    """Minimum over [a, b] of the fitted residuals' sum of squares, started from the three best
+    evaluated points (``values``) and the centre: (x, the predicted sum, on an edge that is not a bound?)."""
     centre, width = (a + b) / 2, np.maximum(b - a, 1e-12)
     coef, quad = _local_fit(design, resid, centre, width)
     lo_u, hi_u = (a - centre) / width, (b - centre) / width
@@ -124,7 +125,7 @@ def _surrogate_minimum(design, resid, a, b, lo, hi):
         return float(r @ r)
 
     X = np.array(design)
-    best = [(X[i] - centre) / width for i in np.argsort([float((z ** 2).sum()) for z in resid])[:3]]
+    best = [(X[i] - centre) / width for i in np.argsort(values)[:3]]
     starts = [np.clip(u, lo_u, hi_u) for u in best] + [np.zeros(len(a))]
     fit = min((optimize.minimize(f, s0, bounds=list(zip(lo_u, hi_u)), method="L-BFGS-B") for s0 in starts),
               key=lambda r: r.fun)

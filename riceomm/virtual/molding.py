@@ -70,7 +70,7 @@ import numpy as np
 import openmm
 import pandas as pd
 
-from ..analysis.contacts import contact_area_summary, contact_areas, coordination_number, grain_contacts
+from ..analysis.contacts import contact_area_summary, contact_areas, coordination_number
 from ..analysis.freevolume import free_volume_fraction, void_fraction
 from ..analysis.stress import grain_stress
 from ..effects import Model, Parameter
@@ -253,9 +253,9 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     final_strain = 1 - box[2] / box0[2]
     vf = void_fraction(x, box, grain_spec.bond_length)
     fv = free_volume_fraction(x, box)
-    cn = coordination_number(grain_contacts(x, box, nb), ng)
-    area = contact_area_summary(contact_areas(x, box, nb, bond_length=grain_spec.bond_length), ng,
-                                sigma_mm_for(grain_spec))
+    touching = contact_areas(x, box, nb, bond_length=grain_spec.bond_length)  # one row per grain contact
+    cn = coordination_number(touching, ng)
+    area = contact_area_summary(touching, ng, sigma_mm_for(grain_spec))
     pd.DataFrame(trace).to_csv(out / "trace.csv", index=False)
     np.savez(out / "final.npz", positions=x, box=box, n_beads=nb)
     rows = [

@@ -1,0 +1,19 @@
+"""A finished run folder read back for analysis: its trajectory and its frame table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+
+def load_run(run_dir):
+    """(mdtraj Trajectory, frames DataFrame) of a run folder (trajectory.h5 and frames.csv; positions
+    and box in sigma). Raises ValueError naming the folder and the missing file."""
+    import mdtraj as md  # slow to import: only the commands that read trajectories pay for it
+
+    run_dir = Path(run_dir)
+    for name in ("trajectory.h5", "frames.csv"):
+        if not (run_dir / name).exists():
+            raise ValueError(f"{run_dir}: no {name} (a run folder of `python -m riceomm protocol`)")
+    return md.load(str(run_dir / "trajectory.h5")), pd.read_csv(run_dir / "frames.csv")
