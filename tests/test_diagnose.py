@@ -119,6 +119,8 @@ def test_calibrate_adds_the_hidden_effect_and_refuses_one_that_soaks_up_nothing(
     assert main([*args, "--effects", "MoistureHardness,MoistureHardness"]) == 2
     assert main([*args, "--effects", "MoistureHardness", "--fit", "K,K"]) == 2
     assert main([*args, "--effects", "MoistureHardness", "--holdout", "water_ratio=9"]) == 2
+    assert main([*args, "--effects", "MoistureHardness", "--holdout", "water_ratio=1.2",
+                 "--holdout", "water_ratio=1.6"]) == 2  # one condition twice: refused, not the last kept
 
 
 def test_blind_on_single_grain_curves_names_the_hidden_effect_and_its_drift(tmp_path):
@@ -231,4 +233,9 @@ def test_synth_on_a_condition_grid_with_a_hidden_effects_own_parameter(tmp_path)
     assert main([*base, "--effect", "MoistureHardness", "--param", "n=x"]) == 2
     assert main([*base, "--effect", "MoistureHardness", "--param", "nosuch=1"]) == 2
     assert main([*base, "--effect", "none", "--param", "n=4"]) == 2
+    assert main([*base, "--effect", "MoistureHardness", "--param", "strength=2"]) == 2  # that is --strength
+    assert main([*base, "--effect", "MoistureHardness", "--param", "n=3", "--param", "n=4"]) == 2  # twice
+    assert main([*base, "--effect", "MoistureHardness", "--conditions", "water_ratio=1.3",
+                 "--conditions", "water_ratio=1.5"]) == 2  # one column twice
+    assert main([*base, "--effect", "MoistureHardness", "--conditions", "water_ratio=1.3,1.3"]) == 2  # a value twice
     assert not (tmp_path / "bad" / "measurements.csv").exists()

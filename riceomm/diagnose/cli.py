@@ -93,14 +93,23 @@ def run(args) -> int:
     return 0
 
 
-def _key_number(text: str, option: str) -> tuple[str, float]:
-    key, eq, val = text.partition("=")
-    try:
-        if not eq or not key:
-            raise ValueError
-        return key, float(val)
-    except ValueError:
-        raise ValueError(f"{option} {text!r} must be NAME=NUMBER") from None
+def _key_table(items, option: str, many: bool = False) -> dict:
+    """{NAME: number} of repeated ``option NAME=NUMBER`` (``many``: NAME=NUMBER,NUMBER,... -> a list);
+    a malformed item or a NAME given twice is refused with the option named."""
+    form = "NAME=NUMBER,NUMBER,..." if many else "NAME=NUMBER"
+    out = {}
+    for text in items:
+        key, eq, val = text.partition("=")
+        try:
+            if not eq or not key:
+                raise ValueError
+            vals = [float(v) for v in val.split(",")] if many else float(val)
+        except ValueError:
+            raise ValueError(f"{option} {text!r} must be {form}") from None
+        if key in out:
+            raise ValueError(f"{option} {key} is given twice; give each once")
+        out[key] = vals
+    return out
 
 
 def register_synth(sub):
@@ -133,18 +142,12 @@ def run_synth(args) -> int:
     if "ball_curve" in parse_targets(args.targets) and args.seeds < 2:
         raise ValueError(f"--seeds {args.seeds}: a ball curve's specimens are the truth's packings; use --seeds >= 2")
     model = model_from_args(args)
-    params = dict(_key_number(p, "--param") for p in args.param)
+    params = _key_table(args.param, "--param")
     if params and args.effect == "none":
         raise ValueError(f"--param {args.param[0]}: a null set (--effect none) has no effect parameters")
-    conditions = {}
-    for c in args.conditions:
-        key, eq, vals = c.partition("=")
-        try:
-            conditions[key] = [float(v) for v in vals.split(",")]
-        except ValueError:
-            raise ValueError(f"--conditions {c!r} must be COLUMN=NUMBER,NUMBER,...") from None
-        if not eq or not key:
-            raise ValueError(f"--conditions {c!r} must be COLUMN=NUMBER,NUMBER,...")
+    if "strength" in params:
+        raise ValueError("--param strength=...: the hidden effect's strength is --strength")
+    conditions = _key_table(args.conditions, "--conditions", many=True)
     truth = model if args.effect == "none" else \
         model.with_effects({"type": args.effect, "strength": args.strength, **params})
     targets = parse_targets(args.targets)
@@ -234,10 +237,7 @@ def run_calibrate(args) -> int:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
     effects = [e for e in args.effects.split(",") if e]
     fit = [f for f in args.fit.split(",") if f]
-    holdout = {}
-    for h in args.holdout:
-        key, val = _key_number(h, "--holdout")
-        holdout[key] = val
+    holdout = _key_table(args.holdout, "--holdout")
     base = Model()
     history = Path(args.out) / "history.csv"
     if not args.model and history.exists():  # build on the last accepted version

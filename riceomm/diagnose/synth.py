@@ -67,6 +67,9 @@ def expand_template(template: pd.DataFrame, grid: dict) -> pd.DataFrame:
         bad = [v for v in vals if not (np.isfinite(v) and v > 0)]
         if bad or not vals:
             raise ValueError(f"--conditions {col}={','.join(map(str, values))}: give positive numbers")
+        if len(set(vals)) < len(vals):
+            raise ValueError(f"--conditions {col}={','.join(map(str, values))}: a value given twice would "
+                             "write its measurements twice")
         has = out[col].notna()
         if not has.any():
             raise ValueError(f"--conditions {col}=...: no template measurement has a {col} to vary")
