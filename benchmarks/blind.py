@@ -3,7 +3,7 @@
     python benchmarks/blind.py [--effects MoistureHardness,CapillaryBridge,LoadHistoryAdhesion]
         [--outside tests/plugins/wet_stiffening.py:WetStiffening] [--nulls 1] [--strengths 0.5,2.0]
         [--targets modulus,grain_curve,adhesion] [--seeds 2] [--draw-seed 2026] [--workers N]
-        [--sets-per-effect 1]
+        [--sets-per-effect 1] [--only NAME,...]
         [--work runs/blind] [--results benchmarks/results/blind-DATE]
 
 Per in-library effect ``--sets-per-effect`` data sets (each strength drawn uniformly from --strengths
@@ -87,6 +87,9 @@ def main():
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--draw-seed", type=int, default=2026)
     ap.add_argument("--workers", type=int, default=None, help="default: one per core; 0: in this process")
+    ap.add_argument("--only", default=None, metavar="NAME,...",
+                    help="diagnose only these sets (names as in --work/data, e.g. out-StarchGlue,null-0); each "
+                         "keeps the strength and data seed it has in the whole benchmark")
     ap.add_argument("--rescore", action="store_true",
                     help="score the sets already diagnosed in --work (an interrupted run) without simulating")
     ap.add_argument("--work", default="runs/blind", help="data sets, diagnoses and runs (reused on a rerun)")
@@ -105,7 +108,7 @@ def main():
     seeds = list(range(1, a.seeds + 1))
     out = Path(a.work)
     workers = loop_workers(a.workers)
-    engine = EngineSettings(platform="CPU", threads=1 if workers else None)
+    engine = EngineSettings(threads=1 if workers else None)
     truths = [(f"in-{e}", Model().with_effects({"type": e, "strength": round(float(rng.uniform(lo, hi)), 3)}))
               for e in a.effects.split(",")]
     truths += [(f"null-{k}", Model()) for k in range(a.nulls)]
@@ -116,14 +119,21 @@ def main():
         truths += [(f"in-{e}-{k}", Model().with_effects({"type": e, "strength": round(float(rng.uniform(lo, hi)), 3)}))
                    for e in a.effects.split(",")]
         truths += [(f"null-{a.nulls + (k - 1) * a.nulls + j}", Model()) for j in range(a.nulls)]
+    seeded = [(name, truth, 100 + k) for k, (name, truth) in enumerate(truths)]
+    if a.only:
+        keep = a.only.split(",")
+        unknown = sorted(set(keep) - {n for n, _, _ in seeded})
+        if unknown:
+            raise ValueError(f"--only: no set named {', '.join(unknown)}; the sets: {', '.join(n for n, _, _ in seeded)}")
+        seeded = [x for x in seeded if x[0] in keep]
     outside_names = {o.split(":")[1] for o in outside}
     candidates = [c for c in candidate_names("all") if c not in outside_names]  # the library only
     with local_client(0 if a.rescore else workers) as client:
         datasets = []
-        for k, (name, truth) in enumerate(truths):
+        for name, truth, data_seed in seeded:
             d = out / "data" / name
             if not (d / "truth.json").is_file():
-                synth(truth, targets, seeds, d, engine, data_seed=100 + k, log=lambda *x: None, client=client)
+                synth(truth, targets, seeds, d, engine, data_seed=data_seed, log=lambda *x: None, client=client)
             datasets.append(d)
             print(f"data set {name}: {time.perf_counter() - t0:.0f} s", flush=True)
         if a.rescore:
@@ -135,7 +145,7 @@ def main():
             s = blind(datasets, candidates, "auto", seeds, out / "diagnoses", engine, client=client)
     s["command"] = "python " + " ".join(sys.argv)
     s["wall_s"] = time.perf_counter() - t0
-    s["machine"] = f"{cpu_model()}, {os.cpu_count()} cores, CPU platform, {workers} worker(s)"
+    s["machine"] = f"{cpu_model()}, {os.cpu_count()} cores, platform auto, {workers} worker(s)"
     res = Path(a.results)
     res.parent.mkdir(parents=True, exist_ok=True)
     res.with_suffix(".json").write_text(json.dumps(s, indent=1, default=float) + "\n")

@@ -13,7 +13,7 @@ from .effects.base import check_number
 from .effects.fast_lj import ENERGY_ONLY_GROUP, INTEGRATION_GROUPS
 from .kernels import plugin
 from .model.assembly import GrainAssembly, build_system, build_topology
-from .platforms import get_platform
+from .platforms import check_platform_name, get_platform
 
 
 class SimulationBlewUpError(RuntimeError):
@@ -33,7 +33,10 @@ class EngineSettings:
     dt : float
         Time step [tau]. Paper: 0.001.
     platform : str
-        Reference, CPU, CUDA or OpenCL.
+        "auto" (default): Reference where every force of the run's System is riceomm's C++ kernel
+        and nothing is constrained (the default model: faster per step, the same run bit for bit),
+        else CPU (effects on OpenMM custom forces, apparatus, constraints); or Reference, CPU, CUDA,
+        OpenCL. A run records the platform it used.
     threads : int or None
         CPU threads (None: all cores).
     bonds : str
@@ -68,7 +71,7 @@ class EngineSettings:
     temperature: float = units.PAPER_REDUCED_TEMPERATURE
     friction: float = 0.5
     dt: float = 0.001
-    platform: str = "CPU"
+    platform: str = "auto"
     threads: int | None = None
     bonds: str = "harmonic"
     bond_k: float = 5000.0
@@ -84,7 +87,7 @@ class EngineSettings:
         if self.threads is not None and (isinstance(self.threads, bool) or int(self.threads) != self.threads
                                          or self.threads < 1):
             raise ValueError(f"threads={self.threads!r} must be a positive integer (or unset: all cores)")
-        get_platform(self.platform, self.threads)  # validates the name early
+        check_platform_name(self.platform)
         if self.bonds not in ("harmonic", "constraints"):
             raise ValueError(f"bonds={self.bonds!r} must be 'harmonic' or 'constraints'")
         check_number("bond_k", self.bond_k, low=0.0, low_open=True)
@@ -101,7 +104,7 @@ class EngineSettings:
         for name, value, native in (("bonded", self.bonded, "native"), ("lj", self.lj, "nonbonded"),
                                     ("integrator", self.integrator, "native")):
             if value == "plugin":
-                if not plugin.supports(self.platform):
+                if not plugin.supports(self._kernel_platform()):
                     raise ValueError(f"{name}='plugin' runs on {' and '.join(plugin.PLATFORMS)} only, not "
                                      f"platform={self.platform!r}; use {name}='{native}' or 'auto'")
                 plugin.load()  # raises PluginUnavailable with the compiler's message
@@ -110,7 +113,11 @@ class EngineSettings:
         """``value``, or for "auto": "plugin" where riceomm's plugin serves this platform, else ``fallback``."""
         if value != "auto":
             return value
-        return "plugin" if plugin.usable(self.platform) else fallback
+        return "plugin" if plugin.usable(self._kernel_platform()) else fallback
+
+    def _kernel_platform(self) -> str:
+        """The platform the kernel choice is made for ("auto" runs riceomm's kernels on Reference or CPU)."""
+        return "CPU" if self.platform == "auto" else self.platform
 
     def bonded_kernel(self) -> str:
         """The bonded kernel this run uses: "plugin" or "native" ("auto" resolved)."""
@@ -169,7 +176,7 @@ def make_simulation(assembly: GrainAssembly, effects, settings: EngineSettings, 
     integrator = make_integrator(settings, gamma, seed)
     if any(f.getForceGroup() == ENERGY_ONLY_GROUP for f in system.getForces()):
         integrator.setIntegrationForceGroups(set(INTEGRATION_GROUPS))  # energy-only terms (fast_lj) are not integrated
-    platform, props = get_platform(settings.platform, settings.threads)
+    platform, props = get_platform(settings.platform, settings.threads, system)
     sim = app.Simulation(build_topology(assembly), system, integrator, platform, props)
     sim.context.setPositions(assembly.positions)
     if velocities is not None:

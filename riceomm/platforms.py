@@ -9,24 +9,55 @@ import openmm
 from .kernels import plugin
 
 PLATFORM_NAMES = ("Reference", "CPU", "CUDA", "OpenCL")
+#: The names a user may give: a platform, or "auto" (:func:`choose_platform`).
+PLATFORM_CHOICES = ("auto",) + PLATFORM_NAMES
+#: Every platform :func:`get_platform` gave in this process, in order (a task's record of where it ran).
+CHOSEN: list[str] = []
 
 
 def available_platforms() -> list[str]:
     return [openmm.Platform.getPlatform(i).getName() for i in range(openmm.Platform.getNumPlatforms())]
 
 
-def get_platform(name: str, threads: int | None = None):
-    """Return ``(platform, properties)`` for a platform name (Reference, CPU, CUDA, OpenCL); ``threads``
-    (None: one per core) sets the CPU platform's threads and riceomm's kernels' on Reference."""
-    if name not in PLATFORM_NAMES:
-        raise ValueError(f"platform={name!r} is unknown; choose one of {', '.join(PLATFORM_NAMES)}")
-    if name not in available_platforms():
+def is_riceomm_force(force) -> bool:
+    """A force of riceomm's C++ plugin (GrainBondedForce, GrainPairForce): OpenMM gives a plugin's
+    deserialized force no Python class of its own, only ``openmm.Force``."""
+    return type(force) is openmm.Force
+
+
+def choose_platform(name: str, system=None) -> str:
+    """The platform a Context of ``system`` runs on: ``name``, or for "auto" Reference where every force
+    is riceomm's and nothing is constrained (the CPU platform's per-step bookkeeping is most of a small
+    system's step: ``benchmarks/platform_step_rate.py``; the run is the same bit for bit, tested), else
+    CPU (OpenMM's custom forces and constraint solver are threaded and vectorised there only)."""
+    if name != "auto":
+        return name
+    if system is not None and system.getNumConstraints() == 0 and system.getNumForces() > 0 and \
+            all(is_riceomm_force(f) for f in system.getForces()) and plugin.usable("Reference"):
+        return "Reference"
+    return "CPU"
+
+
+def check_platform_name(name: str) -> None:
+    """Raise a ValueError naming ``name`` unless it is "auto" or a platform of this machine."""
+    if name not in PLATFORM_CHOICES:
+        raise ValueError(f"platform={name!r} is unknown; choose one of {', '.join(PLATFORM_CHOICES)}")
+    if name != "auto" and name not in available_platforms():
         raise ValueError(f"platform={name!r} is not available on this machine "
                          f"(available: {', '.join(available_platforms())}); for CUDA install openmm-cuda-12")
+
+
+def get_platform(name: str, threads: int | None = None, system=None):
+    """Return ``(platform, properties)`` for a platform name (Reference, CPU, CUDA, OpenCL, or "auto":
+    :func:`choose_platform` for ``system``); ``threads`` (None: one per core) sets the CPU platform's
+    threads and riceomm's kernels' on both."""
+    check_platform_name(name)
+    name = choose_platform(name, system)
+    CHOSEN.append(name)
     props = {}
-    # riceomm's own kernels: ``threads`` on Reference (which has no thread property), the platform's
-    # own setting on CPU
-    plugin.set_threads(threads if name == "Reference" else 0)
+    # riceomm's kernels: one count per process, the same on both platforms (Reference has no thread
+    # property), so a Reference and a CPU Context of one process do not reset each other's
+    plugin.set_threads(threads)
     if name == "CPU":
         n = threads or int(os.environ.get("OPENMM_CPU_THREADS", 0)) or os.cpu_count() or 1
         props["Threads"] = str(n)
@@ -36,6 +67,6 @@ def get_platform(name: str, threads: int | None = None):
     return openmm.Platform.getPlatformByName(name), props
 
 
-def make_context(system, integrator, platform: str = "CPU", threads: int | None = None):
-    plat, props = get_platform(platform, threads)
+def make_context(system, integrator, platform: str = "auto", threads: int | None = None):
+    plat, props = get_platform(platform, threads, system)
     return openmm.Context(system, integrator, plat, props)

@@ -201,4 +201,6 @@ def test_the_reference_platform_runs_riceomms_kernels_on_the_threads_it_is_given
     assert plugin._state["threads"] == threads
     assert np.array_equal(cpu, ref)
     final_positions(asm, effects, EngineSettings(platform="CPU", threads=2), 5, 10)
-    assert plugin._state["threads"] == 0  # the CPU platform's own Threads property rules again
+    assert plugin._state["threads"] == 2  # one count per process, the last Context's, on either platform
+    final_positions(asm, effects, EngineSettings(platform="CPU"), 5, 10)
+    assert plugin._state["threads"] == 0  # unset: each platform's own pool (one thread per core)

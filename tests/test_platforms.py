@@ -8,9 +8,12 @@ import pytest
 
 from riceomm.effects import GrainHardness, LJAdhesion
 from riceomm.model.assembly import build_system
-from riceomm.platforms import make_context, get_platform
+from riceomm.kernels import plugin
+from riceomm.platforms import PLATFORM_NAMES, choose_platform, get_platform, make_context
 
 from conftest import PLATFORMS
+
+plugin_only = pytest.mark.skipif(not plugin.available(), reason="riceomm's C++ kernels do not build here")
 
 
 def _state(asm, platform):
@@ -35,3 +38,70 @@ def test_reference_and_cpu_agree(small_packing):
 def test_unknown_platform_is_named():
     with pytest.raises(ValueError, match="platform='Quantum'"):
         get_platform("Quantum")
+
+
+# ---- "auto": Reference where every force is riceomm's C++ kernel ------------------------------------
+
+def _system(asm, *extra, engine=None):
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings
+    eng = engine or EngineSettings()
+    return build_system(asm, Model(K=100.0, epsilon=1.0, effects=extra).effects(), bonds=eng.bonds,
+                        bond_k=eng.bond_k, lj=eng.lj_kernel(), bonded=eng.bonded_kernel())
+
+
+@plugin_only
+def test_auto_picks_reference_only_where_every_force_is_riceomms(small_packing):
+    from riceomm.effects import CapillaryBridge, MoistureHardness
+    from riceomm.engine import EngineSettings
+    asm, _ = small_packing
+    assert choose_platform("auto", _system(asm)) == "Reference"
+    assert choose_platform("auto", _system(asm, MoistureHardness(strength=0.5))) == "Reference"  # its C++ angles
+    assert choose_platform("auto", _system(asm, CapillaryBridge(strength=1.0))) == "CPU"  # an OpenMM custom force
+    assert choose_platform("auto", _system(asm, engine=EngineSettings(lj="custom"))) == "CPU"
+    assert choose_platform("auto", _system(asm, engine=EngineSettings(bonds="constraints"))) == "CPU"
+    assert choose_platform("auto", openmm.System()) == "CPU"  # nothing to judge by
+    assert choose_platform("auto") == "CPU"
+    for name in PLATFORM_NAMES:  # a named platform is kept whatever the forces
+        assert choose_platform(name, _system(asm)) == name
+
+
+def test_auto_is_the_default_and_named_in_errors():
+    from riceomm.engine import EngineSettings
+    assert EngineSettings().platform == "auto"
+    assert "platform" not in EngineSettings().physics_dict()  # where a run goes does not key its result
+    with pytest.raises(ValueError, match="platform='Quantum' is unknown; choose one of auto, Reference"):
+        EngineSettings(platform="Quantum")
+
+
+@plugin_only
+@pytest.mark.skipif("CPU" not in PLATFORMS, reason="CPU platform not in this OpenMM build")
+def test_an_auto_run_is_the_cpu_run_bit_for_bit_and_records_where_it_ran(tmp_path):
+    """The default model on "auto" runs on Reference; every frame equals the CPU platform's, the run's
+    files say which platform ran it, and a checkpoint written on CPU resumes there."""
+    import json
+    import pandas as pd
+    from dataclasses import replace
+    from riceomm.protocols import compression as C
+    from test_run import small_config
+    frames = {}
+    for name in ("auto", "CPU"):
+        cfg = small_config(platform=name)
+        frames[name] = C.run_compression(cfg, tmp_path / name, packing_cache=tmp_path / "packings",
+                                         log=lambda *a: None, progress=False)
+    pd.testing.assert_frame_equal(frames["auto"], frames["CPU"], check_exact=True)
+    assert json.loads((tmp_path / "auto" / "run.json").read_text())["platform"] == "Reference"
+    assert json.loads((tmp_path / "CPU" / "run.json").read_text())["platform"] == "CPU"
+    assert json.loads((tmp_path / "auto" / "checkpoint.json").read_text())["platform"] == "Reference"
+    # an unfinished run checkpointed on CPU, resumed under "auto": it goes on on CPU (the checkpoint
+    # loads on the platform that wrote it only), the same frames
+    run = tmp_path / "CPU"
+    info = json.loads((run / "run.json").read_text())
+    info["status"] = "running"
+    (run / "run.json").write_text(json.dumps(info))
+    log = []
+    again = C.run_compression(small_config(platform="auto"), run, packing_cache=tmp_path / "packings",
+                              log=log.append, progress=False)
+    assert any("resuming at step" in m for m in log) and not any("does not load" in m for m in log), log
+    pd.testing.assert_frame_equal(again, frames["CPU"], check_exact=True)
+    assert json.loads((run / "run.json").read_text())["platform"] == "CPU"

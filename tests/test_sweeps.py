@@ -95,7 +95,9 @@ def test_sweep_on_two_workers_fills_the_catalog_and_reuses_only_intact_runs(tmp_
     table = cat.table()
     assert sorted(zip(table["label"], table["seed"])) == [("K100", 1), ("K100", 2), ("K50", 1), ("K50", 2)]
     assert (table["status"] == "done").all() and (table["attempts"] == 1).all()
-    assert set(table["threads"]) == {1} and set(table["platform"]) == {"CPU"}
+    # the packing is cached: every run used "auto"'s choice for the model alone, and the catalog says which
+    from riceomm.kernels import plugin
+    assert set(table["threads"]) == {1} and set(table["platform"]) == {"Reference" if plugin.available() else "CPU"}
     assert len({json.loads(s)["frames.csv"] for s in table["checksums"]}) == 4
     # the results table: tidy, units named, one value per run and observable
     peak = res[res["observable"] == "stress_zz_max"]

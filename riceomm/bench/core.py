@@ -129,7 +129,7 @@ def time_setup(asm: GrainAssembly, settings: EngineSettings, effects=None) -> di
                           bonded=settings.bonded_kernel())
     t1 = time.perf_counter()
     integ = make_integrator(settings, settings.friction, seed=1)
-    plat, props = get_platform(settings.platform, settings.threads)
+    plat, props = get_platform(settings.platform, settings.threads, system)
     ctx = openmm.Context(system, integ, plat, props)
     ctx.setPositions(asm.positions)
     ctx.getState(getEnergy=True)  # first force evaluation: lazy set-up included
@@ -331,7 +331,7 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
                                 0.5, seed=1)
         if comp == "lj_nonbonded":
             integ.setIntegrationForceGroups(set(INTEGRATION_GROUPS))
-        plat, props = get_platform(platform, threads)
+        plat, props = get_platform(platform, threads, s)
         ctx = openmm.Context(s, integ, plat, props)
         ctx.setPositions(asm.positions)
         if comp == "constraints":
@@ -528,6 +528,16 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
         log(f"  {r:13s} {md[r]['steps_per_s']:7.1f} steps/s ({md_r[r]['steps_per_s']:.1f} with rescale), "
             f"{md_r[r]['tau_per_wall_hour']:.0f} tau/h")
     del timed
+    # the loop's quick system (8 grains, 1000 beads), where a step's fixed part weighs most
+    small = [r for r in ("default", "fast") if r in reps]
+    if small:
+        timed = [make_timed(r, packings[8], engine_settings(r, platform, threads), rescale_interval=10) for r in small]
+        md8 = time_steps(timed, 2 * n_steps, repeats, with_rescale=True)
+        result["steps_8"] = {r: {"with_rescale_steps_per_s": md8[r]["steps_per_s"], "dt_tau": md8[r]["dt_tau"],
+                                 "rounds_steps_per_s": md8[r].get("rounds_steps_per_s")} for r in small}
+        for r in small:
+            log(f"  8 grains: {r:13s} {md8[r]['steps_per_s']:7.1f} steps/s with rescale")
+        del timed
 
     if effects_cost:
         log("cost per step of each library effect (27 grains, default representation, with rescale and updaters)")
@@ -573,7 +583,7 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
         from .lammps import lammps_bench
         log("LAMMPS, same configuration (27 grains, harmonic bonds)")
         result["lammps"] = lammps_bench(main, n_steps=max(n_steps, 500), repeats=repeats, log=log,
-                                        paper_asm=run_asm)
+                                        paper_asm=run_asm, small_asm=packings[8])
         if result["lammps"].get("available"):
             result["lammps_ratio"] = compare_lammps(result)
     else:
@@ -613,6 +623,10 @@ def compare_lammps(result: dict) -> dict:
         out[r] = {"steps_per_s_ratio": v["with_rescale_steps_per_s"] / lbest["steps_per_s"],
                   "tau_per_wall_ratio": (v["with_rescale_steps_per_s"] * v["dt_tau"])
                   / (lbest["steps_per_s"] * lmp["dt_tau"])}
+    if "best_8" in lmp:
+        out["lammps_best_config_8"], out["lammps_steps_per_s_8"] = lmp["best_8"]["config"], lmp["best_8"]["steps_per_s"]
+        for r, v in (result.get("steps_8") or {}).items():
+            out[r]["steps_per_s_ratio_8"] = v["with_rescale_steps_per_s"] / lmp["best_8"]["steps_per_s"]
     if "paper_run" in lmp:
         lp = lmp["paper_run"]
         for r, v in result["paper_run"].items():

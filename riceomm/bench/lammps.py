@@ -247,10 +247,10 @@ def run_lammps(directory, config: str = "serial", timeout: float = 900.0) -> dic
 
 
 def lammps_bench(asm, n_steps=500, repeats=2, configs=("serial", "omp2", "mpi2"), dt=0.001, K=100.0,
-                 paper_asm=None, log=print, workdir=None) -> dict:
+                 paper_asm=None, log=print, workdir=None, small_asm=None) -> dict:
     """Best-of-``repeats`` LAMMPS steps/s of the assembly for each parallel configuration
-    (interleaved), and the best configuration's time to solution of the paper's run
-    (``paper_asm``: 54 grains) when given."""
+    (interleaved), the best configuration's time to solution of the paper's run (``paper_asm``: 54
+    grains) and every configuration's steps/s of ``small_asm`` (the loop's 8 grains), when given."""
     st = lammps_status()
     if not st["available"]:
         log(f"  LAMMPS: not installed ({st['reason']})")
@@ -284,6 +284,23 @@ def lammps_bench(asm, n_steps=500, repeats=2, configs=("serial", "omp2", "mpi2")
         best = max(per.values(), key=lambda r: r["steps_per_s"])
         out = {**st, "counts": counts, "dt_tau": dt, "per_config": per, "errors": errors,
                "best": {"config": best["config"], "steps_per_s": best["steps_per_s"]}}
+        if small_asm is not None:
+            write_lammps(small_asm, root / "n8", K=K, dt=dt, n_steps=2 * n_steps)
+            small = {c: [] for c in per}
+            for _ in range(repeats):
+                for c in small:
+                    try:
+                        small[c].append(run_lammps(root / "n8", c))
+                    except Exception as exc:  # reported, not fatal
+                        errors[f"{c} (8 grains)"] = str(exc)
+            out["per_config_8"] = {c: {**max(r, key=lambda x: x["steps_per_s"]),
+                                       "rounds_steps_per_s": [round(x["steps_per_s"], 1) for x in r]}
+                                   for c, r in small.items() if r}
+            if out["per_config_8"]:
+                b8 = max(out["per_config_8"].values(), key=lambda r: r["steps_per_s"])
+                out["best_8"] = {"config": b8["config"], "steps_per_s": b8["steps_per_s"]}
+                log("  LAMMPS 8 grains: " + ", ".join(f"{c} {v['steps_per_s']:.1f}" for c, v in out["per_config_8"].items())
+                    + " steps/s")
         if paper_asm is not None:
             write_lammps(paper_asm, root / "n54", K=K, dt=dt, n_steps=max(200, n_steps // 2))
             runs = [run_lammps(root / "n54", best["config"]) for _ in range(repeats)]

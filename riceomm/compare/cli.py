@@ -12,7 +12,7 @@ from ..effects.cli import add_model_arguments, model_from_args
 from ..engine import EngineSettings
 from ..sweeps.runner import TaskRunner, local_client
 from ..measurements import load_measurements, load_paper_measurements
-from ..platforms import PLATFORM_NAMES
+from ..platforms import PLATFORM_CHOICES
 from .evaluate import TARGET_OBSERVABLES, TARGETS, TASK_TARGETS, evaluate, targets_for
 from .plots import plot_curve_with_range, plot_measured_curves, plot_residual_map, plot_sim_vs_measured
 from .report import write_report
@@ -31,7 +31,7 @@ def register(sub):
     p.add_argument("--file", action="append", default=[], help="extra measurement CSV file(s)")
     p.add_argument("--no-paper", action="store_true", help="use only --file measurements")
     p.add_argument("--out", default="runs/compare", help="output folder")
-    p.add_argument("--platform", default="CPU", choices=PLATFORM_NAMES, help="OpenMM platform")
+    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto)")
     p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--targets", default="auto", help=TARGETS_HELP)
     p.set_defaults(func=run)

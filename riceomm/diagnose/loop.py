@@ -11,6 +11,7 @@ from ..compare.evaluate import evaluate
 from ..sweeps.runner import TaskRunner
 from ..effects import BASE_EFFECTS, Model, available
 from .score import candidate_scores, held_out_check, sensitivity_rows
+from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
 import numpy as np
 
 from .why import (alarm_from_null, max_score_null, null_draws, null_strength_sd, parameter_drift, plot_residuals,
@@ -95,7 +96,8 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
         return "no missing effect is needed: the misfit is consistent with noise" + power
     best = ranking.iloc[0]
     if best["p_value_corrected"] >= ALPHA:
-        return "something outside the candidate list remains: no candidate is significant"
+        shape = f"; the misfit's clearest shape: {alarm['best_shape']}" if alarm.get("best_shape") else ""
+        return "something outside the candidate list remains: no candidate is significant" + shape
     if refit is not None and not refit.get("misfit_remains", refit["chi2_per_dof_after"] > chi2_99):
         return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
                 + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd"))))
@@ -149,9 +151,16 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     for name in candidates:
         moved[name] = ev(model.with_effects({"type": name, "strength": step}), f"candidate-{name}").residuals
     ranking = candidate_scores(base.residuals, moved, {n: step for n in candidates}, base.noise)
+    shapes = misfit_shapes(base.residuals)
+    vectors = {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()}
     null = null_draws(base.residuals, NULL_DRAWS, 0, base.noise,
-                      {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()})
-    lm_null = max_score_null(null)
+                      {**vectors, **{SHAPE + k: v["vector"] for k, v in shapes.items()}})
+    lm_null = max_score_null(null, list(vectors))
+    shape_table = shape_scores(base.residuals, shapes, base.noise)
+    shape_null = max_score_null(null, [SHAPE + k for k in shapes], two_sided=True)
+    shape_table["p_value_corrected"] = [float((1 + np.sum(shape_null >= lm)) / (1 + len(shape_null)))
+                                        for lm in shape_table["LM"]]
+    shape_table.to_csv(out / "shapes.csv", index=False)
     ranking["p_value_corrected"] = [float((1 + np.sum(lm_null >= lm)) / (1 + len(lm_null))) for lm in ranking["LM"]]
     # the strength's sd: the linearised 1/sqrt(H) and the simulated null's (estimated noise included);
     # the larger is the one reported
@@ -167,20 +176,25 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     ranking["strength_plausible"] = [p[1] for p in plaus]
     omnibus = alarm_from_null(base.residuals, ALPHA / 2, noise=base.noise, null=null)
     directed = float(ranking["p_value_corrected"].min()) if len(ranking) else 1.0
+    shaped = float(shape_table["p_value_corrected"].min()) if len(shape_table) else 1.0
+    tests = (omnibus["p_value_simulated"], directed, shaped)
     alarm = {"chi2_per_dof": s0["chi2_per_dof"], "dof": s0["dof"], "range_99pct_if_model_is_right": [lo, hi],
              "p_value_textbook": float(stats.chi2.sf(s0["chi2_per_dof"] * s0["dof"], s0["dof"])) if s0["dof"] else 1.0,
-             "p_value": min(1.0, 2 * min(omnibus["p_value_simulated"], directed)),
+             "p_value": min(1.0, len(tests) * min(tests)),
              "p_value_omnibus": omnibus["p_value_simulated"], "p_value_best_candidate": directed,
+             "p_value_best_shape": shaped,
+             "best_shape": describe(shape_table.iloc[0]) if len(shape_table) else "",
              "simulated_null": omnibus,
              "null": "simulated (the model as the truth, its measurement and replicate noise drawn; "
-                     "riceomm/diagnose/why.py); two tests, Bonferroni over both: the omnibus chi^2 (any misfit) "
-                     "and the largest candidate score (a misfit along a candidate); the textbook chi^2 range is "
-                     "kept for reference"}
+                     "riceomm/diagnose/why.py); three tests, Bonferroni over them: the omnibus chi^2 (any misfit), "
+                     "the largest candidate score (a misfit along a candidate) and the largest misfit shape (an "
+                     "observable off by a fraction, or by one that changes along a condition: "
+                     "riceomm/diagnose/shapes.py); the textbook chi^2 range is kept for reference"}
     alarm["alarm"] = bool(alarm["p_value"] < ALPHA)
     result = {"model": {"key": model.key(), **model.to_dict()}, "targets": list(targets), "seeds": list(seeds),
               "alarm": alarm, "not_scored": s0.get("not_simulated", []),
               "dropped_replicates": s0.get("dropped_replicates", []), "ranking": ranking.to_dict(orient="records"),
-              "trends": trends.to_dict(orient="records")}
+              "trends": trends.to_dict(orient="records"), "shapes": shape_table.to_dict(orient="records")}
     if drift:
         result["drift"] = drifts.to_dict(orient="records")
     best = ranking.iloc[0]

@@ -142,16 +142,16 @@ def _null_score(jw: np.ndarray, w: np.ndarray):
     return np.where(ok, jw * w, 0.0).sum(axis=1), np.where(ok, jw ** 2, 0.0).sum(axis=1)
 
 
-def max_score_null(null: dict) -> np.ndarray:
-    """(draws,) the largest one-sided LM statistic over the candidates in ``null['v']`` (their raw
-    sensitivities whitened per draw) under the null: the max-statistic (Westfall-Young) reference
+def max_score_null(null: dict, names=None, two_sided: bool = False) -> np.ndarray:
+    """(draws,) the largest LM statistic over the vectors ``names`` of ``null['v']`` (default all; their
+    raw sensitivities whitened per draw) under the null: the max-statistic (Westfall-Young) reference
     that corrects the ranking for the number of candidates and for the noise estimated from few
-    replicates."""
+    replicates. One-sided (a candidate's strength is >= 0) unless ``two_sided`` (misfit shapes)."""
     best = np.zeros(len(null["chi2"]))
-    for jw in null["v"].values():
-        g, h = _null_score(jw, null["w"])
+    for name in (null["v"] if names is None else names):
+        g, h = _null_score(null["v"][name], null["w"])
         with np.errstate(divide="ignore", invalid="ignore"):
-            lm = np.where((g < 0) & (h > 0), g * g / h, 0.0)
+            lm = np.where(((g < 0) | two_sided) & (h > 0), g * g / h, 0.0)
         best = np.maximum(best, lm)
     return best
 

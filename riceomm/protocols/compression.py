@@ -12,7 +12,7 @@ import hashlib
 import io
 import json
 import math
-from dataclasses import dataclass, field, asdict
+from dataclasses import dataclass, field, asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -442,8 +442,11 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
     resume = what == "resume"
     meta = found if resume else None
     copies = (meta.get("copies", nz) if resume else 1) if stack_later else nz
-    if resume:
-        sim = make_simulation(single.replicated(1, 1, copies), effects, config.engine, config.seed)
+    if resume:  # a checkpoint loads on the platform that wrote it only (before "auto": CPU)
+        engine = config.engine
+        if engine.platform == "auto":
+            engine = replace(engine, platform=found.get("platform", "CPU"))
+        sim = make_simulation(single.replicated(1, 1, copies), effects, engine, config.seed)
         try:
             sim.context.loadCheckpoint(ckpt.read_bytes())
         except openmm.OpenMMException as exc:
@@ -467,6 +470,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
             "final_strain": final_strain, "strain_limit_2cutoff": strain_limit, "packing": pack_info,
             "replicated_at_step": stack_step, "bonded_kernel": config.engine.bonded_kernel(),
             "lj_kernel": config.engine.lj_kernel(), "integrator_kernel": config.engine.integrator_kernel(),
+            "platform": sim.context.getPlatform().getName(),
             "units": "reduced LJ: sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, "
                      "1 epsilon = 1 kJ/mol, 1 mass = 1 Da, 1 tau = 1 ps"}
     atomic_write_json(run_json, info)
@@ -538,8 +542,9 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
     info.update(status="done", stop_reason=reason, last_step=sim.currentStep, frames=frames.frames,
                 sha256={"frames.csv": sha256_file(csv_path)})
     atomic_write_json(run_json, info)
-    log(f"{config.name}: done ({reason}) at step {sim.currentStep}, strain {frames.last['strain']:.3f}")
-    return pd.read_csv(csv_path)
+    df = pd.read_csv(csv_path)  # frames.last is None when the run resumed at its last step
+    log(f"{config.name}: done ({reason}) at step {sim.currentStep}, strain {df['strain'].iloc[-1]:.3f}")
+    return df
 
 
 def thermalized_simulation(assembly, effects, config: RunConfig):
@@ -615,4 +620,4 @@ def _checkpoint(sim, path, meta_path, step, frames, box0, copies=1, effects=()):
     data = sim.context.createCheckpoint()
     atomic_write_bytes(path, data)
     atomic_write_json(meta_path, {"step": step, "frames": frames, "box0": list(map(float, box0)), "sha256": sha256_bytes(data),
-                                  "copies": int(copies)})
+                                  "copies": int(copies), "platform": sim.context.getPlatform().getName()})

@@ -42,7 +42,7 @@ def pack(grain: Grain, spec: PackingSpec, effects, settings, log=print):
     pair_effects = [e for e in effects if e.pairwise]
     soft = SoftRepulsion(A=10.0)
     all_effects = list(effects) + [soft]
-    soft_settings = replace(settings, threads=1) if settings.platform == "CPU" else settings
+    soft_settings = replace(settings, threads=1) if settings.platform in ("CPU", "auto") else settings
     sim = make_simulation(asm, all_effects, soft_settings, spec.seed, friction=5.0)
     ctx = sim.context
     for e in pair_effects:

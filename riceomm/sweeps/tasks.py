@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import platforms
 from ..effects import Model, load_plugins
 from ..effects.registry import loaded_plugin_files
 from ..engine import EngineSettings, SimulationBlewUpError
@@ -138,6 +139,7 @@ def execute(task: dict, lock_wait_s: float = 600.0) -> dict:
             if time.monotonic() > deadline:
                 raise
             time.sleep(2.0)
+    first_context = len(platforms.CHOSEN)
     try:
         if task["kind"] == "compression":
             cfg = RunConfig.from_dict(task["config"])
@@ -158,7 +160,8 @@ def execute(task: dict, lock_wait_s: float = 600.0) -> dict:
         asked = task["config"]["engine"] if task["kind"] == "compression" else task["engine"]
         return {**base, "status": "failed", "finished_at": time.time(), "platform": asked.get("platform"),
                 "threads": asked.get("threads"), "error": f"{type(exc).__name__}: {exc} [last good frame: {last or 'none written'}]"}
-    return {**base, "status": "done", "finished_at": time.time(), "platform": eng.platform,
+    used = sorted(set(platforms.CHOSEN[first_context:])) or [eng.platform]  # none: every result was reused
+    return {**base, "status": "done", "finished_at": time.time(), "platform": "+".join(used),
             "threads": eng.threads, "summary": summary, "checksums": checksums(task), "error": None}
 
 

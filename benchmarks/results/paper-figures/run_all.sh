@@ -18,8 +18,18 @@ sweep() {  # sweep TOML NAME DT SEED PARAM [sweep_figure options]
   $PY /work/main/analysis/sweep_figure.py $R/$name-s$s --param $param "$@" --out /tmp/$name-s$s \
       --archive $HERE/runs/$name-s$s.csv.gz >> $R/$name.log 2>&1
 }
-# Simulation 1, K <= 200 at dt 0.004 (Fig. 8), three packings
-for s in 1 2 3; do sweep sim1-soft.toml sim1-soft-dt0.004 0.004 $s K; done
+# Simulation 1, K <= 200 at dt 0.004 (Fig. 8), three packings. Seeds 1-2 and seed 3 at K = 10, 50
+# are archived (runs/sim1-soft-dt0.004-s1,-s2,-s3.csv.gz); a new machine runs seed 3's rest as "s3b"
+# (same seed, the K values not yet archived), so the archived runs are kept, not overwritten
+if [ "${RESUME_ONLY:-1}" = 1 ]; then
+  sed 's/^K = \[10, 50, 100, 125, 150, 175, 200\]/K = [100, 125, 150, 175, 200]/' $HERE/sim1-soft.toml > $R/sim1-soft-rest.toml
+  grep -q '^K = \[100, 125' $R/sim1-soft-rest.toml || { echo "sim1-soft-rest: sweep line not found" >&2; exit 1; }
+  $PY -m riceomm sweep $R/sim1-soft-rest.toml --out $R/sim1-soft-dt0.004-s3b --dt 0.004 --workers 2 --threads-per-run 1 --seed 3 --no-progress >> $R/sim1-soft-dt0.004.log 2>&1
+  $PY /work/main/analysis/sweep_figure.py $R/sim1-soft-dt0.004-s3b --param K --out /tmp/sim1-s3b \
+      --archive $HERE/runs/sim1-soft-dt0.004-s3b.csv.gz >> $R/sim1-soft-dt0.004.log 2>&1
+else
+  for s in 1 2 3; do sweep sim1-soft.toml sim1-soft-dt0.004 0.004 $s K; done
+fi
 # Simulation 4 without 0.0005/tau, fastest first (Fig. 11), three packings
 for s in 1 2 3; do sweep sim4-fast.toml sim4-dt0.004 0.004 $s compression_rate --log-x; done
 # Simulation 1, K = 500 and 1000 at dt 0.001
