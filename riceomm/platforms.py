@@ -60,6 +60,12 @@ def get_platform(name: str, threads: int | None = None, system=None):
     plugin.set_threads(threads)
     if name == "CPU":
         n = threads or int(os.environ.get("OPENMM_CPU_THREADS", 0)) or os.cpu_count() or 1
+        if system is not None and any(is_riceomm_force(f) for f in system.getForces()):
+            # riceomm's kernels carry the model on their own n threads (plugin.set_threads) with sums
+            # that do not depend on n; OpenMM's own kernels beside them (an effect's custom forces)
+            # run on one thread, so their sums, and the run, do not depend on n either
+            plugin.set_threads(n)
+            n = 1
         props["Threads"] = str(n)
         props["DeterministicForces"] = "true"  # NonbondedForce sums in a fixed order (riceomm's kernels always do)
     if name in ("CUDA", "OpenCL"):

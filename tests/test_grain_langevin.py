@@ -4,6 +4,8 @@ independence, checkpoints, serialisation and errors."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import openmm
 import pytest
@@ -203,4 +205,4 @@ def test_the_reference_platform_runs_riceomms_kernels_on_the_threads_it_is_given
     final_positions(asm, effects, EngineSettings(platform="CPU", threads=2), 5, 10)
     assert plugin._state["threads"] == 2  # one count per process, the last Context's, on either platform
     final_positions(asm, effects, EngineSettings(platform="CPU"), 5, 10)
-    assert plugin._state["threads"] == 0  # unset: each platform's own pool (one thread per core)
+    assert plugin._state["threads"] == os.cpu_count()  # unset: one per core (riceomm's kernels take the count)

@@ -105,3 +105,19 @@ def test_an_auto_run_is_the_cpu_run_bit_for_bit_and_records_where_it_ran(tmp_pat
     assert any("resuming at step" in m for m in log) and not any("does not load" in m for m in log), log
     pd.testing.assert_frame_equal(again, frames["CPU"], check_exact=True)
     assert json.loads((run / "run.json").read_text())["platform"] == "CPU"
+
+
+@plugin_only
+@pytest.mark.skipif("CPU" not in PLATFORMS, reason="CPU platform not in this OpenMM build")
+@pytest.mark.parametrize("effect", ["SoftSurfaceLayer", "LoadHistoryAdhesion"])
+def test_an_effect_on_openmm_custom_forces_gives_one_run_at_any_cpu_thread_count(small_packing, effect):
+    """OpenMM's CPU kernels sum per thread; beside riceomm's kernels they run on one thread, so a model
+    with an effect on OpenMM's custom forces gives the same run at 1, 2 and 3 threads (before: 1e-9
+    sigma apart after 500 steps on 1000 beads, then chaos)."""
+    from conftest import final_positions
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings
+    asm = small_packing[0].replicated(2, 2, 1)  # 960 beads: several of OpenMM's thread blocks
+    runs = [final_positions(asm, Model(K=100.0, epsilon=1.0, effects=[{"type": effect, "strength": 1.0}]).effects(),
+                            EngineSettings(platform="CPU", threads=t), 5, 400) for t in (1, 2, 3)]
+    assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
