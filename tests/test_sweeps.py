@@ -254,3 +254,34 @@ def test_a_virtual_test_protocol_is_swept_in_process(tmp_path):
     assert set(table["kind"]) == {"single_grain"} and len(table) == len(tasks)
     again = TaskRunner(tmp_path, workers=0, log=quiet).run(tasks, "virtual")  # reused, not rerun
     assert (Catalog(tmp_path).table()["attempts"] == 1).all() and [r["status"] for r in again] == ["done"] * len(tasks)
+
+
+def test_progress_is_a_bar_in_a_terminal_and_one_line_per_run_otherwise():
+    import io
+    from riceomm.sweeps.runner import SweepProgress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    runs = [({"label": "K50", "seed": 1}, {"status": "done", "started_at": 0.0, "finished_at": 2.5}),
+            ({"label": "K100", "seed": 1}, {"status": "failed", "error": "SimulationBlewUpError: NaN"})]
+    term, lines = Terminal(), []
+    bar = SweepProgress(2, "sim1", stream=term)
+    for task, res in runs:
+        bar.update(task, res, lines.append)
+    bar.close()
+    out = term.getvalue()
+    assert lines == []  # a terminal gets the bar, not log lines
+    assert "\r[###############               ] 1/2 runs, 0 failed" in out
+    assert "2/2 runs, 1 failed" in out and "[2/2] K100 seed 1: failed (SimulationBlewUpError: NaN)\n" in out
+    assert out.endswith("\n")
+    plain, lines = io.StringIO(), []
+    bar = SweepProgress(2, "sim1", stream=plain)
+    for task, res in runs:
+        bar.update(task, res, lines.append)
+    assert plain.getvalue() == ""
+    assert lines == ["[1/2] K50 seed 1: done in 2.5 s", "[2/2] K100 seed 1: failed (SimulationBlewUpError: NaN)"]
+    quiet_lines = []
+    SweepProgress(2, "sim1", enabled=False, stream=Terminal()).update(*runs[0], quiet_lines.append)
+    assert quiet_lines == []  # --no-progress: nothing
