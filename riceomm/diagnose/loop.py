@@ -5,15 +5,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 from scipy import stats
 
 from ..compare.evaluate import evaluate
 from ..sweeps.runner import TaskRunner
 from ..effects import BASE_EFFECTS, Model, available
+from .power import detectable_with_seeds
 from .score import candidate_scores, held_out_check, sensitivity_rows
 from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
-import numpy as np
-
 from .why import (alarm_from_null, max_score_null, null_draws, null_strength_sd, parameter_drift, plot_residuals,
                   residual_trends, scored_rows)
 
@@ -90,8 +91,12 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
         power = ""
         if "strength_detectable_80pct" in ranking and len(ranking):
             d = ranking.sort_values("strength_detectable_80pct")
+            more = d.get("strength_detectable_80pct_4x_seeds", pd.Series(np.nan, index=d.index))
+            least = d.get("strength_detectable_80pct_measurement_limited", pd.Series(np.nan, index=d.index))
             power = " (these data would show, with 80 % power: " + ", ".join(
-                f"{n} above strength {v:.3g}" for n, v in zip(d["candidate"], d["strength_detectable_80pct"])
+                f"{n} above strength {v:.3g}" + (f" ({v4:.3g} with 4x the seeds, {vi:.3g} with any number)"
+                                                  if np.isfinite(v4) and np.isfinite(vi) else "")
+                for n, v, v4, vi in zip(d["candidate"], d["strength_detectable_80pct"], more, least)
                 if np.isfinite(v)) + "; weaker ones can hide)"
         return "no missing effect is needed: the misfit is consistent with noise" + power
     best = ranking.iloc[0]
@@ -170,6 +175,11 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     # power: the strength each candidate needs to pass the corrected test in 80 % of data sets
     crit = float(np.quantile(lm_null, 1 - ALPHA)) if len(lm_null) else float("nan")
     ranking["strength_detectable_80pct"] = ranking["strength_sd"] * (np.sqrt(crit) + stats.norm.ppf(0.8))
+    # and with more seeds: the simulated replicates' share of the noise falls, the measurement's stays
+    more = [detectable_with_seeds(base.residuals, base.noise, vectors[n], d)
+            for n, d in zip(ranking["candidate"], ranking["strength_detectable_80pct"])]
+    ranking["strength_detectable_80pct_4x_seeds"] = [m[4.0] for m in more]
+    ranking["strength_detectable_80pct_measurement_limited"] = [m[np.inf] for m in more]
     plaus = [plausibility(n, s, sd) for n, s, sd in zip(ranking["candidate"], ranking["strength_hat"],
                                                          ranking["strength_sd"])]
     ranking["strength_plausible_max"] = [p[0] for p in plaus]
