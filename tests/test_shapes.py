@@ -35,7 +35,7 @@ def test_an_offset_and_a_trend_are_found_with_their_size():
     shapes = misfit_shapes(res)
     assert set(shapes) == {"offset of a", "trend of a along water_ratio", "offset of b", "trend of b along water_ratio"}
     s = shape_scores(res, shapes).set_index("shape")
-    assert s.loc["offset of a", "size"] == pytest.approx(0.10)
+    assert s.loc["offset of a", "size"] == pytest.approx(0.10) and s.loc["offset of a", "n_rows"] == 6
     assert s.loc["trend of b along water_ratio", "size"] == pytest.approx(0.20)
     assert s.loc["offset of b", "size"] == pytest.approx(0.0, abs=1e-12)  # b's trend is centred
     assert s.loc["trend of a along water_ratio", "size"] == pytest.approx(0.0, abs=1e-12)

@@ -67,7 +67,8 @@ def shape_scores(residuals: pd.DataFrame, shapes: dict, noise=None) -> pd.DataFr
         rows.append({"shape": name, "observable": s["observable"], "variable": s["variable"],
                      "unit_of_variable": UNITS.get(s["variable"], ""), "score": g, "information": h,
                      "LM": g * g / h if h > 0 else 0.0, "size": -g / h if h > 0 else 0.0,
-                     "size_sd": float(1 / np.sqrt(h)) if h > 0 else float("inf"), "n_rows": int(len(j))})
+                     "size_sd": float(1 / np.sqrt(h)) if h > 0 else float("inf"),
+                     "n_rows": int(np.count_nonzero(s["vector"]))})  # the rows the shape moves
     cols = ["shape", "observable", "variable", "unit_of_variable", "score", "information", "LM", "size", "size_sd",
             "n_rows"]
     return pd.DataFrame(rows, columns=cols).sort_values("LM", ascending=False, ignore_index=True)
