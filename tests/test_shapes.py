@@ -42,7 +42,11 @@ def test_an_offset_and_a_trend_are_found_with_their_size():
     # LM is the chi^2 the shape removes: all of a's misfit (the offset is exact on a)
     se = np.sqrt(1.0 / 5.0)
     assert s.loc["offset of a", "LM"] == pytest.approx(6 * (1.0 / se) ** 2)
-    assert describe(s.reset_index().iloc[0]).startswith(("a measured +10 %", "b off the model"))
+    # sd 1/sqrt(H): 6 rows of se sqrt(1/5) moved by 10 each -> 1/sqrt(6 x 500) = 1.8 %
+    assert describe(s.reset_index().set_index("shape", drop=False).loc["offset of a"]) == \
+        "a measured +10 +- 2 % from the model at every condition"
+    assert describe(s.reset_index().set_index("shape", drop=False).loc["trend of b along water_ratio"]).startswith(
+        "b off the model by a fraction that changes +20 +- ")
     # a shape pushed the other way is found too (two-sided): measurements 10 % below
     low = shape_scores(table(10.0 * 0.9 * np.ones(6), 20.0 * np.ones(6), sim_sd=0.0, n_sim=1), shapes)
     assert low.iloc[0]["shape"] == "offset of a" and low.iloc[0]["size"] == pytest.approx(-0.10)
@@ -87,3 +91,31 @@ def test_a_consistent_small_offset_is_seen_by_its_shape_not_by_the_omnibus_chi2(
         hits_omni += p_omni < 0.01
     # 1.6 se on each of 6 rows of a: the offset's LM ~ 6 x 1.6^2 / (1 + var of the sim mean) ~ 12
     assert hits_shape >= 10 and hits_omni <= hits_shape - 4, (hits_shape, hits_omni)  # measured 13 and 7
+
+
+def test_tests_combined_by_their_smallest_p_on_the_same_null_draws():
+    """Identical tests: the joint p is the single test's; independent tests: 1 - (1 - p)^2, which
+    Bonferroni (2p) overstates; always between the smallest p and Bonferroni's."""
+    from riceomm.diagnose.why import min_p_null
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=20000), rng.normal(size=20000)
+    obs = float(np.quantile(a, 0.99))  # p 0.01 for either test
+    same = min_p_null({"x": obs, "y": obs}, {"x": a, "y": a})
+    assert same["p"]["x"] == pytest.approx(0.01, abs=1e-3) and same["p_joint"] == pytest.approx(same["p_min"], rel=0.05)
+    indep = min_p_null({"x": obs, "y": float(np.quantile(b, 0.99))}, {"x": a, "y": b})
+    assert indep["p_joint"] == pytest.approx(1 - 0.99 ** 2, rel=0.1)
+    assert indep["p_min"] <= indep["p_joint"] <= 2 * indep["p_min"] + 1e-9
+
+
+def test_the_verdict_names_a_hint_below_the_alarm_and_nothing_at_plain_noise():
+    from riceomm.diagnose.loop import verdict
+    ranking = pd.DataFrame({"candidate": ["X"], "p_value_corrected": [0.2], "strength_detectable_80pct": [1.5],
+                            "strength_detectable_80pct_4x_seeds": [1.4], "strength_detectable_80pct_measurement_limited": [1.3]})
+    shape = "grain_adhesion_force measured +8 +- 4 % from the model at every condition"
+    hint = verdict({"alarm": False, "p_value": 0.057, "best_shape": shape}, ranking, None, 2.0)
+    assert hint.startswith("no missing effect is needed") and f"a hint below the alarm (p = 0.057, alarm at 0.01): {shape}" in hint
+    assert "X above strength 1.5 (1.4 with 4x the seeds, 1.3 with any number)" in hint
+    plain = verdict({"alarm": False, "p_value": 0.4, "best_shape": shape}, ranking, None, 2.0)
+    assert "hint" not in plain
+    out = verdict({"alarm": True, "p_value": 0.001, "best_shape": shape}, ranking, None, 2.0)
+    assert out == f"something outside the candidate list remains: no candidate is significant; the misfit's clearest shape: {shape}"

@@ -51,7 +51,7 @@ from ..engine import EngineSettings, make_integrator, make_simulation
 from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes
 from ..kernels import plugin
 from ..model.assembly import GrainAssembly, _add_grain_bonded, _add_grain_pairs, build_system, set_box
-from ..platforms import get_platform
+from ..platforms import choose_platform, get_platform
 from ..protocols.compression import RunConfig, get_packing, replication_step, run_compression
 from ..protocols.schedule import Periodic, UniaxialTrueStrain
 from ..protocols.sweep import Protocol, load_system
@@ -331,7 +331,7 @@ def profile_components(asm: GrainAssembly, platform="CPU", threads=None, n_steps
                                 0.5, seed=1)
         if comp == "lj_nonbonded":
             integ.setIntegrationForceGroups(set(INTEGRATION_GROUPS))
-        plat, props = get_platform(platform, threads, s)
+        plat, props = get_platform(platform, threads)
         ctx = openmm.Context(s, integ, plat, props)
         ctx.setPositions(asm.positions)
         if comp == "constraints":
@@ -545,8 +545,17 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
                                                  repeats, log)
 
     # profile: where a step goes (27 grains)
-    log("profile (27 grains): per-step cost of each part, separate Contexts")
-    result["profile_27"] = {"components_ms_per_step": profile_components(main, platform, threads, n_steps, repeats)}
+    # one platform for every part (each is timed minus a baseline): "auto" resolved for the default model
+    eng = engine_settings("default", platform, threads)
+    prof_platform = choose_platform(platform, build_system(main, model_effects(), bonds=eng.bonds, bond_k=eng.bond_k,
+                                                           lj=eng.lj_kernel(), bonded=eng.bonded_kernel()))
+    log(f"profile (27 grains): per-step cost of each part, separate Contexts, platform {prof_platform}")
+    result["profile_27"] = {"platform": prof_platform,
+                            "components_ms_per_step": profile_components(main, prof_platform, threads, n_steps, repeats)}
+    result["profile_8"] = {"platform": prof_platform, "components_ms_per_step": profile_components(
+        packings[8], prof_platform, threads, 2 * n_steps, repeats)}
+    log(f"  8 grains: a step with no force (riceomm's integrator) "
+        f"{result['profile_8']['components_ms_per_step'].get('integrator_plugin_ms', float('nan')):.3f} ms")
     for r in [x for x in ("reference", "fast") if x in reps]:
         result["profile_27"][r] = profile_run_overheads(main, engine_settings(r, platform, threads),
                                                         n_steps, repeats)

@@ -15,13 +15,15 @@ from ..effects import BASE_EFFECTS, Model, available
 from .power import detectable_with_seeds
 from .score import candidate_scores, held_out_check, sensitivity_rows
 from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
-from .why import (alarm_from_null, max_score_null, null_draws, null_strength_sd, parameter_drift, plot_residuals,
-                  residual_trends, scored_rows)
+from .why import (alarm_from_null, max_score_null, min_p_null, null_draws, null_strength_sd, parameter_drift,
+                  plot_residuals, residual_trends, scored_rows)
 
 #: Effects that are never candidates: the base model's own and the packing helper.
 NOT_CANDIDATES = set(BASE_EFFECTS) | {"SoftRepulsion"}
 #: Significance of the alarm's and the ranking's tests (after correction).
 ALPHA = 0.01
+#: Below this joint p (and above ALPHA) the verdict names the misfit's clearest shape as a hint.
+HINT_P = 0.1
 #: Draws of the simulated null.
 NULL_DRAWS = 4000
 #: Secant steps of the refit beyond the linearised strength (each one more simulated model; it stops when
@@ -98,7 +100,11 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
                                                   if np.isfinite(v4) and np.isfinite(vi) else "")
                 for n, v, v4, vi in zip(d["candidate"], d["strength_detectable_80pct"], more, least)
                 if np.isfinite(v)) + "; weaker ones can hide)"
-        return "no missing effect is needed: the misfit is consistent with noise" + power
+        hint = ""
+        if alarm.get("p_value", 1.0) < HINT_P and alarm.get("best_shape"):  # below the alarm, worth a look
+            hint = (f"; a hint below the alarm (p = {alarm['p_value']:.2g}, alarm at {ALPHA}): "
+                    f"{alarm['best_shape']}")
+        return "no missing effect is needed: the misfit is consistent with noise" + hint + power
     best = ranking.iloc[0]
     if best["p_value_corrected"] >= ALPHA:
         shape = f"; the misfit's clearest shape: {alarm['best_shape']}" if alarm.get("best_shape") else ""
@@ -187,16 +193,21 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     omnibus = alarm_from_null(base.residuals, ALPHA / 2, noise=base.noise, null=null)
     directed = float(ranking["p_value_corrected"].min()) if len(ranking) else 1.0
     shaped = float(shape_table["p_value_corrected"].min()) if len(shape_table) else 1.0
-    tests = (omnibus["p_value_simulated"], directed, shaped)
+    # the three tests by their smallest p, calibrated on the same null draws (they see one misfit)
+    joint = min_p_null({"omnibus": omnibus["chi2"], "candidate": float(ranking["LM"].max()) if len(ranking) else 0.0,
+                        "shape": float(shape_table["LM"].max()) if len(shape_table) else 0.0},
+                       {"omnibus": null["chi2"], "candidate": lm_null, "shape": shape_null})
     alarm = {"chi2_per_dof": s0["chi2_per_dof"], "dof": s0["dof"], "range_99pct_if_model_is_right": [lo, hi],
              "p_value_textbook": float(stats.chi2.sf(s0["chi2_per_dof"] * s0["dof"], s0["dof"])) if s0["dof"] else 1.0,
-             "p_value": min(1.0, len(tests) * min(tests)),
+             "p_value": joint["p_joint"], "p_value_bonferroni": min(1.0, 3 * min(omnibus["p_value_simulated"], directed,
+                                                                              shaped)),
              "p_value_omnibus": omnibus["p_value_simulated"], "p_value_best_candidate": directed,
              "p_value_best_shape": shaped,
              "best_shape": describe(shape_table.iloc[0]) if len(shape_table) else "",
              "simulated_null": omnibus,
              "null": "simulated (the model as the truth, its measurement and replicate noise drawn; "
-                     "riceomm/diagnose/why.py); three tests, Bonferroni over them: the omnibus chi^2 (any misfit), "
+                     "riceomm/diagnose/why.py); three tests, combined by their smallest p calibrated on the same "
+                     "null draws (min_p_null; p_value_bonferroni for reference): the omnibus chi^2 (any misfit), "
                      "the largest candidate score (a misfit along a candidate) and the largest misfit shape (an "
                      "observable off by a fraction, or by one that changes along a condition: "
                      "riceomm/diagnose/shapes.py); the textbook chi^2 range is kept for reference"}

@@ -76,8 +76,8 @@ def shape_scores(residuals: pd.DataFrame, shapes: dict, noise=None) -> pd.DataFr
 
 def describe(row) -> str:
     """A shape's finding in words: where the measurements lie from the model, by how much."""
-    pct = 100 * float(row["size"])
+    pct, sd = 100 * float(row["size"]), 100 * float(row["size_sd"])
     if not row["variable"]:
-        return f"{row['observable']} measured {pct:+.0f} % from the model at every condition"
-    return (f"{row['observable']} off the model by a fraction that changes {pct:+.0f} % over the span of "
-            f"{row['variable']} [{row['unit_of_variable']}]")
+        return f"{row['observable']} measured {pct:+.0f} +- {sd:.0f} % from the model at every condition"
+    return (f"{row['observable']} off the model by a fraction that changes {pct:+.0f} +- {sd:.0f} % over the "
+            f"span of {row['variable']} [{row['unit_of_variable']}]")

@@ -156,6 +156,23 @@ def max_score_null(null: dict, names=None, two_sided: bool = False) -> np.ndarra
     return best
 
 
+def min_p_null(observed: dict, null_stats: dict) -> dict:
+    """Several tests of one data set combined by their smallest p-value, calibrated on the same null
+    draws (so correlated tests are not over-corrected, as Bonferroni would). ``observed`` {test:
+    statistic}, ``null_stats`` {test: (draws,) its null values}, larger = more misfit. Returns
+    {"p": {test: p}, "p_min": the smallest, "p_joint": P(min p <= observed min | null)}; a null draw's
+    own p is taken against the other draws."""
+    b = len(next(iter(null_stats.values())))
+    ps, per_draw = {}, []
+    for k, x in null_stats.items():
+        srt = np.sort(np.asarray(x, dtype=float))
+        ps[k] = float((1 + b - np.searchsorted(srt, observed[k], side="left")) / (1 + b))
+        per_draw.append((b - np.searchsorted(srt, x, side="left")) / b)
+    smallest = np.min(per_draw, axis=0)
+    p_min = min(ps.values())
+    return {"p": ps, "p_min": p_min, "p_joint": float((1 + np.sum(smallest <= p_min)) / (1 + b))}
+
+
 def null_strength_sd(null: dict, name: str) -> float:
     """Sd of the linearised strength estimate -g/H of candidate ``name`` over the simulated null (a
     parametric bootstrap: every draw's noise re-estimated, as the comparison estimates it). With noise
