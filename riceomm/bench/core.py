@@ -494,7 +494,7 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     """The whole benchmark as one JSON-able dict (see ``benchmarks/README.md`` for the fields)."""
     t_start = time.perf_counter()
     reps = list(reps or REPRESENTATIONS)
-    if not plugin.usable(platform):
+    if not plugin.usable("CPU" if platform == "auto" else platform):
         dropped = [r for r in reps if "plugin" in (REPRESENTATIONS[r].get(k) for k in ("bonded", "lj", "integrator"))]
         if dropped:
             log(f"riceomm's C++ plugin unavailable on {platform} ({plugin.unavailable_reason() or 'platform'}); "
