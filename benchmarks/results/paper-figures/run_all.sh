@@ -21,7 +21,10 @@ sweep() {  # sweep TOML NAME DT SEED PARAM [sweep_figure options]
 # Simulation 1, K <= 200 at dt 0.004 (Fig. 8), three packings. Seeds 1-2 and seed 3 at K = 10, 50
 # are archived (runs/sim1-soft-dt0.004-s1,-s2,-s3.csv.gz); a new machine runs seed 3's rest as "s3b"
 # (same seed, the K values not yet archived), so the archived runs are kept, not overwritten
-if [ "${RESUME_ONLY:-1}" = 1 ]; then
+# (all of seed 3 is archived since 2026-12-20: the block is skipped while runs/sim1-soft-dt0.004-s3b.csv.gz holds it)
+if [ -f $HERE/runs/sim1-soft-dt0.004-s3b.csv.gz ] && [ "$(zcat $HERE/runs/sim1-soft-dt0.004-s3b.csv.gz | wc -l)" -ge 1616 ]; then
+  echo "sim1-soft: seeds 1-3 archived" >> $R/sim1-soft-dt0.004.log
+elif [ "${RESUME_ONLY:-1}" = 1 ]; then
   sed 's/^K = \[10, 50, 100, 125, 150, 175, 200\]/K = [100, 125, 150, 175, 200]/' $HERE/sim1-soft.toml > $R/sim1-soft-rest.toml
   grep -q '^K = \[100, 125' $R/sim1-soft-rest.toml || { echo "sim1-soft-rest: sweep line not found" >&2; exit 1; }
   $PY -m riceomm sweep $R/sim1-soft-rest.toml --out $R/sim1-soft-dt0.004-s3b --dt 0.004 --workers 2 --threads-per-run 1 --seed 3 --no-progress >> $R/sim1-soft-dt0.004.log 2>&1
