@@ -13,7 +13,7 @@ from .effects.base import check_number
 from .effects.fast_lj import ENERGY_ONLY_GROUP, INTEGRATION_GROUPS
 from .kernels import plugin
 from .model.assembly import GrainAssembly, build_system, build_topology
-from .platforms import check_platform_name, get_platform
+from .platforms import check_platform_name, get_platform, kernel_platform
 
 
 class SimulationBlewUpError(RuntimeError):
@@ -104,7 +104,7 @@ class EngineSettings:
         for name, value, native in (("bonded", self.bonded, "native"), ("lj", self.lj, "nonbonded"),
                                     ("integrator", self.integrator, "native")):
             if value == "plugin":
-                if not plugin.supports(self._kernel_platform()):
+                if not plugin.supports(kernel_platform(self.platform)):
                     raise ValueError(f"{name}='plugin' runs on {' and '.join(plugin.PLATFORMS)} only, not "
                                      f"platform={self.platform!r}; use {name}='{native}' or 'auto'")
                 plugin.load()  # raises PluginUnavailable with the compiler's message
@@ -113,11 +113,8 @@ class EngineSettings:
         """``value``, or for "auto": "plugin" where riceomm's plugin serves this platform, else ``fallback``."""
         if value != "auto":
             return value
-        return "plugin" if plugin.usable(self._kernel_platform()) else fallback
+        return "plugin" if plugin.usable(kernel_platform(self.platform)) else fallback
 
-    def _kernel_platform(self) -> str:
-        """The platform the kernel choice is made for ("auto" runs riceomm's kernels on Reference or CPU)."""
-        return "CPU" if self.platform == "auto" else self.platform
 
     def bonded_kernel(self) -> str:
         """The bonded kernel this run uses: "plugin" or "native" ("auto" resolved)."""

@@ -38,6 +38,12 @@ def choose_platform(name: str, system=None) -> str:
     return "CPU"
 
 
+def kernel_platform(name: str) -> str:
+    """The platform riceomm's kernel choice is made for: ``name``, "CPU" for "auto" (which runs the
+    kernels on Reference or CPU, both served alike)."""
+    return "CPU" if name == "auto" else name
+
+
 def check_platform_name(name: str) -> None:
     """Raise a ValueError naming ``name`` unless it is "auto" or a platform of this machine."""
     if name not in PLATFORM_CHOICES:
@@ -57,17 +63,17 @@ def get_platform(name: str, threads: int | None = None, system=None):
     props = {}
     # riceomm's kernels: one count per process, the same on both platforms (Reference has no thread
     # property), so a Reference and a CPU Context of one process do not reset each other's
-    plugin.set_threads(threads)
+    kernel_threads = threads
     if name == "CPU":
         n = threads or int(os.environ.get("OPENMM_CPU_THREADS", 0)) or os.cpu_count() or 1
         if system is not None and any(is_riceomm_force(f) for f in system.getForces()):
-            # riceomm's kernels carry the model on their own n threads (plugin.set_threads) with sums
-            # that do not depend on n; OpenMM's own kernels beside them (an effect's custom forces)
-            # run on one thread, so their sums, and the run, do not depend on n either
-            plugin.set_threads(n)
-            n = 1
+            # riceomm's kernels carry the model on their own n threads with sums that do not depend
+            # on n; OpenMM's own kernels beside them (an effect's custom forces) run on one thread,
+            # so their sums, and the run, do not depend on n either
+            kernel_threads, n = n, 1
         props["Threads"] = str(n)
         props["DeterministicForces"] = "true"  # NonbondedForce sums in a fixed order (riceomm's kernels always do)
+    plugin.set_threads(kernel_threads)
     if name in ("CUDA", "OpenCL"):
         props["Precision"] = "mixed"
     return openmm.Platform.getPlatformByName(name), props

@@ -121,3 +121,24 @@ def test_an_effect_on_openmm_custom_forces_gives_one_run_at_any_cpu_thread_count
     runs = [final_positions(asm, Model(K=100.0, epsilon=1.0, effects=[{"type": effect, "strength": 1.0}]).effects(),
                             EngineSettings(platform="CPU", threads=t), 5, 400) for t in (1, 2, 3)]
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
+
+
+@plugin_only
+def test_a_checkpoint_naming_an_unknown_platform_is_moved_aside_not_loaded(tmp_path):
+    """checkpoint.json's platform is where the checkpoint loads: an unknown one is reported with the
+    file, field and value, the files moved aside, the run made again (the same frames)."""
+    import json
+    import pandas as pd
+    from riceomm.protocols import compression as C
+    from test_run import small_config
+    run, cache = tmp_path / "run", tmp_path / "packings"
+    done = C.run_compression(small_config(platform="auto"), run, packing_cache=cache, log=lambda *a: None, progress=False)
+    info = json.loads((run / "run.json").read_text())
+    (run / "run.json").write_text(json.dumps({**info, "status": "running"}))
+    meta = json.loads((run / "checkpoint.json").read_text())
+    (run / "checkpoint.json").write_text(json.dumps({**meta, "platform": "Quantum"}))
+    log = []
+    again = C.run_compression(small_config(platform="auto"), run, packing_cache=cache, log=log.append, progress=False)
+    assert any("checkpoint.json field platform='Quantum' is not a platform of this machine" in m for m in log), log
+    assert list(run.glob("damaged-*"))
+    pd.testing.assert_frame_equal(again, done, check_exact=True)

@@ -51,7 +51,7 @@ from ..engine import EngineSettings, make_integrator, make_simulation
 from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes
 from ..kernels import plugin
 from ..model.assembly import GrainAssembly, _add_grain_bonded, _add_grain_pairs, build_system, set_box
-from ..platforms import choose_platform, get_platform
+from ..platforms import choose_platform, get_platform, kernel_platform
 from ..protocols.compression import RunConfig, get_packing, replication_step, run_compression
 from ..protocols.schedule import Periodic, UniaxialTrueStrain
 from ..protocols.sweep import Protocol, load_system
@@ -494,7 +494,7 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     """The whole benchmark as one JSON-able dict (see ``benchmarks/README.md`` for the fields)."""
     t_start = time.perf_counter()
     reps = list(reps or REPRESENTATIONS)
-    if not plugin.usable("CPU" if platform == "auto" else platform):
+    if not plugin.usable(kernel_platform(platform)):
         dropped = [r for r in reps if "plugin" in (REPRESENTATIONS[r].get(k) for k in ("bonded", "lj", "integrator"))]
         if dropped:
             log(f"riceomm's C++ plugin unavailable on {platform} ({plugin.unavailable_reason() or 'platform'}); "

@@ -110,9 +110,11 @@ def measured_table(measurements: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def residual_variance(res: pd.DataFrame) -> pd.Series:
-    """Variance [unit^2] of each row's residual: measured sd^2/n plus, with >= 2 seeds, simulated sd^2/n_sim."""
-    return res["sd"] ** 2 / res["n"] + np.where(res["n_sim"] > 1, res["sim_sd"] ** 2 / res["n_sim"], 0.0)
+def residual_variance(res: pd.DataFrame, sim_factor: float = 1.0) -> pd.Series:
+    """Variance [unit^2] of each row's residual: measured sd^2/n plus, with >= 2 seeds, simulated
+    sd^2/n_sim (divided by ``sim_factor``: that many times the seeds; ``np.inf``: none of it)."""
+    sim = np.where(res["n_sim"] > 1, res["sim_sd"] ** 2 / res["n_sim"], 0.0)
+    return res["sd"] ** 2 / res["n"] + (0.0 if np.isinf(sim_factor) else sim / sim_factor)
 
 
 def rows_of_curve(df: pd.DataFrame, first) -> pd.DataFrame:

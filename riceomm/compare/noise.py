@@ -165,10 +165,16 @@ class CurveBlock:
     @property
     def cov(self) -> np.ndarray:
         """Covariance (p, p) of the residual of the curve's means [unit^2]."""
-        return self.cov_sim / max(self.n_sim, 1) + self.cov_meas / self.n_meas
+        return self.covariance()
 
-    def cholesky(self) -> np.ndarray:
-        c = self.cov
+    def covariance(self, sim_factor: float = 1.0) -> np.ndarray:
+        """The residual's covariance (p, p) [unit^2] with ``sim_factor`` times the simulated replicates
+        (``np.inf``: the measurement's part alone)."""
+        sim = 0.0 if np.isinf(sim_factor) else self.cov_sim / (max(self.n_sim, 1) * sim_factor)
+        return sim + self.cov_meas / self.n_meas
+
+    def cholesky(self, sim_factor: float = 1.0) -> np.ndarray:
+        c = self.covariance(sim_factor)
         return np.linalg.cholesky(c + JITTER * max(float(np.trace(c)) / len(c), 1e-300) * np.eye(len(c)))
 
 

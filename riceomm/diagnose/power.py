@@ -13,7 +13,9 @@ H in 1/strength^2.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
+from ..compare.core import residual_variance
 from .why import scored_rows
 
 
@@ -32,16 +34,10 @@ def information_with_seeds(residuals, noise, raw: np.ndarray, factor: float = 1.
         if any(i is None for i in idx) or not np.all(np.isfinite(b.cov)):
             continue
         j = raw[idx]
-        if not np.all(np.isfinite(j)):
-            continue
-        cov = b.cov_meas / b.n_meas + (0.0 if np.isinf(factor) else b.cov_sim / (max(b.n_sim, 1) * factor))
-        cov = cov + 1e-9 * max(float(np.trace(cov)) / len(cov), 1e-300) * np.eye(len(cov))
-        h += float(j @ np.linalg.solve(cov, j))
-    single = ~r["row"].isin(in_curve).to_numpy()
-    sm2 = (r["sd"] ** 2 / r["n"]).to_numpy(float)
-    sy2 = np.where(r["n_sim"] > 1, r["sim_sd"] ** 2 / r["n_sim"], 0.0)
-    v = sm2 + (0.0 if np.isinf(factor) else sy2 / factor)
-    ok = single & np.isfinite(raw) & (v > 0)
+        if np.all(np.isfinite(j)):  # whitened as the comparison whitens it (its jitter included)
+            h += float((solve_triangular(b.cholesky(factor), j, lower=True) ** 2).sum())
+    v = residual_variance(r, factor).to_numpy(float)
+    ok = ~r["row"].isin(in_curve).to_numpy() & np.isfinite(raw) & (v > 0)
     return h + float((raw[ok] ** 2 / v[ok]).sum())
 
 

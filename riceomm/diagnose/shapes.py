@@ -14,7 +14,7 @@ but two-sided (LM = g^2 / H: an effect may push either way), and the largest LM 
 referred to its own simulated null (the max-statistic over the same shapes in every null draw,
 :func:`riceomm.diagnose.why.max_score_null`), so the test is corrected for the number of shapes and
 for noise estimated from few replicates. The diagnosis' alarm uses it beside the omnibus chi^2 and
-the best candidate (Bonferroni over the three). These tests are the general ones: no shape knows
+the best candidate (their smallest p, calibrated on the same null draws: :func:`riceomm.diagnose.why.min_p_null`). These tests are the general ones: no shape knows
 an effect.
 """
 

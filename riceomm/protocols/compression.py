@@ -29,6 +29,7 @@ from ..kernels import plugin
 from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json
 from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system, build_topology
 from ..model.grain import GrainSpec, build_grain
+from ..platforms import available_platforms
 from ..model.packing import PackingSpec
 from .integrity import FolderLock, check_writable_folder, frames_problem, quarantine, sha256_bytes, sha256_file
 from .packing import pack
@@ -398,6 +399,9 @@ def inspect_run(config: RunConfig, out: Path, log=print):
     problem = None
     if meta.get("sha256") and sha256_file(ckpt) != meta["sha256"]:
         problem = "checkpoint.chk is damaged (checksum)"
+    elif meta.get("platform", "CPU") not in available_platforms():  # a checkpoint loads on its own platform only
+        problem = (f"checkpoint.json field platform={meta['platform']!r} is not a platform of this machine "
+                   f"({', '.join(available_platforms())})")
     if problem is None:
         try:
             kept = pd.read_csv(csv_path)
