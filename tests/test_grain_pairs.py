@@ -109,6 +109,108 @@ def test_list_build_for_flat_and_small_boxes(box):
     assert np.abs(f - f_ref).max() <= 1e-10 * np.abs(f_ref).max()
 
 
+def all_images_reference(x, box, excl, rc=RC):
+    """Energy [epsilon] and forces [epsilon/sigma] summed over every periodic image within rc, written
+    out in numpy: x (n, 3) raw positions [sigma], box (3,) [sigma], excl (m, 2) pairs whose image
+    at the raw displacement x_j - x_i (their grain's) is left out; their other images count."""
+    n = len(x)
+    excluded = {(min(a, b), max(a, b)) for a, b in excl}
+    reach = np.ceil(rc / box).astype(int) + 1
+    shifts = np.stack(np.meshgrid(*(np.arange(-k, k + 1) for k in reach), indexing="ij"), -1).reshape(-1, 3)
+    e, f = 0.0, np.zeros((n, 3))
+    for i in range(n):
+        for j in range(i, n):
+            d0 = x[j] - x[i]
+            base = -np.round(d0 / box).astype(int)
+            for s in shifts + base:
+                if i == j and tuple(s) <= (0, 0, 0):  # a bead's own images: each pair of them once
+                    continue
+                if (i, j) in excluded and not s.any():
+                    continue
+                d = d0 + s * box
+                r = np.linalg.norm(d)
+                if r < rc:
+                    ei, fi = lj_ref(r, rc=rc)
+                    e += ei
+                    f[j] += fi * d / r
+                    f[i] -= fi * d / r
+    return e, f
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+@pytest.mark.parametrize("box", [(6.0, 6.0, 3.0), (5.0, 7.0, 2.6), (4.0, 4.0, 4.0), (5.15, 9.0, 5.15)])
+def test_boxes_below_twice_the_cutoff_hold_every_image(platform, box):
+    """A box edge below 2 (cut-off + skin): the list holds image shifts. Against an all-images sum in
+    numpy, raw positions scattered over several boxes, excluded pairs whose other images interact,
+    and finite differences."""
+    rng = np.random.default_rng(17)
+    box = np.array(box)
+    m = np.maximum(1, np.round(box / 1.2).astype(int))  # a jittered lattice, no overlaps
+    grid = np.stack(np.meshgrid(*(np.arange(k) for k in m), indexing="ij"), -1).reshape(-1, 3)
+    x = (grid + 0.5 + rng.normal(0, 0.08, grid.shape)) * box / m
+    n = len(x)
+    pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)])
+    d = x[pairs[:, 1]] - x[pairs[:, 0]]
+    close = pairs[np.linalg.norm(d - box * np.round(d / box), axis=1) < 2.0]
+    excl = close[:: 3]
+    x_raw = x.copy()
+    for a, b in excl:  # the excluded pair whole in raw positions (a grain), at its minimum image
+        d = x_raw[b] - x_raw[a]
+        x_raw[b] -= box * np.round(d / box)
+    x_raw += box * rng.integers(-2, 3, (n, 3)) * ~np.isin(np.arange(n), excl)[:, None]  # far raw images
+    e_ref, f_ref = all_images_reference(x_raw, box, excl)
+    ctx = force_context(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC), n, platform, box)
+    e, f = _ef(ctx, x_raw)
+    assert e == pytest.approx(e_ref, rel=1e-11)
+    assert np.abs(f - f_ref).max() <= 1e-11 * np.abs(f_ref).max()
+    h = 1e-6
+    for p in (0, n // 2):
+        for k in range(3):
+            xp, xm = x_raw.copy(), x_raw.copy()
+            xp[p, k] += h
+            xm[p, k] -= h
+            assert f[p, k] == pytest.approx(-(_ef(ctx, xp)[0] - _ef(ctx, xm)[0]) / (2 * h), rel=1e-5, abs=1e-5)
+
+
+def test_a_compressed_cell_is_half_of_its_two_stacked_copies_at_every_step(small_packing):
+    """Langevin dynamics of one packing while its box z shrinks through twice the cut-off (the list
+    switches to image shifts) down to 1.3 cut-offs: at every check energy and forces equal half the
+    energy and the forces of the two stacked copies in OpenMM's CustomNonbondedForce (minimum image
+    in a box of twice the height), the list built long before."""
+    from riceomm.protocols.compression import stack_z
+    from riceomm.protocols.updaters import rescale_grains
+
+    asm, _ = small_packing
+    asm = asm.replicated(2, 2, 1)
+    effects = [GrainHardness(K=100.0), GrainCore(), LJAdhesion()]
+    sim = make_simulation(asm, effects, EngineSettings(platform="Reference", lj="plugin", temperature=0.3), seed=4)
+    two = asm.replicated(1, 1, 2)
+    ref = make_context(build_system(two, [LJAdhesion()], bonds="harmonic", lj="custom", bonded="native"),
+                       openmm.VerletIntegrator(0.001), "Reference")
+    lj_group = {LJAdhesion.group}
+    box = asm.box.copy()
+    z_end = 1.3 * RC
+    blocks = 24
+    shrink = (z_end / box[2]) ** (1 / (4 * blocks))
+    builds0 = plugin.pair_list_builds()
+    for block in range(blocks):
+        for _ in range(4):
+            sim.step(5)
+            st = sim.context.getState(getPositions=True)
+            new = box * np.array([1.0, 1.0, shrink])
+            rescale_grains(sim.context, st.getPositions(asNumpy=True)._value, box, new, asm.n_beads)
+            box = new
+        st = sim.context.getState(getPositions=True, getForces=True, getEnergy=True, groups=lj_group)
+        x = st.getPositions(asNumpy=True)._value
+        set_box(ref, box * np.array([1.0, 1.0, 2.0]))
+        e_r, f_r = _ef(ref, stack_z(x, box[2], 2), lj_group)
+        f_p = st.getForces(asNumpy=True)._value
+        assert st.getPotentialEnergy()._value == pytest.approx(e_r / 2, rel=1e-9), f"block {block}"
+        assert np.abs(f_p - f_r[: len(x)]).max() <= 1e-9 * np.abs(f_r).max(), f"block {block}"
+    assert box[2] < 2 * RC
+    assert 1 <= plugin.pair_list_builds() - builds0 < 4 * 5 * blocks // 2
+
+
 def _custom_and_plugin(asm, effects_factory, platform):
     out = {}
     for kind in ("custom", "plugin"):
@@ -201,8 +303,8 @@ def test_live_epsilon_and_strength_through_the_effect(small_packing):
 
 
 def test_box_too_small_triclinic_and_bad_input_are_named():
-    ctx = force_context(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, box=(4.9, 10.0, 10.0))
-    with pytest.raises(openmm.OpenMMException, match=r"box edge 0 = 4.9 sigma is smaller than twice the cut-off 2.5"):
+    ctx = force_context(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, box=(2.4, 10.0, 10.0))
+    with pytest.raises(openmm.OpenMMException, match=r"box edge 0 = 2.4 sigma is smaller than the cut-off 2.5"):
         _ef(ctx, [[1, 1, 1], [2, 2, 2]])
     ctx = force_context(plugin.grain_pair_force(2, [], epsilon=1.0, sigma=1.0, cutoff=RC), 2, box=(10.0, 10.0, 10.0))
     ctx.setPeriodicBoxVectors((10, 0, 0), (1, 10, 0), (0, 0, 10))

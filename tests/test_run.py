@@ -183,7 +183,7 @@ def crash_twice_and_resume(cfg, out, cache, monkeypatch, crash_steps):
 
 def test_copies_are_stacked_when_needed_and_resume_across_it(tmp_path, cache, monkeypatch):
     """replicate_when='needed': one packing while its box allows, then two exact images; resumable."""
-    kw = dict(compression_rate=1.0, total_steps=600, max_strain=0.45)
+    kw = dict(compression_rate=1.0, total_steps=600, max_strain=0.45, replicate_when="needed")
     cfg = small_config(**kw)
     ref = C.run_compression(cfg, tmp_path / "a", packing_cache=cache, log=lambda *a: None, progress=False)
     info = json.loads((tmp_path / "a" / "run.json").read_text())
@@ -207,13 +207,58 @@ def test_copies_are_stacked_when_needed_and_resume_across_it(tmp_path, cache, mo
                                rtol=1e-6, atol=1e-8)
 
 
+def test_one_packing_to_the_end_with_image_shifts_by_default(tmp_path, cache, monkeypatch):
+    """replicate_when='auto' with riceomm's pair kernel: the single packing is simulated to the end,
+    its box below twice the cutoff; every frame is the two stacked copies, exact images, so the
+    analysis sees a box of twice the cutoff. Up to the frame where 'needed' stacks, the same run;
+    resumable after the box went below twice the cutoff."""
+    kw = dict(compression_rate=1.0, total_steps=600, max_strain=0.45)
+    log = lambda *a: None
+    ref = C.run_compression(small_config(**kw), tmp_path / "a", packing_cache=cache, log=log, progress=False)
+    info = json.loads((tmp_path / "a" / "run.json").read_text())
+    assert info["replicate_z"] == 2 and info["n_grains"] == 16 and info["simulated_grains"] == 8
+    assert info["replicated_at_step"] is None
+    assert ref["box_z [sigma]"].iloc[-1] / 2 < 5.0  # the simulated box ended below 2 x cutoff
+    traj = md.load(str(tmp_path / "a" / "trajectory.h5"))
+    n = traj.n_atoms // 2
+    gap = np.abs(traj.xyz[:, n:] - traj.xyz[:, :n] - np.c_[0 * traj.unitcell_lengths[:, :2],
+                                                             traj.unitcell_lengths[:, 2:] / 2][:, None]).max()
+    assert gap < 1e-5  # every frame: exact images
+    stacked = C.run_compression(small_config(**kw, replicate_when="needed"), tmp_path / "s", packing_cache=cache,
+                                log=log, progress=False)
+    k = json.loads((tmp_path / "s" / "run.json").read_text())["replicated_at_step"]
+    col = "stress_zz [epsilon/sigma^3]"
+    before = ref["step"] <= k
+    np.testing.assert_allclose(ref.loc[before, col], stacked.loc[before, col], rtol=1e-6, atol=1e-8)
+    assert not np.allclose(ref.loc[~before, col], stacked.loc[~before, col], rtol=1e-6)  # 8 vs 16 grains after
+    done = crash_twice_and_resume(small_config(**kw), tmp_path / "b", cache, monkeypatch, (k + 100, k + 200))
+    assert done["step"].tolist() == ref["step"].tolist()
+    np.testing.assert_allclose(done[col], ref[col], rtol=1e-6, atol=1e-8)
+
+
+def test_an_effect_on_an_openmm_periodic_force_falls_back_to_stacking(tmp_path, cache):
+    """OpenMM's periodic forces need a box of twice their cutoff: with such an effect 'auto' stacks
+    the copies when needed, and 'never' is refused with the reason."""
+    kw = dict(compression_rate=1.0, total_steps=600, max_strain=0.45)
+    effect = {"type": "CapillaryBridge"}
+    cfg = C.RunConfig(**{**small_config(**kw).__dict__, "model": Model(effects=[effect])})
+    C.run_compression(cfg, tmp_path / "a", packing_cache=cache, log=lambda *a: None, progress=False)
+    info = json.loads((tmp_path / "a" / "run.json").read_text())
+    assert info["replicated_at_step"] > 0 and info["simulated_grains"] == 16
+    never = C.RunConfig(**{**small_config(**kw, replicate_when="never").__dict__, "model": Model(effects=[effect])})
+    with pytest.raises(C.BoxTooSmallError, match="replicate_when='never': a periodic force"):
+        C.run_compression(never, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)
+    with pytest.raises(ValueError, match="replicate_when='later' must be one of auto, never, needed, start"):
+        C.CompressionSpec(replicate_when="later")
+
+
 @pytest.mark.parametrize("effect", [{"type": "LoadHistoryAdhesion", "interval": 20},
                                     {"type": "PlasticCreep", "interval": 20, "tau_p": 0.5},
                                     {"type": "ContactDamping"}])
 def test_effect_history_survives_stacking_and_resume(tmp_path, cache, monkeypatch, effect):
     """A stateful effect's state (per bead, per angle, held forces) is checkpointed, tiled when the
     copies are stacked and restored on resume: the resumed run is the same run."""
-    cfg = small_config(compression_rate=1.0, total_steps=600, max_strain=0.45)
+    cfg = small_config(compression_rate=1.0, total_steps=600, max_strain=0.45, replicate_when="needed")
     cfg = C.RunConfig(**{**cfg.__dict__, "model": Model(effects=[effect])})
     ref = C.run_compression(cfg, tmp_path / "a", packing_cache=cache, log=lambda *a: None, progress=False)
     state = np.load(tmp_path / "a" / C.EFFECT_STATE)

@@ -14,6 +14,12 @@
 // inside the cut-off: with lambda = min_k L_k / L0_k and d1, d2 the two largest displacements, rebuild
 // when d1 + d2 > lambda (rc + skin) - rc. So a uniformly compressed box does not force rebuilds.
 //
+// A box edge below twice (cut-off + skin) at a build (a compressed cell, down to one cut-off) makes
+// the list hold image shifts: an entry is (j, S) with r_ij = x_j - x_i + S L in the raw positions,
+// every image within the cut-off (a bead may meet two images of another, or the images of its own
+// grain: an exclusion removes only the image its grain's bonds span, S = 0 in raw positions, as
+// when the cell is stacked into copies). Above that the list is the minimum-image one.
+//
 // One kernel serves the Reference and CPU platforms (ReferencePlatform::PlatformData); rows are
 // split in SLICES fixed slices spread over the platform's threads, a force buffer per slice, summed
 // in slice order (bit for bit the same on any thread count). Built and loaded by
@@ -111,9 +117,9 @@ public:
             throw OpenMMException("GrainPairForce: only orthorhombic boxes are supported");
         const double L[3] = {a[0], b[1], c[2]};
         for (int k = 0; k < 3; k++)
-            if (L[k] < 2.0 * cutoff) {
+            if (!(L[k] >= cutoff)) {
                 std::ostringstream msg;
-                msg << "GrainPairForce: box edge " << k << " = " << L[k] << " sigma is smaller than twice the cut-off "
+                msg << "GrainPairForce: box edge " << k << " = " << L[k] << " sigma is smaller than the cut-off "
                     << cutoff << " sigma";
                 throw OpenMMException(msg.str());
             }
@@ -125,7 +131,8 @@ public:
             rebuild(x, L, pool, nt);
         const double fscale = 24.0 * eps * s;
         const double e = runBuffered(pool, buffers, energies, ranges, f, includeForces, [&](std::vector<Vec3>& out, int t) {
-            return computeSlice(out, L, slices[t], slices[t + 1], fscale);
+            return imaged ? computeSliceImaged(out, x, L, slices[t], slices[t + 1], fscale)
+                          : computeSlice(out, L, slices[t], slices[t + 1], fscale);
         });
         return includeEnergy ? 4.0 * eps * s * e : 0.0;
     }
@@ -203,6 +210,10 @@ private:
             }
         for (int k = 0; k < 3; k++)
             L0[k] = L[k];
+        imaged = L[0] < 2.0 * rl || L[1] < 2.0 * rl || L[2] < 2.0 * rl;
+        if (imaged)
+            return rebuildImaged(L, pool, nt);
+        shiftCode.clear();
         // cells at least rl/2 wide: partners lie within two cells along each edge
         int nc[3];
         double cw[3];
@@ -311,11 +322,150 @@ private:
                 start[lo + r + 1] = start[lo + r] + threadCounts[t][r];
             neighbours.insert(neighbours.end(), threadRows[t].begin(), threadRows[t].end());
         }
+        finishBuild();
+    }
+
+    void finishBuild() {
         slicesFor();  // work slices of about equal pair counts (rows stay whole)
         built = true;
         numBuilds++;
         totalBuilds++;
         lastListSize = start[n];
+    }
+
+    // Cells of bead i's wrapped coordinate along each edge, as (cell, image shift, squared gap):
+    // offsets -m..m with m = floor(rl / cw) + 1, wrapped onto the nc cells with the shift that
+    // crosses the box, slabs farther than rl dropped.
+    static constexpr int SHIFT_BITS = 10, SHIFT_OFF = 1 << (SHIFT_BITS - 1), SHIFT_MASK = (1 << SHIFT_BITS) - 1;
+
+    // The list with image shifts (a box edge below 2 rl): every (j, S) with j > i, or j == i and
+    // S > 0 (a bead's own images, each pair of images once), closer than rl and not the excluded
+    // image of an excluded pair. Rows sorted by (j, S).
+    void rebuildImaged(const double L[3], ThreadPool& pool, int nt) {
+        const double rl = cutoff + skin, rl2 = rl * rl;
+        int nc[3], m[3];
+        double cw[3];
+        for (int k = 0; k < 3; k++) {
+            nc[k] = std::max(1, (int) std::floor(2.0 * L[k] / rl));
+            cw[k] = L[k] / nc[k];
+            m[k] = (int) std::floor(rl / cw[k]) + 1;
+        }
+        const int ncell = nc[0] * nc[1] * nc[2];
+        cellOf.resize(n);
+        cellStart.assign(ncell + 1, 0);
+        std::vector<int> cellIdx(3 * n);
+        for (int i = 0; i < n; i++) {
+            for (int k = 0; k < 3; k++)
+                cellIdx[3 * i + k] = std::min(nc[k] - 1, (int) (frac0[i][k] * nc[k]));
+            cellOf[i] = (cellIdx[3 * i] * nc[1] + cellIdx[3 * i + 1]) * nc[2] + cellIdx[3 * i + 2];
+            cellStart[cellOf[i] + 1]++;
+        }
+        for (int q = 0; q < ncell; q++)
+            cellStart[q + 1] += cellStart[q];
+        members.resize(n);
+        cellW.resize(n);
+        {
+            std::vector<int> fill(cellStart.begin(), cellStart.end() - 1);
+            for (int i = 0; i < n; i++) {
+                const int slot = fill[cellOf[i]]++;
+                members[slot] = i;
+                cellW[slot] = w[i];
+            }
+        }
+        keyRows.resize(nt);
+        threadCounts.resize(nt);
+        stamps.resize(nt);
+        std::vector<int> overflow(nt, 0);
+        parallelFor(pool, nt, [&](ThreadPool&, int t) {
+            const auto [lo, hi] = threadRange(n, t, nt);
+            std::vector<uint64_t>& out = keyRows[t];
+            std::vector<int>& counts = threadCounts[t];
+            std::vector<int>& stamp = stamps[t];
+            out.clear();
+            counts.assign(hi - lo, 0);
+            stamp.assign(n, -1);
+            std::vector<int> cells[3], shifts[3];
+            std::vector<double> gap2[3];
+            for (int i = lo; i < hi; i++) {
+                for (int e = exStart[i]; e < exStart[i + 1]; e++)
+                    stamp[exList[e]] = i;
+                const Vec3 wi = w[i];
+                for (int k = 0; k < 3; k++) {
+                    cells[k].clear();
+                    shifts[k].clear();
+                    gap2[k].clear();
+                    const int c = cellIdx[3 * i + k];
+                    const double f = wi[k] - c * cw[k];
+                    for (int o = -m[k]; o <= m[k]; o++) {
+                        const double g = o > 0 ? o * cw[k] - f : (o < 0 ? f + (-o - 1) * cw[k] : 0.0);
+                        if (g > 0.0 && g * g >= rl2)
+                            continue;
+                        const int co = c + o;
+                        const int s = (int) std::floor((double) co / nc[k]);
+                        cells[k].push_back(co - s * nc[k]);
+                        shifts[k].push_back(s);
+                        gap2[k].push_back(g > 0.0 ? g * g : 0.0);
+                    }
+                }
+                const size_t rowBegin = out.size();
+                for (size_t a = 0; a < cells[0].size(); a++)
+                    for (size_t b = 0; b < cells[1].size(); b++) {
+                        const double gab = gap2[0][a] + gap2[1][b];
+                        if (gab >= rl2)
+                            continue;
+                        for (size_t c = 0; c < cells[2].size(); c++) {
+                            if (gab + gap2[2][c] >= rl2)
+                                continue;
+                            const int s[3] = {shifts[0][a], shifts[1][b], shifts[2][c]};
+                            const bool sPositive = s[0] > 0 || (s[0] == 0 && (s[1] > 0 || (s[1] == 0 && s[2] > 0)));
+                            const int oc = (cells[0][a] * nc[1] + cells[1][b]) * nc[2] + cells[2][c];
+                            for (int q = cellStart[oc]; q < cellStart[oc + 1]; q++) {
+                                const int j = members[q];
+                                if (j < i || (j == i && !sPositive))
+                                    continue;
+                                double r2 = 0.0;
+                                for (int k = 0; k < 3; k++) {
+                                    const double d = cellW[q][k] + s[k] * L[k] - wi[k];
+                                    r2 += d * d;
+                                }
+                                if (r2 >= rl2)
+                                    continue;
+                                int sr[3];  // the shift in raw positions: r_ij = x_j - x_i + sr L
+                                for (int k = 0; k < 3; k++)
+                                    sr[k] = s[k] - (int) (image[j][k] - image[i][k]);
+                                if (stamp[j] == i && sr[0] == 0 && sr[1] == 0 && sr[2] == 0)
+                                    continue;  // the excluded image: the pair within its grain
+                                uint64_t code = 0;
+                                for (int k = 0; k < 3; k++) {
+                                    if (sr[k] <= -SHIFT_OFF || sr[k] >= SHIFT_OFF)
+                                        overflow[t] = 1;
+                                    code |= (uint64_t) ((sr[k] + SHIFT_OFF) & SHIFT_MASK) << (SHIFT_BITS * k);
+                                }
+                                out.push_back(((uint64_t) j << 32) | code);
+                            }
+                        }
+                    }
+                std::sort(out.begin() + rowBegin, out.end());
+                counts[i - lo] = (int) (out.size() - rowBegin);
+            }
+        });
+        for (int t = 0; t < nt; t++)
+            if (overflow[t])
+                throw OpenMMException("GrainPairForce: a pair's image shift exceeds the list's range (beads "
+                                      "more than 500 box lengths apart in raw positions: did the simulation blow up?)");
+        start.assign(n + 1, 0);
+        neighbours.clear();
+        shiftCode.clear();
+        for (int t = 0; t < nt; t++) {
+            const int lo = threadRange(n, t, nt).first;
+            for (size_t r = 0; r < threadCounts[t].size(); r++)
+                start[lo + r + 1] = start[lo + r] + threadCounts[t][r];
+            for (uint64_t key : keyRows[t]) {
+                neighbours.push_back((int) (key >> 32));
+                shiftCode.push_back((uint32_t) key);
+            }
+        }
+        finishBuild();
     }
 
     // SLICES slices of rows (fixed, whatever the thread count) and the beads each writes: its rows
@@ -370,8 +520,44 @@ private:
         return e;
     }
 
+    // The forces of the list with image shifts: r_ij = x_j - x_i + S L from the raw positions.
+    double computeSliceImaged(std::vector<Vec3>& out, const std::vector<Vec3>& x, const double L[3], int i0, int i1,
+                              double fscale) const {
+        const double rc2 = cutoff * cutoff, sig2 = sigma * sigma;
+        double e = 0.0;
+        for (int i = i0; i < i1; i++) {
+            const Vec3 xi = x[i];
+            double fx = 0.0, fy = 0.0, fz = 0.0;
+            for (int p = start[i]; p < start[i + 1]; p++) {
+                const int j = neighbours[p];
+                const uint32_t code = shiftCode[p];
+                const double dx = x[j][0] - xi[0] + (double) ((int) (code & SHIFT_MASK) - SHIFT_OFF) * L[0];
+                const double dy = x[j][1] - xi[1] + (double) ((int) ((code >> SHIFT_BITS) & SHIFT_MASK) - SHIFT_OFF) * L[1];
+                const double dz = x[j][2] - xi[2] + (double) ((int) ((code >> (2 * SHIFT_BITS)) & SHIFT_MASK) - SHIFT_OFF) * L[2];
+                const double r2 = dx * dx + dy * dy + dz * dz;
+                if (r2 >= rc2)
+                    continue;
+                const double ir2 = sig2 / r2, sr6 = ir2 * ir2 * ir2;
+                e += sr6 * sr6 - sr6 - shift;
+                const double ff = fscale * (2.0 * sr6 * sr6 - sr6) / r2;
+                out[j][0] += dx * ff;
+                out[j][1] += dy * ff;
+                out[j][2] += dz * ff;
+                fx -= dx * ff;
+                fy -= dy * ff;
+                fz -= dz * ff;
+            }
+            out[i][0] += fx;
+            out[i][1] += fy;
+            out[i][2] += fz;
+        }
+        return e;
+    }
+
     int n = 0, numBuilds = 0;  // numBuilds: of this kernel
-    bool built = false;
+    bool built = false, imaged = false;  // imaged: the list holds image shifts (shiftCode)
+    std::vector<uint32_t> shiftCode;
+    std::vector<std::vector<uint64_t>> keyRows;
     double sigma = 1.0, cutoff = 2.5, skin = 0.1, shift = 0.0;
     double L0[3] = {0.0, 0.0, 0.0};
     std::string strengthName, epsilonName;

@@ -218,6 +218,20 @@ def grain_pair_force(n_particles: int, exclusions, *, epsilon: float, sigma: flo
     return openmm.XmlSerializer._deserializeForce(xml)
 
 
+def handles_small_boxes(system: openmm.System) -> bool:
+    """True when every periodic force of ``system`` is a ``RiceommGrainPairForce``, whose Verlet list
+    holds image shifts: such a System runs in a box down to one cut-off per edge (OpenMM's own
+    periodic forces need two)."""
+    for f in system.getForces():
+        if not f.usesPeriodicBoundaryConditions():
+            continue
+        if type(f) is not openmm.Force:  # an OpenMM force (plugin forces come back as the base class)
+            return False
+        if f'type="{PAIR_TYPE_NAME}"' not in openmm.XmlSerializer.serialize(f):  # attributes in name order
+            return False
+    return True
+
+
 def _counter(name: str) -> int:
     load()
     fn = getattr(_state["lib"], name)

@@ -18,13 +18,15 @@ class BoxTooSmallError(ValueError):
     """A periodic box edge fell below twice the largest cut-off."""
 
 
-def check_box(box, cutoff: float, what: str = "box") -> None:
-    """Raise BoxTooSmallError unless every box edge [sigma] is at least 2 * cutoff [sigma]."""
+def check_box(box, cutoff: float, what: str = "box", factor: float = 2.0) -> None:
+    """Raise BoxTooSmallError unless every box edge [sigma] is at least ``factor`` x cutoff [sigma]
+    (2: minimum image; 1: riceomm's pair kernel, whose list holds image shifts)."""
     box = np.asarray(box, dtype=float)
-    if np.any(box < 2 * cutoff):
+    if np.any(box < factor * cutoff):
         axis = "xyz"[int(np.argmin(box))]
+        times = "twice the cutoff (2" if factor == 2.0 else f"{factor:g} x the cutoff ({factor:g}"
         raise BoxTooSmallError(
-            f"{what} edge L{axis}={box.min():.4g} sigma is below twice the cutoff (2 x {cutoff:.4g} sigma); "
+            f"{what} edge L{axis}={box.min():.4g} sigma is below {times} x {cutoff:.4g} sigma); "
             f"box={np.round(box, 4).tolist()} sigma. Replicate the cell (replicate_z) or stop at a lower strain."
         )
 

@@ -54,6 +54,10 @@ COLUMNS = [
 ]
 
 
+#: When the copies of a packing are stacked along z (CompressionSpec.replicate_when).
+REPLICATE_WHEN = ("auto", "never", "needed", "start")
+
+
 @dataclass(frozen=True)
 class CompressionSpec:
     """The compression protocol (reduced units).
@@ -77,12 +81,16 @@ class CompressionSpec:
     replicate_z : int or "auto"
         Copies of the packing stacked along z. "auto": the fewest for which the box stays
         at least twice the cutoff up to the final strain.
-    replicate_when : {"needed", "start"}
-        With ``replicate_z="auto"``: "needed" (default) runs the single packing while its box
-        is at least twice the cutoff and stacks the copies, positions and velocities, at the
-        last output frame before it is not - an exact periodic image, so the model is the
-        same and the early part of the run costs 1/replicate_z; "start" stacks them before
-        the minimisation. An integer ``replicate_z`` always stacks at the start.
+    replicate_when : {"auto", "never", "needed", "start"}
+        With ``replicate_z="auto"`` (more copies are needed once the box is below twice the
+        cutoff): "never" simulates the single packing to the end, its box down to one cutoff
+        (riceomm's pair kernel holds image shifts; every frame is still written as the stacked
+        copies, exact periodic images, for the analysis); "needed" runs the single packing while
+        its box is at least twice the cutoff and stacks the copies, positions and velocities, at
+        the last output frame before it is not (from then on the copies are simulated, each with
+        its own noise: 54 grains for 27); "start" stacks them before the minimisation; "auto"
+        (default) is "never" where every periodic force of the run's System is riceomm's pair
+        kernel, else "needed". An integer ``replicate_z`` always stacks at the start.
     relax_time : float
         Relaxation with the run's own parameters before compression [tau].
     relax_friction : float
@@ -98,7 +106,7 @@ class CompressionSpec:
     max_force: float = 1e9
     max_strain: float = 0.8
     replicate_z: object = "auto"
-    replicate_when: str = "needed"
+    replicate_when: str = "auto"
     relax_time: float = 1.0
     relax_friction: float = 5.0
 
@@ -118,8 +126,8 @@ class CompressionSpec:
         check_number("relax_friction", self.relax_friction, low=0.0, low_open=True)
         if self.replicate_z != "auto" and (int(self.replicate_z) != self.replicate_z or self.replicate_z < 1):
             raise ValueError(f"replicate_z={self.replicate_z!r} must be 'auto' or a positive integer")
-        if self.replicate_when not in ("needed", "start"):
-            raise ValueError(f"replicate_when={self.replicate_when!r} must be 'needed' or 'start'")
+        if self.replicate_when not in REPLICATE_WHEN:
+            raise ValueError(f"replicate_when={self.replicate_when!r} must be one of {', '.join(REPLICATE_WHEN)}")
 
 
 @dataclass
@@ -440,12 +448,19 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
             f"replicate_z={nz}: the box (Lz0={asm.box[2]:.3f} sigma) falls below twice the largest cutoff "
             f"({2 * reach} sigma) at strain {strain_limit:.3f}, before the protocol's final strain "
             f"{final_strain:.3f}; use replicate_z='auto' or a lower max_strain")
-    stack_later = auto and nz > 1 and comp.replicate_when == "needed"
+    when = comp.replicate_when
+    # "never"/"auto": one packing to the end, if its box stays above one cutoff (the pair kernel's floor)
+    images = auto and nz > 1 and when in ("auto", "never") and single.box[2] * (1 - final_strain) >= reach
+    if auto and nz > 1 and when == "never" and not images:
+        raise BoxTooSmallError(
+            f"replicate_when='never': the single packing's box (Lz0={single.box[2]:.3f} sigma) falls below the "
+            f"cutoff ({reach} sigma) before the final strain {final_strain:.3f}; use replicate_when='needed'")
+    stack_later = auto and nz > 1 and (when == "needed" or (when == "auto" and not images))
 
     effects = config.effects()
     resume = what == "resume"
     meta = found if resume else None
-    copies = (meta.get("copies", nz) if resume else 1) if stack_later else nz
+    copies = (meta.get("copies", nz) if resume else 1) if (stack_later or images) else nz
     if resume:  # a checkpoint loads on the platform that wrote it only (before "auto": CPU)
         engine = config.engine
         if engine.platform == "auto":
@@ -465,6 +480,13 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
         box0 = read_state(sim.context)["box"].astype(np.float32).astype(float)  # as the trajectory stores it
         box0 = box0 * np.array([1.0, 1.0, nz // copies])  # the stacked box (what the frames report)
         meta = {"step": 0, "frames": 0, "box0": box0.tolist(), "copies": copies}
+    if images and copies < nz and not plugin.handles_small_boxes(sim.system):
+        if when == "never":
+            raise BoxTooSmallError(
+                f"replicate_when='never': a periodic force of run {config.name!r} is not riceomm's pair kernel "
+                f"(lj={config.engine.lj_kernel()!r} or an effect's OpenMM force) and needs a box of twice its "
+                "cutoff; use replicate_when='needed' or 'auto'")
+        images, stack_later = False, True  # "auto": stack the copies when needed instead
     schedule = UniaxialTrueStrain(tuple(box0), comp.compression_rate, comp.poisson_ratio)
     stack_step = replication_step(box0[2] / nz, reach, comp.compression_rate, dt,
                                   comp.output_interval) if stack_later else 0
@@ -472,7 +494,8 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
             "openmm_version": openmm.__version__, "replicate_z": nz, "n_grains": asm.n_grains,
             "n_beads_per_grain": asm.n_beads, "box0 [sigma]": box0.tolist(), "end_step": n_end,
             "final_strain": final_strain, "strain_limit_2cutoff": strain_limit, "packing": pack_info,
-            "replicated_at_step": stack_step, "bonded_kernel": config.engine.bonded_kernel(),
+            "replicated_at_step": None if images else stack_step,  # None: never stacked
+            "simulated_grains": asm.n_grains * copies // nz, "bonded_kernel": config.engine.bonded_kernel(),
             "lj_kernel": config.engine.lj_kernel(), "integrator_kernel": config.engine.integrator_kernel(),
             "platform": sim.context.getPlatform().getName(),
             "units": "reduced LJ: sigma, epsilon, tau, bead mass; OpenMM: 1 sigma = 1 nm, "
@@ -497,8 +520,8 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
         sched = UniaxialTrueStrain(tuple(box0 * np.array([1.0, 1.0, copies / nz])), comp.compression_rate,
                                    comp.poisson_ratio)
         frames.context = sim.context
-        sim.reporters[:] = sim.updaters + [BoxResize(Periodic(comp.rescale_interval), sched, dt, asm.n_beads, reach),
-                                           frames]
+        sim.reporters[:] = sim.updaters + [BoxResize(Periodic(comp.rescale_interval), sched, dt, asm.n_beads, reach,
+                                                     images=images and copies < nz), frames]
 
     if not resume:
         frames.context = sim.context
@@ -509,7 +532,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
     reason = "end_of_protocol"
     try:
         while sim.currentStep < n_end:
-            if copies < nz and sim.currentStep >= stack_step:
+            if stack_later and copies < nz and sim.currentStep >= stack_step:
                 sim = stacked_simulation(sim, single.grain, effects, config, nz // copies)
                 copies, frames.copies = nz, 1
                 attach(sim, copies)
@@ -519,7 +542,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
                     f"(box z {box0[2] * math.exp(-comp.compression_rate * sim.currentStep * dt):.3f} sigma)")
             start = sim.currentStep
             n = min(comp.output_interval - start % comp.output_interval, n_end - start)
-            if copies < nz:
+            if stack_later and copies < nz:
                 n = min(n, stack_step - start)
             try:
                 sim.step(n)
@@ -544,6 +567,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
         table.close()
         traj.close()
     info.update(status="done", stop_reason=reason, last_step=sim.currentStep, frames=frames.frames,
+                simulated_grains=asm.n_grains * copies // nz,  # at the end (after any stacking)
                 sha256={"frames.csv": sha256_file(csv_path)})
     atomic_write_json(run_json, info)
     df = pd.read_csv(csv_path)  # frames.last is None when the run resumed at its last step

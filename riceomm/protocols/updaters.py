@@ -38,11 +38,15 @@ class BoxResize:
         Largest pair cut-off [sigma]; a box below twice it raises BoxTooSmallError.
     start_step : int
         Step at which schedule time is 0.
+    images : bool
+        The Context's periodic forces hold image shifts (riceomm's pair kernel alone): the box may
+        shrink to one cutoff instead of two.
     """
 
-    def __init__(self, trigger, schedule, dt, n_beads, cutoff, start_step=0):
+    def __init__(self, trigger, schedule, dt, n_beads, cutoff, start_step=0, images=False):
         self.trigger, self.schedule, self.dt = trigger, schedule, dt
         self.n_beads, self.cutoff, self.start_step = n_beads, cutoff, start_step
+        self.images = images
 
     def describeNextReport(self, simulation):
         return {"steps": self.trigger.steps_to_next(simulation.currentStep - self.start_step),
@@ -53,7 +57,8 @@ class BoxResize:
 
     def report(self, simulation, state):
         new_box = self.box_at(simulation.currentStep)
-        check_box(new_box, self.cutoff, what=f"box at step {simulation.currentStep}")
+        check_box(new_box, self.cutoff, what=f"box at step {simulation.currentStep}",
+                  factor=1.0 if self.images else 2.0)
         old = np.array([v[i] for i, v in enumerate(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(units.LENGTH))])
         pos = state.getPositions(asNumpy=True).value_in_unit(units.LENGTH)
         rescale_grains(simulation.context, pos, old, new_box, self.n_beads)
