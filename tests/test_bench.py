@@ -249,6 +249,8 @@ def test_paper_run_estimate_stacks_when_the_box_needs_it():
     assert t["steps"] == 322_000 and t["stacked_at_step"] == 254_000
     assert t["wall_s"] == pytest.approx(2.0 + 254_000 / 100.0 + 68_000 / 50.0)
     assert time_to_solution(100.0, 50.0, 0.001, 0.0)["wall_s"] == pytest.approx(322_000 / 50.0)  # no stacking info
+    images = time_to_solution(100.0, 50.0, 0.001, setup_s=2.0, box_z=17.86, stacks=False)  # the pair kernel
+    assert images["stacked_at_step"] == 322_000 and images["wall_s"] == pytest.approx(2.0 + 322_000 / 100.0)
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers(dest="command"))
     bad = parser.parse_args(["bench", "--paper-run", "nope"])

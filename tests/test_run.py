@@ -89,7 +89,8 @@ def test_done_run_is_reused(finished_run, cache):
     out, df = finished_run
     again = C.run_compression(small_config(), out, packing_cache=cache, log=lambda *a: None, progress=False)
     pd.testing.assert_frame_equal(again, df)
-    with pytest.raises(ValueError, match="holds a different run"):
+    with pytest.raises(ValueError, match=r"holds a different run \(compression.compression_rate: 0.5 in run.json, "
+                                         r"0.25 now\)"):
         C.run_compression(small_config(compression_rate=0.25), out, packing_cache=cache, log=lambda *a: None,
                           progress=False)
 

@@ -425,14 +425,17 @@ def paper_run_steps(dt: float) -> int:
 
 
 def time_to_solution(steps_per_s_27: float, steps_per_s_54: float, dt: float, setup_s: float,
-                     overhead_ms_per_step: float = 0.0, box_z: float = None) -> dict:
+                     overhead_ms_per_step: float = 0.0, box_z: float = None, stacks: bool = True) -> dict:
     """Wall time [s] of the paper run: steps on the 27-grain packing until run_compression stacks
-    it (box ``box_z`` [sigma] reaching twice the cut-off), the rest on 54 grains."""
+    it (box ``box_z`` [sigma] reaching twice the cut-off), the rest on 54 grains; ``stacks`` False
+    (riceomm's pair kernel, image shifts): 27 grains to the end."""
 
     p = PAPER_RUN
     n = paper_run_steps(dt)
     frame = int(round(p["output_interval_tau"] / dt))
     n27 = 0 if box_z is None else min(n, replication_step(box_z, p["cutoff"], p["compression_rate"], dt, frame))
+    if not stacks:
+        n27 = n
     wall = setup_s + n27 / steps_per_s_27 + (n - n27) / steps_per_s_54 + n * overhead_ms_per_step / 1000.0
     return {"steps": n, "stacked_at_step": n27, "dt_tau": dt, "wall_s": wall, "wall_min": wall / 60.0}
 
@@ -580,11 +583,13 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
         tts[r] = {"steps_per_s_27": result["steps_27"][r]["with_rescale_steps_per_s"],
                   "steps_per_s_54": md54[r]["steps_per_s"], "setup_s": setup,
                   **time_to_solution(result["steps_27"][r]["with_rescale_steps_per_s"], md54[r]["steps_per_s"],
-                                     st.dt, 0.0 if math.isnan(setup) else setup, frame_ms, main.box[2])}
+                                     st.dt, 0.0 if math.isnan(setup) else setup, frame_ms, main.box[2],
+                                     stacks=st.lj_kernel() != "plugin")}
         log(f"  {r:13s} {tts[r]['steps_per_s_27']:.1f} / {md54[r]['steps_per_s']:.1f} steps/s on 27 / 54 grains, "
             f"stacking at step {tts[r]['stacked_at_step']} -> {tts[r]['wall_min']:.1f} min")
-    result["paper_run"] = {"run": "Simulation 1, K = 100, 322 tau to strain 0.8: 27 grains, stacked to 54 "
-                                  "(27 x 2 along z) when the box reaches twice the cut-off",
+    result["paper_run"] = {"run": "Simulation 1, K = 100, 322 tau to strain 0.8: 27 grains to the end on riceomm's "
+                                  "pair kernel (image shifts), else stacked to 54 (27 x 2 along z) when the box "
+                                  "reaches twice the cut-off",
                            **{r: v for r, v in tts.items()}}
     del timed
 

@@ -363,6 +363,18 @@ def run_compression(config: RunConfig, out_dir, packing_cache=None, log=print, p
         return _run_compression(config, out, packing_cache, log, progress)
 
 
+def dict_differences(a: dict, b: dict, prefix: str = "") -> list:
+    """(dotted key, value in a, value in b) of every leaf where nested dicts a and b differ."""
+    out = []
+    for k in sorted(set(a) | set(b), key=str):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += dict_differences(x, y, f"{prefix}{k}.")
+        elif x != y:
+            out.append((f"{prefix}{k}", x, y))
+    return out
+
+
 def inspect_run(config: RunConfig, out: Path, log=print):
     """("done", info) for an intact finished run, ("resume", meta) for an intact checkpoint, else
     ("fresh", None), after moving damaged files aside. Another run's folder is a ValueError."""
@@ -383,8 +395,9 @@ def inspect_run(config: RunConfig, out: Path, log=print):
                          f"({old['config'].get('method') or 'before ' + RUN_METHOD}; now {RUN_METHOD}: packings "
                          "built deterministically, relaxation at relax_friction); choose another output folder")
     if old_config.physics_dict() != config.physics_dict():
-        raise ValueError(f"output folder {out} holds a different run (see its run.json); "
-                         "choose another output folder")
+        diff = "; ".join(f"{k}: {a!r} in run.json, {b!r} now"
+                         for k, a, b in dict_differences(old_config.physics_dict(), config.physics_dict())[:4])
+        raise ValueError(f"output folder {out} holds a different run ({diff}); choose another output folder")
     if old.get("status") == "done":
         problem = frames_problem(csv_path, COLUMNS, old.get("frames"), old.get("last_step"), NUMERIC)
         want = (old.get("sha256") or {}).get("frames.csv")
