@@ -339,3 +339,20 @@ def test_engine_default_uses_the_pair_kernel_and_keeps_run_keys():
     assert "lj" not in st.to_dict()  # packing cache keys and run.json as before the plugin
     assert EngineSettings(platform="Reference", lj="custom").to_dict()["lj"] == "custom"
     assert EngineSettings(**EngineSettings(platform="Reference", lj="plugin").to_dict()).lj == "plugin"
+
+
+def test_only_the_pair_kernel_takes_a_box_below_twice_the_cutoff(small_packing):
+    """build_system at a box of 1.5 cut-offs: accepted on riceomm's pair kernel (image shifts), refused
+    on OpenMM's CustomNonbondedForce with the edge named; handles_small_boxes tells them apart."""
+    from riceomm.model.assembly import BoxTooSmallError, GrainAssembly
+
+    asm, _ = small_packing
+    flat = GrainAssembly(asm.grain, asm.positions, asm.box * np.array([1.0, 1.0, 1.5 * RC / asm.box[2]]))
+    s = build_system(flat, [GrainHardness(K=100.0), LJAdhesion()], bonds="harmonic", lj="plugin", bonded="plugin")
+    assert plugin.handles_small_boxes(s)
+    with pytest.raises(BoxTooSmallError, match=r"edge Lz=3.75 sigma is below twice the cutoff"):
+        build_system(flat, [GrainHardness(K=100.0), LJAdhesion()], bonds="harmonic", lj="custom", bonded="plugin")
+    assert not plugin.handles_small_boxes(build_system(asm, [LJAdhesion()], bonds="harmonic", lj="custom"))
+    tiny = GrainAssembly(asm.grain, asm.positions, asm.box * np.array([1.0, 1.0, 0.9 * RC / asm.box[2]]))
+    with pytest.raises(BoxTooSmallError, match=r"below 1 x the cutoff"):
+        build_system(tiny, [LJAdhesion()], bonds="harmonic", lj="plugin", bonded="plugin")

@@ -685,3 +685,7 @@ int registerGrainPairForce() {
 
 extern "C" long long riceomm_pair_list_builds() { return riceomm::totalBuilds; }
 extern "C" long long riceomm_pair_list_size() { return riceomm::lastListSize; }
+// 1 when the OpenMM Force at `force` (a SWIG wrapper's pointer) is a GrainPairForce (image shifts).
+extern "C" int riceomm_is_grain_pair_force(void* force) {
+    return dynamic_cast<riceomm::GrainPairForce*>(reinterpret_cast<OpenMM::Force*>(force)) != nullptr;
+}

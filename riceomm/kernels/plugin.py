@@ -227,7 +227,10 @@ def handles_small_boxes(system: openmm.System) -> bool:
             continue
         if type(f) is not openmm.Force:  # an OpenMM force (plugin forces come back as the base class)
             return False
-        if f'type="{PAIR_TYPE_NAME}"' not in openmm.XmlSerializer.serialize(f):  # attributes in name order
+        load()
+        fn = _state["lib"].riceomm_is_grain_pair_force
+        fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p]
+        if not fn(int(f.this)):  # the C++ object's dynamic type
             return False
     return True
 

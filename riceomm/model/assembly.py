@@ -190,8 +190,8 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
     if bonded == "plugin":
         _add_grain_bonded(system, assembly, plugged, bond_k if bonds == "harmonic" else None)
     cutoffs = [e.cutoff for e in effects if getattr(e, "cutoff", None) is not None]
-    if cutoffs:
-        check_box(assembly.box, max(cutoffs))
+    if cutoffs:  # riceomm's pair kernel alone takes a box down to one cutoff (image shifts)
+        check_box(assembly.box, max(cutoffs), factor=1.0 if plugin.handles_small_boxes(system) else 2.0)
     return system
 
 
