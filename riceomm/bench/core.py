@@ -567,7 +567,7 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
 
     # the paper's Simulation 1 at K = 100: 27 grains until the box reaches twice the cut-off
     # (strain ~0.72), then the packing stacked twice along z (54 grains), as run_compression does
-    log("time to solution, Simulation 1 at K = 100 (27 grains, then 54 after stacking)")
+    log("time to solution, Simulation 1 at K = 100 (27 grains; 54 after stacking where the pair kernel is not riceomm's)")
     run_asm = main.replicated(1, 1, 2)
     tts_reps = [r for r in ("reference", "reference-nb", "harmonic-nb", "default", "fast") if r in reps]
     timed = [make_timed(r, run_asm, engine_settings(r, platform, threads), rescale_interval=10) for r in tts_reps]
@@ -586,7 +586,8 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
                                      st.dt, 0.0 if math.isnan(setup) else setup, frame_ms, main.box[2],
                                      stacks=st.lj_kernel() != "plugin")}
         log(f"  {r:13s} {tts[r]['steps_per_s_27']:.1f} / {md54[r]['steps_per_s']:.1f} steps/s on 27 / 54 grains, "
-            f"stacking at step {tts[r]['stacked_at_step']} -> {tts[r]['wall_min']:.1f} min")
+            + (f"stacking at step {tts[r]['stacked_at_step']}" if tts[r]['stacked_at_step'] < tts[r]['steps']
+               else "27 grains to the end") + f" -> {tts[r]['wall_min']:.1f} min")
     result["paper_run"] = {"run": "Simulation 1, K = 100, 322 tau to strain 0.8: 27 grains to the end on riceomm's "
                                   "pair kernel (image shifts), else stacked to 54 (27 x 2 along z) when the box "
                                   "reaches twice the cut-off",

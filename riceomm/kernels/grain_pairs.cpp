@@ -333,14 +333,14 @@ private:
         lastListSize = start[n];
     }
 
-    // Cells of bead i's wrapped coordinate along each edge, as (cell, image shift, squared gap):
-    // offsets -m..m with m = floor(rl / cw) + 1, wrapped onto the nc cells with the shift that
-    // crosses the box, slabs farther than rl dropped.
+    // An image shift: 10 bits per edge, offset by 512 (|S_k| < 512 box lengths).
     static constexpr int SHIFT_BITS = 10, SHIFT_OFF = 1 << (SHIFT_BITS - 1), SHIFT_MASK = (1 << SHIFT_BITS) - 1;
 
     // The list with image shifts (a box edge below 2 rl): every (j, S) with j > i, or j == i and
     // S > 0 (a bead's own images, each pair of images once), closer than rl and not the excluded
-    // image of an excluded pair. Rows sorted by (j, S).
+    // image of an excluded pair. Rows sorted by (j, S). Along each edge bead i scans the cell
+    // offsets -m..m, m = floor(rl / cw) + 1, wrapped onto the nc cells with the shift that crosses
+    // the box; slabs farther than rl are dropped.
     void rebuildImaged(const double L[3], ThreadPool& pool, int nt) {
         const double rl = cutoff + skin, rl2 = rl * rl;
         int nc[3], m[3];
@@ -364,12 +364,15 @@ private:
             cellStart[q + 1] += cellStart[q];
         members.resize(n);
         cellW.resize(n);
+        std::vector<int> cellImg(3 * n);  // build-time images floor(x / L), cell by cell
         {
             std::vector<int> fill(cellStart.begin(), cellStart.end() - 1);
             for (int i = 0; i < n; i++) {
                 const int slot = fill[cellOf[i]]++;
                 members[slot] = i;
                 cellW[slot] = w[i];
+                for (int k = 0; k < 3; k++)
+                    cellImg[3 * slot + k] = (int) image[i][k];
             }
         }
         keyRows.resize(nt);
@@ -381,15 +384,18 @@ private:
             std::vector<uint64_t>& out = keyRows[t];
             std::vector<int>& counts = threadCounts[t];
             std::vector<int>& stamp = stamps[t];
-            out.clear();
+            size_t used = 0;
+            out.resize(std::max<size_t>(out.capacity(), 64 * (size_t) (hi - lo)));
             counts.assign(hi - lo, 0);
             stamp.assign(n, -1);
             std::vector<int> cells[3], shifts[3];
             std::vector<double> gap2[3];
+            int bad = 0;
             for (int i = lo; i < hi; i++) {
                 for (int e = exStart[i]; e < exStart[i + 1]; e++)
                     stamp[exList[e]] = i;
                 const Vec3 wi = w[i];
+                const int ii[3] = {(int) image[i][0], (int) image[i][1], (int) image[i][2]};
                 for (int k = 0; k < 3; k++) {
                     cells[k].clear();
                     shifts[k].clear();
@@ -401,13 +407,13 @@ private:
                         if (g > 0.0 && g * g >= rl2)
                             continue;
                         const int co = c + o;
-                        const int s = (int) std::floor((double) co / nc[k]);
-                        cells[k].push_back(co - s * nc[k]);
-                        shifts[k].push_back(s);
+                        const int sh = (int) std::floor((double) co / nc[k]);
+                        cells[k].push_back(co - sh * nc[k]);
+                        shifts[k].push_back(sh);
                         gap2[k].push_back(g > 0.0 ? g * g : 0.0);
                     }
                 }
-                const size_t rowBegin = out.size();
+                const size_t rowBegin = used;
                 for (size_t a = 0; a < cells[0].size(); a++)
                     for (size_t b = 0; b < cells[1].size(); b++) {
                         const double gab = gap2[0][a] + gap2[1][b];
@@ -416,38 +422,42 @@ private:
                         for (size_t c = 0; c < cells[2].size(); c++) {
                             if (gab + gap2[2][c] >= rl2)
                                 continue;
-                            const int s[3] = {shifts[0][a], shifts[1][b], shifts[2][c]};
-                            const bool sPositive = s[0] > 0 || (s[0] == 0 && (s[1] > 0 || (s[1] == 0 && s[2] > 0)));
+                            const int sh[3] = {shifts[0][a], shifts[1][b], shifts[2][c]};
+                            const double off[3] = {sh[0] * L[0] - wi[0], sh[1] * L[1] - wi[1], sh[2] * L[2] - wi[2]};
+                            // the shift in raw positions, r_ij = x_j - x_i + sr L: sr = sh - img_j + img_i
+                            const int base[3] = {sh[0] + ii[0], sh[1] + ii[1], sh[2] + ii[2]};
+                            const int sPositive = sh[0] > 0 || (sh[0] == 0 && (sh[1] > 0 || (sh[1] == 0 && sh[2] > 0)));
                             const int oc = (cells[0][a] * nc[1] + cells[1][b]) * nc[2] + cells[2][c];
-                            for (int q = cellStart[oc]; q < cellStart[oc + 1]; q++) {
+                            const int q0 = cellStart[oc], q1 = cellStart[oc + 1];
+                            if (used + (q1 - q0) > out.size())
+                                out.resize(2 * (used + (q1 - q0)));
+                            uint64_t* dst = out.data();
+                            // branch-free, as the minimum-image build: acceptance is a coin flip for the predictor
+                            for (int q = q0; q < q1; q++) {
                                 const int j = members[q];
-                                if (j < i || (j == i && !sPositive))
-                                    continue;
                                 double r2 = 0.0;
                                 for (int k = 0; k < 3; k++) {
-                                    const double d = cellW[q][k] + s[k] * L[k] - wi[k];
+                                    const double d = cellW[q][k] + off[k];
                                     r2 += d * d;
                                 }
-                                if (r2 >= rl2)
-                                    continue;
-                                int sr[3];  // the shift in raw positions: r_ij = x_j - x_i + sr L
-                                for (int k = 0; k < 3; k++)
-                                    sr[k] = s[k] - (int) (image[j][k] - image[i][k]);
-                                if (stamp[j] == i && sr[0] == 0 && sr[1] == 0 && sr[2] == 0)
-                                    continue;  // the excluded image: the pair within its grain
-                                uint64_t code = 0;
-                                for (int k = 0; k < 3; k++) {
-                                    if (sr[k] <= -SHIFT_OFF || sr[k] >= SHIFT_OFF)
-                                        overflow[t] = 1;
-                                    code |= (uint64_t) ((sr[k] + SHIFT_OFF) & SHIFT_MASK) << (SHIFT_BITS * k);
-                                }
-                                out.push_back(((uint64_t) j << 32) | code);
+                                const int s0 = base[0] - cellImg[3 * q], s1 = base[1] - cellImg[3 * q + 1],
+                                          s2 = base[2] - cellImg[3 * q + 2];
+                                const int excluded = (stamp[j] == i) & ((s0 | s1 | s2) == 0);  // its grain's image
+                                const int ok = ((j > i) | ((j == i) & sPositive)) & (r2 < rl2) & !excluded;
+                                bad |= ok & (((unsigned) (s0 + SHIFT_OFF) | (unsigned) (s1 + SHIFT_OFF) |
+                                              (unsigned) (s2 + SHIFT_OFF)) > (unsigned) SHIFT_MASK);
+                                dst[used] = ((uint64_t) j << 32) | (uint64_t) ((s0 + SHIFT_OFF) & SHIFT_MASK) |
+                                            ((uint64_t) ((s1 + SHIFT_OFF) & SHIFT_MASK) << SHIFT_BITS) |
+                                            ((uint64_t) ((s2 + SHIFT_OFF) & SHIFT_MASK) << (2 * SHIFT_BITS));
+                                used += (size_t) ok;
                             }
                         }
                     }
-                std::sort(out.begin() + rowBegin, out.end());
-                counts[i - lo] = (int) (out.size() - rowBegin);
+                std::sort(out.begin() + rowBegin, out.begin() + used);
+                counts[i - lo] = (int) (used - rowBegin);
             }
+            out.resize(used);
+            overflow[t] = bad;
         });
         for (int t = 0; t < nt; t++)
             if (overflow[t])
@@ -503,9 +513,9 @@ private:
                 const double r2 = dx * dx + dy * dy + dz * dz;
                 if (r2 >= rc2)
                     continue;
-                const double ir2 = sig2 / r2, sr6 = ir2 * ir2 * ir2;
+                const double inv = 1.0 / r2, ir2 = sig2 * inv, sr6 = ir2 * ir2 * ir2;  // one division per pair
                 e += sr6 * sr6 - sr6 - shift;
-                const double ff = fscale * (2.0 * sr6 * sr6 - sr6) / r2;
+                const double ff = fscale * (2.0 * sr6 * sr6 - sr6) * inv;
                 out[j][0] += dx * ff;
                 out[j][1] += dy * ff;
                 out[j][2] += dz * ff;
@@ -537,9 +547,9 @@ private:
                 const double r2 = dx * dx + dy * dy + dz * dz;
                 if (r2 >= rc2)
                     continue;
-                const double ir2 = sig2 / r2, sr6 = ir2 * ir2 * ir2;
+                const double inv = 1.0 / r2, ir2 = sig2 * inv, sr6 = ir2 * ir2 * ir2;  // one division per pair
                 e += sr6 * sr6 - sr6 - shift;
-                const double ff = fscale * (2.0 * sr6 * sr6 - sr6) / r2;
+                const double ff = fscale * (2.0 * sr6 * sr6 - sr6) * inv;
                 out[j][0] += dx * ff;
                 out[j][1] += dy * ff;
                 out[j][2] += dz * ff;

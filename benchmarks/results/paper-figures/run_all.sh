@@ -33,7 +33,9 @@ elif [ "${RESUME_ONLY:-1}" = 1 ]; then
 else
   for s in 1 2 3; do sweep sim1-soft.toml sim1-soft-dt0.004 0.004 $s K; done
 fi
-# Simulation 4 without 0.0005/tau, fastest first (Fig. 11), three packings
-for s in 1 2 3; do sweep sim4-fast.toml sim4-dt0.004 0.004 $s compression_rate --log-x; done
-# Simulation 1, K = 500 and 1000 at dt 0.001
+# Simulation 1, K = 500 and 1000 at dt 0.001 (Fig. 8), three packings; then the same at dt 0.004,
+# the hard grains' time-step equivalence at full size (analysis/sweep_figure.py on both)
 for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.001 0.001 $s K; done
+for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.004 0.004 $s K; done
+# Simulation 4 without 0.0005/tau, fastest first (Fig. 11), three packings (seed 1: 0.001/tau left)
+for s in 1 2 3; do sweep sim4-fast.toml sim4-dt0.004 0.004 $s compression_rate --log-x; done
