@@ -54,20 +54,24 @@ def test_early_stress_rise_grows_with_epsilon(workdir):
     Measured as the rise of the stress over strain (0, 0.1] above its value at the start (the
     adhesive pre-tension of the packing), at a 4x slower rate than quick, for six seeds; both
     epsilons of one seed start from the same packing, so the comparison is paired per seed. In this
-    8-grain system the effect is of the order of the seed-to-seed spread (four seeds were too few:
-    1 CI run in ~5 had the 4-seed means reversed, CPU runs not being bit-reproducible).
+    8-grain system the effect is of the order of the seed-to-seed spread, and bimodal: about half
+    the seeds rise clearly more at epsilon 2, the rest within +-0.05 (four seeds were too few: 1 CI
+    run in ~5 had the 4-seed means reversed; with six, a change of rounding in the pair kernel on
+    2026-12-20 gave 3 of 6 positive, mean +0.28). So ten seeds and the paired mean, more than half
+    a standard error above zero (on the AMD VM then: mean 0.28, se 0.10; no effect would fail 7
+    runs in 10, this effect about 1 in 70).
     """
     rise = {}
     for eps in (0.5, 2.0):
         r = []
-        for seed in (1, 2, 3, 4, 5, 6):
+        for seed in range(1, 11):
             df = compress(workdir, f"eps{eps}", seed=seed, epsilon=eps, compression_rate=0.05, total_steps=2200,
                           max_strain=0.1)
             early = df[(df["strain"] > 0) & (df["strain"] <= 0.1)][STRESS].mean()
             r.append(early - df[STRESS].iloc[0])
         rise[eps] = np.array(r)
     paired = rise[2.0] - rise[0.5]
-    assert paired.mean() > 0 and (paired > 0).sum() >= 4, paired
+    assert paired.mean() > 0.5 * paired.std(ddof=1) / np.sqrt(len(paired)), paired
 
 
 def test_dense_packing_stiffens_earlier(workdir):
