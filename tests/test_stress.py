@@ -133,3 +133,13 @@ def test_a_grain_touching_its_own_periodic_image_stresses_the_cell():
     assert np.all(effects_virial([eff], x, box, 2, np.array([[0, 1]])) == 0)
     inside = np.array([[0.2, 1.0, 1.0], [1.2, 1.0, 1.0]])
     assert np.all(effects_virial([eff], inside, box, 2, none) == 0)
+
+
+def test_a_box_below_twice_the_cutoff_is_refused_not_half_counted():
+    """The minimum image misses pairs in a box below twice the cutoff: an error naming box and cutoff."""
+    from riceomm.analysis.pairs import interacting_pairs
+
+    x = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]])
+    with pytest.raises(ValueError, match=r"box \[10.0, 10.0, 4.0\] sigma has a height below twice the cutoff 2.5"):
+        interacting_pairs(x, np.array([10.0, 10.0, 4.0]), 2.5)
+    assert len(interacting_pairs(x, np.array([10.0, 10.0, 5.0]), 2.5)[0]) == 1

@@ -34,6 +34,11 @@ def interacting_pairs(positions, box, cutoff: float, excluded=None):
     x = np.asarray(positions, dtype=float)
     n = len(x)
     box = np.asarray(box, dtype=float)
+    heights = box if box.shape == (3,) else np.diag(box)  # reduced triclinic: the heights are the diagonal
+    if np.any(heights < 2 * cutoff):
+        raise ValueError(f"interacting_pairs: box {np.round(heights, 4).tolist()} sigma has a height below twice the "
+                         f"cutoff {cutoff} sigma, where the minimum image misses pairs; analyse the stacked copies "
+                         "(run frames are written so) or a larger cell")
     if box.shape == (3,):
         wrapped = np.mod(x, box)
         wrapped[wrapped >= box] = 0.0  # guard float round-up at the edge
