@@ -214,35 +214,10 @@ private:
         if (imaged)
             return rebuildImaged(L, pool, nt);
         shiftCode.clear();
-        // cells at least rl/2 wide: partners lie within two cells along each edge
         int nc[3];
         double cw[3];
-        for (int k = 0; k < 3; k++) {
-            nc[k] = std::max(1, (int) std::floor(2.0 * L[k] / rl));
-            cw[k] = L[k] / nc[k];
-        }
-        const int ncell = nc[0] * nc[1] * nc[2];
-        cellOf.resize(n);
-        cellStart.assign(ncell + 1, 0);
-        std::vector<int> cellIdx(3 * n);
-        for (int i = 0; i < n; i++) {
-            for (int k = 0; k < 3; k++)
-                cellIdx[3 * i + k] = std::min(nc[k] - 1, (int) (frac0[i][k] * nc[k]));
-            cellOf[i] = (cellIdx[3 * i] * nc[1] + cellIdx[3 * i + 1]) * nc[2] + cellIdx[3 * i + 2];
-            cellStart[cellOf[i] + 1]++;
-        }
-        for (int q = 0; q < ncell; q++)
-            cellStart[q + 1] += cellStart[q];
-        members.resize(n);
-        cellW.resize(n);
-        {
-            std::vector<int> fill(cellStart.begin(), cellStart.end() - 1);
-            for (int i = 0; i < n; i++) {  // increasing i: members of a cell in index order
-                const int slot = fill[cellOf[i]]++;
-                members[slot] = i;
-                cellW[slot] = w[i];
-            }
-        }
+        std::vector<int> cellIdx;
+        fillCells(L, rl, nc, cw, cellIdx);
         threadRows.resize(nt);
         threadCounts.resize(nt);
         stamps.resize(nt);
@@ -325,6 +300,36 @@ private:
         finishBuild();
     }
 
+    // The build's cell list: nc cells per edge, each at least rl/2 wide (partners lie within two
+    // cells along an edge), of the beads' build-time fractional coordinates; cellIdx (3 n): each
+    // bead's cell per edge; members (index order within a cell) and their wrapped positions cellW.
+    void fillCells(const double L[3], double rl, int nc[3], double cw[3], std::vector<int>& cellIdx) {
+        for (int k = 0; k < 3; k++) {
+            nc[k] = std::max(1, (int) std::floor(2.0 * L[k] / rl));
+            cw[k] = L[k] / nc[k];
+        }
+        const int ncell = nc[0] * nc[1] * nc[2];
+        cellOf.resize(n);
+        cellStart.assign(ncell + 1, 0);
+        cellIdx.assign(3 * n, 0);
+        for (int i = 0; i < n; i++) {
+            for (int k = 0; k < 3; k++)
+                cellIdx[3 * i + k] = std::min(nc[k] - 1, (int) (frac0[i][k] * nc[k]));
+            cellOf[i] = (cellIdx[3 * i] * nc[1] + cellIdx[3 * i + 1]) * nc[2] + cellIdx[3 * i + 2];
+            cellStart[cellOf[i] + 1]++;
+        }
+        for (int q = 0; q < ncell; q++)
+            cellStart[q + 1] += cellStart[q];
+        members.resize(n);
+        cellW.resize(n);
+        std::vector<int> fill(cellStart.begin(), cellStart.end() - 1);
+        for (int i = 0; i < n; i++) {  // increasing i: members of a cell in index order
+            const int slot = fill[cellOf[i]]++;
+            members[slot] = i;
+            cellW[slot] = w[i];
+        }
+    }
+
     void finishBuild() {
         slicesFor();  // work slices of about equal pair counts (rows stay whole)
         built = true;
@@ -345,36 +350,14 @@ private:
         const double rl = cutoff + skin, rl2 = rl * rl;
         int nc[3], m[3];
         double cw[3];
-        for (int k = 0; k < 3; k++) {
-            nc[k] = std::max(1, (int) std::floor(2.0 * L[k] / rl));
-            cw[k] = L[k] / nc[k];
+        std::vector<int> cellIdx;
+        fillCells(L, rl, nc, cw, cellIdx);
+        for (int k = 0; k < 3; k++)
             m[k] = (int) std::floor(rl / cw[k]) + 1;
-        }
-        const int ncell = nc[0] * nc[1] * nc[2];
-        cellOf.resize(n);
-        cellStart.assign(ncell + 1, 0);
-        std::vector<int> cellIdx(3 * n);
-        for (int i = 0; i < n; i++) {
-            for (int k = 0; k < 3; k++)
-                cellIdx[3 * i + k] = std::min(nc[k] - 1, (int) (frac0[i][k] * nc[k]));
-            cellOf[i] = (cellIdx[3 * i] * nc[1] + cellIdx[3 * i + 1]) * nc[2] + cellIdx[3 * i + 2];
-            cellStart[cellOf[i] + 1]++;
-        }
-        for (int q = 0; q < ncell; q++)
-            cellStart[q + 1] += cellStart[q];
-        members.resize(n);
-        cellW.resize(n);
         std::vector<int> cellImg(3 * n);  // build-time images floor(x / L), cell by cell
-        {
-            std::vector<int> fill(cellStart.begin(), cellStart.end() - 1);
-            for (int i = 0; i < n; i++) {
-                const int slot = fill[cellOf[i]]++;
-                members[slot] = i;
-                cellW[slot] = w[i];
-                for (int k = 0; k < 3; k++)
-                    cellImg[3 * slot + k] = (int) image[i][k];
-            }
-        }
+        for (int q = 0; q < n; q++)
+            for (int k = 0; k < 3; k++)
+                cellImg[3 * q + k] = (int) image[members[q]][k];
         keyRows.resize(nt);
         threadCounts.resize(nt);
         stamps.resize(nt);
