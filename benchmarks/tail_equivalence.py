@@ -14,7 +14,8 @@ over the tail, for
 
 the RMS over strain of (images mean - stacked mean) is held against two standard errors of a
 difference of means, 2 * noise * sqrt(2 / n_seeds), noise = RMS over strain of the stacked runs'
-seed-to-seed standard deviation (as ``equivalence.py``). Wall times of both are printed too.
+seed-to-seed standard deviation (``equivalence.compare``: reference = stacked, variant = images).
+Wall times of both are printed too.
 
     python benchmarks/tail_equivalence.py --seeds 1,2,3 --dt 0.004 --workers 2 --out /work/tail-eq \\
         --results benchmarks/results/tail-equivalence-DATE.json
@@ -32,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from equivalence import compare  # benchmarks/equivalence.py: RMS difference of means vs two standard errors
 from riceomm.engine import EngineSettings
 from riceomm.protocols.compression import run_compression
 from riceomm.protocols.sweep import Protocol
@@ -70,17 +72,6 @@ def tail_rows(run_dir: str) -> dict:
     return {"stress_zz [epsilon/sigma^3]": np.interp(GRID, x, df["stress_zz [epsilon/sigma^3]"]),
             "coordination_number": np.interp(GRID, x, df["coordination_number"]),
             "free_volume_fraction": np.array(fv), "simulated_grains": info["simulated_grains"]}
-
-
-def compare(ref: np.ndarray, var: np.ndarray) -> dict:
-    """ref, var: (n_seeds, n_points). RMS difference of means vs two standard errors; paired too."""
-    mr, mv = ref.mean(0), var.mean(0)
-    noise = float(np.sqrt(np.mean(ref.var(0, ddof=1))))
-    d = float(np.sqrt(np.mean((mv - mr) ** 2)))
-    bound = 2 * noise * np.sqrt(1 / len(ref) + 1 / len(var))
-    return {"rms_difference_of_means": d, "seed_noise_rms_std": noise, "bound_2se": float(bound),
-            "ratio": d / bound if bound > 0 else float("inf"), "equivalent": bool(d <= bound),
-            "stacked_mean": mr.tolist(), "images_mean": mv.tolist()}
 
 
 def main(argv=None) -> int:
