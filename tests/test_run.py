@@ -237,15 +237,20 @@ def test_one_packing_to_the_end_with_image_shifts_by_default(tmp_path, cache, mo
     np.testing.assert_allclose(done[col], ref[col], rtol=1e-6, atol=1e-8)
 
 
-def test_an_effect_on_an_openmm_periodic_force_falls_back_to_stacking(tmp_path, cache):
+def test_an_effect_on_an_openmm_periodic_force_falls_back_to_stacking(tmp_path, cache, monkeypatch):
     """OpenMM's periodic forces need a box of twice their cutoff: with such an effect 'auto' stacks
-    the copies when needed, and 'never' is refused with the reason."""
+    the copies when needed (and says so in run.json after a resume past it), and 'never' is refused
+    with the reason."""
     kw = dict(compression_rate=1.0, total_steps=600, max_strain=0.45)
     effect = {"type": "CapillaryBridge"}
     cfg = C.RunConfig(**{**small_config(**kw).__dict__, "model": Model(effects=[effect])})
     C.run_compression(cfg, tmp_path / "a", packing_cache=cache, log=lambda *a: None, progress=False)
     info = json.loads((tmp_path / "a" / "run.json").read_text())
-    assert info["replicated_at_step"] > 0 and info["simulated_grains"] == 16
+    k = info["replicated_at_step"]
+    assert k > 0 and info["simulated_grains"] == 16
+    crash_twice_and_resume(cfg, tmp_path / "c", cache, monkeypatch, (k + 100,))
+    resumed = json.loads((tmp_path / "c" / "run.json").read_text())
+    assert resumed["replicated_at_step"] == k and resumed["simulated_grains"] == 16
     never = C.RunConfig(**{**small_config(**kw, replicate_when="never").__dict__, "model": Model(effects=[effect])})
     with pytest.raises(C.BoxTooSmallError, match="replicate_when='never': a periodic force"):
         C.run_compression(never, tmp_path / "b", packing_cache=cache, log=lambda *a: None, progress=False)

@@ -462,18 +462,17 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
             f"({2 * reach} sigma) at strain {strain_limit:.3f}, before the protocol's final strain "
             f"{final_strain:.3f}; use replicate_z='auto' or a lower max_strain")
     when = comp.replicate_when
-    # "never"/"auto": one packing to the end, if its box stays above one cutoff (the pair kernel's floor)
-    images = auto and nz > 1 and when in ("auto", "never") and single.box[2] * (1 - final_strain) >= reach
-    if auto and nz > 1 and when == "never" and not images:
+    one_cell = auto and nz > 1 and when != "start"  # the single packing first (to the end on image shifts)
+    fits = single.box[2] * (1 - final_strain) >= reach  # one cutoff: the pair kernel's floor
+    if one_cell and when == "never" and not fits:
         raise BoxTooSmallError(
             f"replicate_when='never': the single packing's box (Lz0={single.box[2]:.3f} sigma) falls below the "
             f"cutoff ({reach} sigma) before the final strain {final_strain:.3f}; use replicate_when='needed'")
-    stack_later = auto and nz > 1 and (when == "needed" or (when == "auto" and not images))
 
     effects = config.effects()
     resume = what == "resume"
     meta = found if resume else None
-    copies = (meta.get("copies", nz) if resume else 1) if (stack_later or images) else nz
+    copies = (meta.get("copies", nz) if resume else 1) if one_cell else nz
     if resume:  # a checkpoint loads on the platform that wrote it only (before "auto": CPU)
         engine = config.engine
         if engine.platform == "auto":
@@ -493,13 +492,15 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
         box0 = read_state(sim.context)["box"].astype(np.float32).astype(float)  # as the trajectory stores it
         box0 = box0 * np.array([1.0, 1.0, nz // copies])  # the stacked box (what the frames report)
         meta = {"step": 0, "frames": 0, "box0": box0.tolist(), "copies": copies}
-    if images and copies < nz and not plugin.handles_small_boxes(sim.system):
-        if when == "never":
-            raise BoxTooSmallError(
-                f"replicate_when='never': a periodic force of run {config.name!r} is not riceomm's pair kernel "
-                f"(lj={config.engine.lj_kernel()!r} or an effect's OpenMM force) and needs a box of twice its "
-                "cutoff; use replicate_when='needed' or 'auto'")
-        images, stack_later = False, True  # "auto": stack the copies when needed instead
+    # image shifts: one cell to the end where every periodic force is riceomm's pair kernel ("auto"
+    # otherwise stacks the copies when needed; a run resumed after stacking stays stacked)
+    images = one_cell and when != "needed" and copies < nz and fits and plugin.handles_small_boxes(sim.system)
+    if one_cell and when == "never" and not images:
+        raise BoxTooSmallError(
+            f"replicate_when='never': a periodic force of run {config.name!r} is not riceomm's pair kernel "
+            f"(lj={config.engine.lj_kernel()!r} or an effect's OpenMM force) and needs a box of twice its "
+            "cutoff; use replicate_when='needed' or 'auto'")
+    stack_later = one_cell and not images
     schedule = UniaxialTrueStrain(tuple(box0), comp.compression_rate, comp.poisson_ratio)
     stack_step = replication_step(box0[2] / nz, reach, comp.compression_rate, dt,
                                   comp.output_interval) if stack_later else 0
@@ -534,7 +535,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
                                    comp.poisson_ratio)
         frames.context = sim.context
         sim.reporters[:] = sim.updaters + [BoxResize(Periodic(comp.rescale_interval), sched, dt, asm.n_beads, reach,
-                                                     images=images and copies < nz), frames]
+                                                     images=images), frames]
 
     if not resume:
         frames.context = sim.context
