@@ -45,6 +45,8 @@ def main(argv=None) -> int:
                     "rescale_interval steps at its rate), as a run steps")
     a = ap.parse_args(argv)
     d = Path(a.run_dir)
+    if not (d / "run.json").is_file() or not (d / "trajectory.h5").is_file():
+        ap.error(f"{d}: not a run folder (run.json and trajectory.h5 expected)")
     info = json.loads((d / "run.json").read_text())
     cfg = RunConfig.from_dict(info["config"])
     grain = build_grain(cfg.grain)

@@ -83,7 +83,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="run folders (resumable)")
     ap.add_argument("--results", default=None, help="JSON summary")
     a = ap.parse_args(argv)
-    seeds = [int(s) for s in a.seeds.split(",")]
+    try:
+        seeds = [int(s) for s in a.seeds.split(",")]
+    except ValueError:
+        ap.error(f"--seeds {a.seeds!r}: comma-separated integers, e.g. 1,2,3")
     jobs = [(s, m, a.dt, a.threads, a.out) for s in seeds for m in MODES]
     with ProcessPoolExecutor(a.workers) as pool:
         runs = list(pool.map(run_one, jobs))

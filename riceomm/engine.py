@@ -115,7 +115,6 @@ class EngineSettings:
             return value
         return "plugin" if plugin.usable(kernel_platform(self.platform)) else fallback
 
-
     def bonded_kernel(self) -> str:
         """The bonded kernel this run uses: "plugin" or "native" ("auto" resolved)."""
         return self._resolve(self.bonded, "native")

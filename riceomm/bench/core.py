@@ -433,9 +433,10 @@ def time_to_solution(steps_per_s_27: float, steps_per_s_54: float, dt: float, se
     p = PAPER_RUN
     n = paper_run_steps(dt)
     frame = int(round(p["output_interval_tau"] / dt))
-    n27 = 0 if box_z is None else min(n, replication_step(box_z, p["cutoff"], p["compression_rate"], dt, frame))
     if not stacks:
         n27 = n
+    else:
+        n27 = 0 if box_z is None else min(n, replication_step(box_z, p["cutoff"], p["compression_rate"], dt, frame))
     wall = setup_s + n27 / steps_per_s_27 + (n - n27) / steps_per_s_54 + n * overhead_ms_per_step / 1000.0
     return {"steps": n, "stacked_at_step": n27, "dt_tau": dt, "wall_s": wall, "wall_min": wall / 60.0}
 
