@@ -90,26 +90,33 @@ def curves(df: pd.DataFrame, grid: np.ndarray) -> pd.DataFrame:
     return pd.concat(out, ignore_index=True)
 
 
-def trend(df: pd.DataFrame, strains, log_x: bool = False) -> pd.DataFrame:
-    """Per strain: how the stress of the single runs depends on the swept value - least-squares slope
-    (of stress on the value, or on its log) with its standard error, t and p, and Spearman's rho."""
+def trend(df: pd.DataFrame, strains, log_x: bool = False, column: str = STRESS) -> pd.DataFrame:
+    """Per strain: how ``column`` (stress_zz [epsilon/sigma^3] unless named) of the single runs depends on
+    the swept value - least-squares slope (on the value, or on its log) with its standard error, t and p,
+    Spearman's rho, and the mean of ``column`` per swept value."""
     from scipy import stats
 
     rows = []
     for e in strains:
-        xs, ys = [], []
+        xs, ys, vs = [], [], []
         for (v, _s), run in df.groupby(["value", "seed"]):
             run = run.sort_values("strain")
             if run["strain"].max() >= e:
+                vs.append(v)
                 xs.append(np.log(v) if log_x else v)
-                ys.append(float(np.interp(e, run["strain"], run[STRESS])))
+                ys.append(float(np.interp(e, run["strain"], run[column])))
         if len(set(xs)) < 2:
             continue
         fit = stats.linregress(xs, ys)
         rho, p_rho = stats.spearmanr(xs, ys)
-        rows.append({"strain": e, "runs": len(xs), "slope [epsilon/sigma^3 per unit]": fit.slope,
-                     "slope_se": fit.stderr, "t": fit.slope / fit.stderr if fit.stderr else np.nan,
-                     "p_slope": fit.pvalue, "spearman_rho": rho, "p_spearman": p_rho})
+        unit = column[column.index("[") + 1:column.index("]")] if "[" in column else "1"
+        row = {"strain": e, "runs": len(xs), f"slope [{unit} per unit]": fit.slope,
+               "slope_se": fit.stderr, "t": fit.slope / fit.stderr if fit.stderr else np.nan,
+               "p_slope": fit.pvalue, "spearman_rho": rho, "p_spearman": p_rho}
+        if column != STRESS:
+            means = pd.Series(ys).groupby(pd.Series(vs)).mean()
+            row.update({f"mean at {v:g}": m for v, m in means.items()})
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -168,6 +175,8 @@ def main(argv=None):
     ap.add_argument("--archive", type=archive, help="also write the finished runs' frames to this .csv.gz")
     ap.add_argument("--onset", type=thresholds, default=[], help="stress thresholds [epsilon/sigma^3], comma-separated: the strain "
                                                "at which each run first reaches each (OUT_onset.csv, OUT_onset_trend.csv)")
+    ap.add_argument("--cn-strains", default="", help="strains [1] at which the trend of the grain coordination "
+                    "number [1] with the swept value is tested too (OUT_cn_trend.csv)")
     a = ap.parse_args(argv)
     df = load(Path(a.sweep), a.param)
     if a.archive:
@@ -204,6 +213,10 @@ def main(argv=None):
     tr.to_csv(f"{out}_trend.csv", index=False)
     print(summ.to_string(index=False))
     print(tr.to_string(index=False))
+    if a.cn_strains:
+        cn = trend(df, [float(x) for x in a.cn_strains.split(",")], a.log_x, column="coordination_number")
+        cn.to_csv(f"{out}_cn_trend.csv", index=False)
+        print(cn.to_string(index=False))
     if a.onset:
         per_run, otr = onset(df, a.onset)
         summ_on = per_run.groupby(["threshold [epsilon/sigma^3]", "value"])["onset_strain"].agg(

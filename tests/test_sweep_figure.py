@@ -60,3 +60,15 @@ def test_bad_archive_and_onset_inputs_are_refused(tmp_path):
         assert e.value.code == 2
     with pytest.raises(SystemExit, match="no such archive"):
         sf.load(Path(str(tmp_path / "none.csv.gz")), "K")
+
+
+def test_coordination_trend_recovers_a_known_slope(tmp_path):
+    df = synthetic_runs()
+    df["coordination_number"] = 12.0 - 5.0 * df["value"] + 0.1 * df["seed"] + df["strain"]
+    tr = sf.trend(df, [0.5], column="coordination_number").iloc[0]
+    assert tr["slope [1 per unit]"] == pytest.approx(-5.0, abs=1e-9)
+    assert tr["mean at 0.2"] == pytest.approx(12.0 - 1.0 + 0.15 + 0.5, abs=1e-9)
+    assert tr["spearman_rho"] == pytest.approx(-0.94, abs=0.02)  # seed offsets break ties, not the order
+    df.to_csv(tmp_path / "a.csv.gz", index=False)
+    sf.main([str(tmp_path / "a.csv.gz"), "--param", "K", "--out", str(tmp_path / "o"), "--cn-strains", "0.5"])
+    assert (tmp_path / "o_cn_trend.csv").is_file()
