@@ -143,3 +143,26 @@ def test_a_box_below_twice_the_cutoff_is_refused_not_half_counted():
     with pytest.raises(ValueError, match=r"box \[10.0, 10.0, 4.0\] sigma has a height below twice the cutoff 2.5"):
         interacting_pairs(x, np.array([10.0, 10.0, 4.0]), 2.5)
     assert len(interacting_pairs(x, np.array([10.0, 10.0, 5.0]), 2.5)[0]) == 1
+
+
+def test_context_stress_zz_is_grain_stress_without_a_pair_search(small_packing):
+    """The moulding test's stop criterion: the same stress_zz as the pair formula, with a "general"
+    (CapillaryBridge, per-bead state) and a "dissipative" (ContactDamping) effect in the model."""
+    from riceomm.analysis.stress import context_stress_zz
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings, make_simulation, read_state
+
+    asm = _compressed(small_packing, 0.95)
+    model = Model().with_effects({"type": "CapillaryBridge", "strength": 2.0}, {"type": "ContactDamping",
+                                                                                "strength": 5.0})
+    effects = model.effects()
+    sim = make_simulation(asm, effects, EngineSettings(platform="CPU"), 5)
+    sim.step(40)  # velocities and bridges set
+    st = read_state(sim.context, velocities=True)
+    exact = grain_stress(st["positions"], st["box"], asm.n_beads, effects, asm.excluded_pairs(), st["velocities"],
+                         context=sim.context).total[2, 2]
+    fast = context_stress_zz(sim.context, asm.n_beads, effects, st["positions"], st["velocities"], st["box"])
+    assert abs(exact) > 0.05  # loaded
+    assert fast == pytest.approx(exact, rel=1e-3)
+    after = read_state(sim.context)  # the Context is left as it was
+    np.testing.assert_array_equal(after["positions"], st["positions"])

@@ -48,10 +48,11 @@ class GrainStress:
 AFFINE_STEP = 1e-4
 
 
-def affine_virial(context, n_beads: int, groups, h: float = AFFINE_STEP) -> np.ndarray:
+def affine_virial(context, n_beads: int, groups, h: float = AFFINE_STEP, axes=(0, 1, 2)) -> np.ndarray:
     """Virial [epsilon] (3, 3), diagonal, of the force groups ``groups`` in ``context``: W_aa = -dU/de_aa
     under an affine strain e_aa of the grain centres (grains move rigidly, the box edge a scales by
-    1 + e_aa), by central difference; the Context's positions and box are restored exactly."""
+    1 + e_aa), by central difference, for each axis a in ``axes`` (the others 0); the Context's
+    positions and box are restored exactly."""
     import openmm
 
     st = context.getState(getPositions=True)
@@ -72,7 +73,7 @@ def affine_virial(context, n_beads: int, groups, h: float = AFFINE_STEP) -> np.n
         return context.getState(getEnergy=True, groups=groups).getPotentialEnergy()._value
 
     try:
-        for a in range(3):
+        for a in axes:
             w[a, a] = -(energy(a, 1 + h) - energy(a, 1 - h)) / (2 * h)
     finally:
         context.setPeriodicBoxVectors(*(openmm.Vec3(*row) for row in vecs))
@@ -154,6 +155,34 @@ def _sorted_exclusions(excluded, n: int) -> np.ndarray:
     _EXCLUSIONS.clear()
     _EXCLUSIONS[key] = (excluded, keys)
     return keys
+
+
+def context_stress_zz(context, n_beads: int, effects, positions, velocities, box, bead_mass: float = 1.0) -> float:
+    """stress_zz [epsilon/sigma^3] of the state in ``context`` (``positions`` [sigma], ``velocities``
+    [sigma/tau], ``box`` (3,) [sigma]: that state's, as read), without a pair search: the conservative
+    inter-grain effects ("pair", "general") by :func:`affine_virial` along z on their force groups
+    (two energy evaluations; central-difference error <= ~3e-4 relative, see :data:`AFFINE_STEP`),
+    dissipative ones by their ``virial``, plus the grain-centre kinetic part. The same quantity as
+    ``grain_stress(...).total[2, 2]``, ten times cheaper on a 16-grain cell: for a stop criterion
+    sampled often (the moulding test)."""
+    x = np.asarray(positions, dtype=float)
+    v = np.asarray(velocities, dtype=float)
+    ng = len(x) // n_beads
+    groups, w = set(), 0.0
+    for eff in effects:
+        role = getattr(eff, "stress_role", "pair" if getattr(eff, "pairwise", False) else None)
+        if role in ("pair", "general"):
+            groups.add(int(eff.group))
+        elif role == "dissipative":
+            w += float(eff.virial(x, v, box, n_beads)[2, 2])
+        elif role not in ("intra", "none"):
+            raise ValueError(f"{type(eff).__name__}: stress role {role!r} is not known; it cannot be left out "
+                             "of the stress")
+    if groups:
+        w += float(affine_virial(context, n_beads, groups, axes=(2,))[2, 2])
+    vz = v.reshape(ng, n_beads, 3).mean(axis=1)[:, 2]
+    kinetic = n_beads * bead_mass * float(vz @ vz)
+    return (kinetic + w) / float(np.prod(np.asarray(box, dtype=float)))
 
 
 def grain_stress(positions, box, n_beads: int, pair_effects, excluded, velocities=None,

@@ -563,7 +563,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
             except openmm.OpenMMException as exc:
                 raise SimulationBlewUpError(
                     f"run {config.name!r} blew up after step {start} (strain "
-                    f"{(frames.last or {}).get('strain', 0):.3f}): {exc}. Frames and the checkpoint up to step "
+                    f"{1 - math.exp(-comp.compression_rate * start * dt):.3f}): {exc}. Frames and the checkpoint up to step "
                     f"{start} are kept; try a smaller dt (dt={dt} tau) or a slower compression_rate.") from None
             if sim.currentStep % comp.output_interval == 0:
                 _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies, effects)

@@ -14,7 +14,8 @@ The model (reduced units; Langevin NVT at the engine's temperature):
    engineering strain rate ``Lz(t) = Lz0 (1 - rate t)``, with the lateral edges fixed (a confined
    mould: Poisson ratio 0; the lateral periodic images stand in for the ring wall), grain centres
    following affinely every ``rescale_interval`` steps, until the grain-level stress
-   ``stress_zz`` (:func:`riceomm.analysis.stress.grain_stress`, kinetic part included, averaged
+   ``stress_zz`` (:func:`riceomm.analysis.stress.context_stress_zz`: the grain-level stress of
+   :func:`~riceomm.analysis.stress.grain_stress` from the live Context, kinetic part included, averaged
    over ``stress_window`` or ``stress_window_strain`` of strain, whichever is shorter, a full
    window) reaches ``molding_stress``, or the strain reaches ``max_strain``. At high speed the
    stress includes the packing's dynamic (rate-dependent) resistance, so the lid stops earlier:
@@ -55,8 +56,9 @@ same mould and grain density):
 * **Speed -> compression rate.** The lid speed over the mould height 20 mm is the engineering
   strain rate in 1/s; one tau lasts ``tau_s`` seconds (default 0.1 s, as ``riceomm.physical``:
   the paper's model rate 0.005/tau is then 1 mm/s), so ``rate [1/tau] = speed_mm_s x tau_s / 20``:
-  0.1 ... 10 mm/s -> 0.0005 ... 0.05 /tau, the range of the paper's Simulation 4. The quick scale
-  uses a larger ``tau_s`` to fit a minute.
+  0.1 ... 10 mm/s -> 0.0005 ... 0.05 /tau, the range of the paper's Simulation 4. ``compare`` and
+  ``diagnose`` at the quick scale simulate the 10 mm/s moulding only (0.1 mm/s is 10^6 steps at
+  dt 0.001) and name the conditions they leave out.
 * **Moulding stress** is a model stress [epsilon/sigma^3]; its value in kPa (2-5 kPa) follows
   from the stress unit of ``riceomm.physical``.
 """
@@ -72,7 +74,7 @@ import pandas as pd
 
 from ..analysis.contacts import contact_area_summary, contact_areas, coordination_number
 from ..analysis.freevolume import free_volume_fraction, void_fraction
-from ..analysis.stress import grain_stress
+from ..analysis.stress import context_stress_zz
 from ..effects import Model, Parameter
 from ..engine import SimulationBlewUpError, make_simulation, read_state
 from ..io import atomic_write_json
@@ -166,7 +168,6 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     nb, ng = asm.n_beads, asm.n_grains
     v0 = void_fraction(asm.positions, asm.box, grain_spec.bond_length)
     effects = cfg.effects()
-    excluded = asm.excluded_pairs()
     sim = make_simulation(asm, effects, engine, p["seed"])
     ctx = sim.context
     dt = engine.dt
@@ -188,7 +189,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
             raise SimulationBlewUpError(f"molding blew up in phase {phase!r} at t={t[0]:.3f} tau; try a smaller dt "
                                         f"(dt={dt} tau) or a lower speed")
-        s = grain_stress(x, box, nb, effects, excluded, v, context=ctx).total[2, 2]
+        s = context_stress_zz(ctx, nb, effects, x, v, box)  # grain_stress's zz, no pair search
         recent.append(s)
         del recent[:-n_avg]
         avg = float(np.mean(recent))
