@@ -22,6 +22,7 @@ several joined by commas: runs from several working periods), instead of a sweep
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 from pathlib import Path
 
@@ -181,8 +182,14 @@ def main(argv=None):
     df = load(Path(a.sweep), a.param)
     if a.archive:
         Path(a.archive).parent.mkdir(parents=True, exist_ok=True)
-        df.to_csv(a.archive, index=False, float_format="%.6g")
-        print(f"wrote {a.archive}: {df.groupby(['value', 'seed']).ngroups} runs")
+        text = df.to_csv(index=False, float_format="%.6g")
+        runs = df.groupby(['value', 'seed']).ngroups
+        if Path(a.archive).is_file() and gzip.open(a.archive, "rt").read() == text:
+            print(f"{a.archive}: unchanged ({runs} runs), not rewritten")
+        else:  # gzip bytes carry a time stamp: rewritten only when the frames differ
+            with gzip.open(a.archive, "wt") as f:
+                f.write(text)
+            print(f"wrote {a.archive}: {runs} runs")
     grid = np.round(np.arange(0.0, df["strain"].max() + 1e-9, 0.01), 4)
     cv = curves(df, grid)
     out = Path(a.out)

@@ -72,3 +72,18 @@ def test_coordination_trend_recovers_a_known_slope(tmp_path):
     df.to_csv(tmp_path / "a.csv.gz", index=False)
     sf.main([str(tmp_path / "a.csv.gz"), "--param", "K", "--out", str(tmp_path / "o"), "--cn-strains", "0.5"])
     assert (tmp_path / "o_cn_trend.csv").is_file()
+
+
+def test_an_archive_with_the_same_frames_is_not_rewritten(tmp_path):
+    src, arch = tmp_path / "src.csv.gz", tmp_path / "arch.csv.gz"
+    synthetic_runs().to_csv(src, index=False)
+    argv = [str(src), "--param", "K", "--out", str(tmp_path / "o"), "--archive", str(arch)]
+    sf.main(argv)
+    first = arch.read_bytes()
+    import time
+    time.sleep(1.1)  # a gzip time stamp would differ
+    sf.main(argv)
+    assert arch.read_bytes() == first
+    pd.concat([synthetic_runs(), synthetic_runs(values=(0.5,))]).to_csv(src, index=False)
+    sf.main(argv)
+    assert pd.read_csv(arch).groupby(["value", "seed"]).ngroups == 8  # new frames: rewritten
