@@ -239,3 +239,23 @@ def test_synth_on_a_condition_grid_with_a_hidden_effects_own_parameter(tmp_path)
                  "--conditions", "water_ratio=1.5"]) == 2  # one column twice
     assert main([*base, "--effect", "MoistureHardness", "--conditions", "water_ratio=1.3,1.3"]) == 2  # a value twice
     assert not (tmp_path / "bad" / "measurements.csv").exists()
+
+
+def test_a_candidate_the_data_cannot_tell_from_the_best_is_named_beside_it():
+    """alternatives(): significant and within TOLD_APART_CHI2 of the best's chi^2 drop; the verdict says
+    so; one further away, or not significant, is not named."""
+    import pandas as pd
+    from riceomm.diagnose.loop import TOLD_APART_CHI2, alternatives, verdict
+
+    ranking = pd.DataFrame([
+        {"candidate": "A", "LM": 50.0, "p_value_corrected": 1e-4, "strength_hat": 1.0},
+        {"candidate": "B", "LM": 50.0 - TOLD_APART_CHI2 / 2, "p_value_corrected": 1e-4, "strength_hat": 2.0},
+        {"candidate": "C", "LM": 50.0 - 2 * TOLD_APART_CHI2, "p_value_corrected": 1e-4, "strength_hat": 3.0},
+        {"candidate": "D", "LM": 49.5, "p_value_corrected": 0.5, "strength_hat": 4.0}])
+    alt = alternatives(ranking)
+    assert [a["candidate"] for a in alt] == ["B"] and alt[0]["delta_LM"] == TOLD_APART_CHI2 / 2
+    text = verdict({"alarm": True}, ranking, {"strength": 1.0, "misfit_remains": False, "chi2_per_dof_after": 1.0},
+                   2.0)
+    assert text.startswith("A explains it (strength 1)") and "do not tell it apart from B" in text
+    assert "C (" not in text and "D (" not in text
+    assert alternatives(ranking.iloc[[0, 2]]) == []

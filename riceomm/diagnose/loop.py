@@ -31,6 +31,25 @@ NULL_DRAWS = 4000
 REFIT_STEPS = 2
 #: Relative step of K and epsilon for the drift check.
 DRIFT_STEP = 0.1
+#: A significant candidate whose chi^2 drop (LM) is within this of the best one's is not told apart
+#: from it by these data (a likelihood ratio of e^2 ~ 7.4): the verdict names it beside the best.
+TOLD_APART_CHI2 = 4.0
+
+
+def alternatives(ranking: pd.DataFrame) -> list[dict]:
+    """Candidates other than the best that are significant (corrected p < :data:`ALPHA`) and explain
+    the misfit about as well (LM within :data:`TOLD_APART_CHI2` of the best's): the data cannot tell
+    them from the best. One dict per candidate: its name, delta_LM (how much less of the chi^2 it
+    explains) and strength_hat."""
+    if len(ranking) < 2:
+        return []
+    best = ranking.iloc[0]
+    out = []
+    for _, r in ranking.iloc[1:].iterrows():
+        d = float(best["LM"] - r["LM"])
+        if r["p_value_corrected"] < ALPHA and d <= TOLD_APART_CHI2:
+            out.append({"candidate": r["candidate"], "delta_LM": d, "strength_hat": float(r["strength_hat"])})
+    return out
 
 
 def raw_sensitivity(base, moved, step: float) -> np.ndarray:
@@ -110,8 +129,12 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
         shape = f"; the misfit's clearest shape: {alarm['best_shape']}" if alarm.get("best_shape") else ""
         return "something outside the candidate list remains: no candidate is significant" + shape
     if refit is not None and not refit.get("misfit_remains", refit["chi2_per_dof_after"] > chi2_99):
+        alt = alternatives(ranking) if "LM" in ranking else []
+        also = ("; these data do not tell it apart from " + ", ".join(
+            f"{a['candidate']} (chi^2 drop {a['delta_LM']:.2g} less, strength {a['strength_hat']:.3g})" for a in alt)
+            + ": a test that separates them is needed before naming the mechanism") if alt else ""
         return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
-                + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd"))))
+                + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd"))) + also)
     after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
     where = ""
     if refit is not None and refit.get("remaining"):
@@ -252,6 +275,7 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         after_null = alarm_from_null(after.residuals, ALPHA, noise=after.noise, draws=NULL_DRAWS)
         result["refit"]["p_value_after_simulated"] = after_null["p_value_simulated"]
         result["refit"]["misfit_remains"] = after_null["alarm"]
+    result["alternatives"] = alternatives(ranking) if alarm["alarm"] else []
     result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi)
     ranking.to_csv(out / "ranking.csv", index=False)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
