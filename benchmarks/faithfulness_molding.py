@@ -1,0 +1,105 @@
+"""Is the quick moulding test faithful? Its void fraction and coordination number against the full size.
+
+    python benchmarks/faithfulness_molding.py [--masses 20,28] [--speed 10] [--seeds 3] [--workers 2]
+        [--work runs/faithfulness-molding] [--json benchmarks/results/faithfulness-molding.json]
+
+The loop's ``molding`` target runs at quick scale on the ``quick8`` system (8 grains, stacked to
+16 along z so that the moulded cell stays above twice the cut-off), at the paper's speed mapped
+through tau = 0.1 s, dt 0.001, the base model; the full setting is the paper's 27-grain packing
+(``paper27``), the same protocol. Both go through ``compare``'s own ``simulate_molding`` (same
+moulding stress 3.5 kPa through the anchored stress unit, same seeds), so the only difference is
+the system. Per fill mass [g] the script reports, for each size, the mean and seed sd of the
+observables the loop scores (``rice_ball_void_fraction``, ``rice_ball_coordination_number``,
+dimensionless) and z = (quick - full) / se with se from both seed spreads: the noise the loop
+assumes for these rows. |z| < 2: the quick test predicts the full one within that noise. Also
+the moulding strain [1] and the wall time per run [s] of each size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riceomm.compare.calibration import calibrate
+from riceomm.compare.simulate import simulate_molding
+from riceomm.effects import Model
+from riceomm.engine import EngineSettings
+from riceomm.sweeps.runner import TaskRunner
+
+OBSERVABLES = ("rice_ball_void_fraction", "rice_ball_coordination_number")
+
+
+def numbers(text: str, name: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise SystemExit(f"faithfulness_molding.py: {name} {text!r}: give numbers joined by commas") from None
+    if not vals or any(v <= 0 for v in vals):
+        raise SystemExit(f"faithfulness_molding.py: {name} {text!r}: every value must be > 0")
+    return vals
+
+
+def compare_sizes(quick: pd.DataFrame, full: pd.DataFrame) -> pd.DataFrame:
+    """One row per fill mass and observable: mean, sd, n of each size and z (quick - full) / se."""
+    rows = []
+    for (m, obs), q in quick.groupby(["fill_mass_g", "observable"]):
+        f = full[(full["fill_mass_g"] == m) & (full["observable"] == obs)]
+        se = np.sqrt(q["value"].var(ddof=1) / len(q) + f["value"].var(ddof=1) / len(f))
+        rows.append({"fill_mass [g]": m, "observable": obs, "quick_mean": q["value"].mean(),
+                     "quick_sd": q["value"].std(ddof=1), "full_mean": f["value"].mean(),
+                     "full_sd": f["value"].std(ddof=1), "n_quick": len(q), "n_full": len(f),
+                     "z": (q["value"].mean() - f["value"].mean()) / se if se > 0 else np.nan})
+    return pd.DataFrame(rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--masses", default="20,28", help="fill masses [g] (paper: 20-28)")
+    ap.add_argument("--speed", default="10", help="lid speed [mm/s] (the quick scale's 10)")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--workers", type=int, default=None, help="Dask workers (default one per core; 0: in this process)")
+    ap.add_argument("--work", default="runs/faithfulness-molding", help="runs (reused when intact on a rerun)")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    if a.seeds < 2:
+        raise SystemExit("faithfulness_molding.py: --seeds must be >= 2 (the noise is the seed spread)")
+    masses, speeds = numbers(a.masses, "--masses"), numbers(a.speed, "--speed")
+    t0 = time.perf_counter()
+    engine = EngineSettings()
+    model = Model()
+    scale = calibrate(model, engine=engine)
+    cond = pd.DataFrame([{"water_ratio": 1.4, "fill_mass_g": m, "speed_mm_s": v} for m in masses for v in speeds])
+    seeds = list(range(1, a.seeds + 1))
+    work = Path(a.work)
+    runner = TaskRunner(work / "simulations", workers=a.workers, log=lambda *x: None)
+    out = {"command": "python benchmarks/faithfulness_molding.py " + " ".join(sys.argv[1:] if argv is None else argv),
+           "speed [mm/s]": speeds, "masses [g]": masses, "seeds": seeds, "dt [tau]": engine.dt,
+           "stress_unit [kPa per epsilon/sigma^3]": scale.stress_kpa}
+    got = {}
+    for name, quick in (("quick", True), ("full", False)):
+        t = time.perf_counter()
+        rows, _ = simulate_molding(model, scale, cond, seeds, work / name, engine, lambda *x: None, quick=quick,
+                                   runner=runner)
+        got[name] = pd.DataFrame(rows)
+        out[f"{name}_wall_s"] = time.perf_counter() - t
+        out[f"{name}_runs"] = len(cond) * len(seeds)
+    table = compare_sizes(got["quick"], got["full"])
+    out["rows"] = table.to_dict(orient="records")
+    out["wall_s"] = time.perf_counter() - t0
+    print(table.round(4).to_string(index=False))
+    print(f"quick {out['quick_wall_s']:.0f} s for {out['quick_runs']} runs, full {out['full_wall_s']:.0f} s for "
+          f"{out['full_runs']} runs (walls, {a.workers if a.workers is not None else 'one per core'} workers)")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=1, default=float) + "\n")
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
