@@ -141,6 +141,8 @@ def test_blind_on_single_grain_curves_names_the_hidden_effect_and_its_drift(tmp_
     assert hidden["chi2_per_dof_after"] < 2.0 < hidden["chi2_per_dof_before"]
     drift = pd.read_csv(tmp_path / "blind" / "set0" / "drift.csv").set_index(["parameter", "variable"])
     assert drift.loc[("K", "water_ratio"), "p_value"] < 0.01
+    shifts = pd.read_csv(tmp_path / "blind" / "set0" / "base_shifts.csv")
+    assert set(shifts["parameter"]) == {"K", "epsilon"} and shifts["p_value_corrected"].between(0, 1).all()
     assert not cases["null"]["alarm"] and cases["null"]["named"] is None
     assert cases["outside"]["alarm"] and cases["outside"]["named"] is None
 
@@ -259,3 +261,42 @@ def test_a_candidate_the_data_cannot_tell_from_the_best_is_named_beside_it():
     assert text.startswith("A explains it (strength 1)") and "do not tell it apart from B" in text
     assert "C (" not in text and "D (" not in text
     assert alternatives(ranking.iloc[[0, 2]]) == []
+
+
+def test_a_base_parameter_off_is_scored_two_sided_and_named_as_a_recalibration():
+    """base_shifts(): the toy's misfit is K off by -30 (sensitivity J per unit K): the shift, the refitted
+    value and the full chi^2 drop are found whichever way K moved, p against its own simulated null;
+    the verdict appends the recalibration where it explains about as much as the best candidate."""
+    from riceomm.diagnose.loop import BASE, base_shifts, verdict
+    from riceomm.diagnose.why import null_draws
+
+    rng = np.random.default_rng(5)
+    k = 12
+    jac = rng.uniform(0.01, 0.03, k)  # per unit K
+    meas = rng.normal(10, 1, k)
+    base = pd.DataFrame({"observable": np.repeat(["a", "b", "c"], 4), "condition": [str(i) for i in range(k)],
+                         "measured": meas, "sd": 0.1, "n": 5.0, "simulated": meas + 30 * jac, "sim_sd": 0.1,
+                         "n_sim": 3, "role": "test"})
+    base["row"] = base["observable"] + " | " + base["condition"]
+    base["z"] = (base["simulated"] - base["measured"]) / np.sqrt(0.1 ** 2 / 5 + 0.1 ** 2 / 3)
+    up = base.assign(simulated=base["simulated"] + 10 * jac)  # K + 10
+    flat = base.assign(simulated=base["simulated"] + 1e-9 * jac)  # epsilon: moves nothing
+    null = null_draws(base, 2000, 0, None, {BASE + "K": 10 * jac, BASE + "epsilon": 1e-9 * jac})
+    t = base_shifts(base, {"K": up, "epsilon": flat}, {"K": 10.0, "epsilon": 0.1},
+                    {"K": "epsilon/rad^2", "epsilon": "epsilon"}, {"K": 100.0, "epsilon": 1.0}, null)
+    row = t.set_index("parameter").loc["K"]
+    assert row["shift"] == pytest.approx(-30.0, rel=1e-6) and row["refitted"] == pytest.approx(70.0, rel=1e-6)
+    se2 = 0.1 ** 2 / 5 + 0.1 ** 2 / 3
+    assert row["LM"] == pytest.approx(float(((30 * jac) ** 2 / se2).sum()), rel=1e-6)
+    assert row["p_value_corrected"] < 0.001 and t.iloc[0]["parameter"] == "K"
+    recs = t.to_dict(orient="records")
+    ranking = pd.DataFrame([{"candidate": "A", "LM": row["LM"] - 1.0, "p_value_corrected": 1e-4, "strength_hat": 1.0}])
+    refit = {"strength": 1.0, "misfit_remains": False, "chi2_per_dof_after": 1.0}
+    text = verdict({"alarm": True}, ranking, refit, 2.0, recs)
+    assert text.startswith("A explains it") and "recalibration fits about as well: K = 70" in text
+    assert "removes 100 % of the misfit" in text
+    wild = [{**recs[0], "shift": -60.0, "refitted": 40.0}]  # beyond the linearised step's reach: not claimed
+    assert "recalibration" not in verdict({"alarm": True}, ranking, refit, 2.0, wild)
+    far = ranking.assign(LM=row["LM"] + 100.0)  # the candidate explains far more: no clause
+    assert "recalibration" not in verdict({"alarm": True}, far, refit, 2.0, recs)
+    assert "recalibration" not in verdict({"alarm": False, "p_value": 0.5}, ranking, None, 2.0, recs)

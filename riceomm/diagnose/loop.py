@@ -36,6 +36,55 @@ DRIFT_STEP = 0.1
 TOLD_APART_CHI2 = 4.0
 
 
+#: Prefix of the base parameters' directions among the null's vectors.
+BASE = "base: "
+
+
+def base_shifts(base: pd.DataFrame, shifted: dict, steps: dict, units: dict, values: dict, null: dict,
+                noise=None) -> pd.DataFrame:
+    """A recalibration instead of an effect: each base parameter (K, epsilon) moved alone, scored as a
+    candidate is but two-sided (a parameter may be off either way), from the drift check's models.
+    One row per parameter: the shift [its unit] the data ask for (linearised) and its sd, the refitted
+    value, LM = g^2 / H (the chi^2 drop it gives), and its p-value against the largest LM over the
+    base parameters in the simulated null (``null`` holds their vectors under :data:`BASE` + name).
+    ``shifted`` {parameter: residuals of the model with it moved by ``steps`` [unit]}."""
+    lm_null = max_score_null(null, [BASE + p for p in shifted], two_sided=True)
+    rows = []
+    for par, res in shifted.items():
+        j = sensitivity_rows(base, res, steps[par], noise)
+        g, h = float((j["J"] * j["r"]).sum()), float((j["J"] ** 2).sum())
+        chi2_0 = float((j["r"] ** 2).sum())
+        lm = g * g / h if h > 0 else 0.0
+        shift = -g / h if h > 0 else 0.0
+        rows.append({"parameter": par, "unit": units[par], "value": float(values[par]), "shift": shift,
+                     "shift_sd": float(1 / np.sqrt(h)) if h > 0 else float("inf"),
+                     "refitted": float(values[par]) + shift, "LM": lm,
+                     "fraction_of_misfit_explained": lm / chi2_0 if chi2_0 > 0 else 0.0,
+                     "p_value_corrected": float((1 + np.sum(lm_null >= lm)) / (1 + len(lm_null)))})
+    cols = ["parameter", "unit", "value", "shift", "shift_sd", "refitted", "LM", "fraction_of_misfit_explained",
+            "p_value_corrected"]
+    return pd.DataFrame(rows, columns=cols).sort_values("LM", ascending=False, ignore_index=True)
+
+
+#: A base parameter's linearised shift is trusted up to this fraction of its value (and the refitted
+#: value must stay > 0): beyond it the drift check's one step says nothing.
+BASE_SHIFT_MAX = 0.5
+
+
+def _recalibration_note(base: list[dict] | None, best_lm: float) -> str:
+    """The verdict's clause where a base parameter moved alone (significant, within :data:`BASE_SHIFT_MAX`
+    of its value, still > 0) removes about as much of the misfit as the best candidate (LM within
+    :data:`TOLD_APART_CHI2` of it, or more): that is to be checked first."""
+    for b in base or []:
+        ok = b["refitted"] > 0 and abs(b["shift"]) <= BASE_SHIFT_MAX * abs(b["value"])
+        if ok and b["p_value_corrected"] < ALPHA and b["LM"] >= best_lm - TOLD_APART_CHI2:
+            return (f"; a recalibration fits about as well: {b['parameter']} = {b['refitted']:.3g} +- "
+                    f"{b['shift_sd']:.2g} {b['unit']} instead of {b['value']:.3g} removes "
+                    f"{100 * b['fraction_of_misfit_explained']:.0f} % of the misfit (linearised); fit it "
+                    f"(calibrate --fit {b['parameter']}) before reading the misfit as missing physics")
+    return ""
+
+
 def alternatives(ranking: pd.DataFrame) -> list[dict]:
     """Candidates other than the best that are significant (corrected p < :data:`ALPHA`) and explain
     the misfit about as well (LM within :data:`TOLD_APART_CHI2` of the best's): the data cannot tell
@@ -105,9 +154,11 @@ def _finite(x) -> float:
     return x if np.isfinite(x) else 0.0
 
 
-def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
+def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None = None) -> str:
     """One of: no missing effect is needed; EFFECT explains it (strength s); something outside the
-    candidate list remains (which the refitted model still misses)."""
+    candidate list remains (which the refitted model still misses). ``base``: the base parameters'
+    shifts (:func:`base_shifts` records): where one explains the misfit about as well as the best
+    candidate, the verdict says so."""
     if not alarm["alarm"]:
         power = ""
         if "strength_detectable_80pct" in ranking and len(ranking):
@@ -125,23 +176,25 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float) -> str:
                     f"{alarm['best_shape']}")
         return "no missing effect is needed: the misfit is consistent with noise" + hint + power
     best = ranking.iloc[0]
+    recal = _recalibration_note(base, float(best["LM"]) if "LM" in ranking else 0.0)
     if best["p_value_corrected"] >= ALPHA:
         shape = f"; the misfit's clearest shape: {alarm['best_shape']}" if alarm.get("best_shape") else ""
-        return "something outside the candidate list remains: no candidate is significant" + shape
+        return "something outside the candidate list remains: no candidate is significant" + shape + recal
     if refit is not None and not refit.get("misfit_remains", refit["chi2_per_dof_after"] > chi2_99):
         alt = alternatives(ranking) if "LM" in ranking else []
         also = ("; these data do not tell it apart from " + ", ".join(
             f"{a['candidate']} (chi^2 drop {a['delta_LM']:.2g} less, strength {a['strength_hat']:.3g})" for a in alt)
             + ": a test that separates them is needed before naming the mechanism") if alt else ""
         return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
-                + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd"))) + also)
+                + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd"))) + also
+                + recal)
     after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
     where = ""
     if refit is not None and refit.get("remaining"):
         where = "; it is carried by " + ", ".join(f"{r['observable']} at {r['condition']} (z {r['z']:+.1f})"
                                                   for r in refit["remaining"][:6])
     return (f"something outside the candidate list remains: {best['candidate']} helps but leaves a misfit"
-            f"{after}{where}")
+            f"{after}{where}{recal}")
 
 
 def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, quick: bool = True,
@@ -173,12 +226,13 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     trends = residual_trends(base.residuals)
     trends.to_csv(out / "why.csv", index=False)
     plot_residuals(base.residuals, out / "why.png")
+    base_units = {"K": "epsilon/rad^2", "epsilon": "epsilon"}
+    shifted, base_steps = {}, {}
     if drift:
         shifted = {p: ev(model.replace(**{p: getattr(model, p) * (1 + DRIFT_STEP)}), f"drift-{p}").residuals
                    for p in ("K", "epsilon")}
-        groups, drifts = parameter_drift(base.residuals, shifted,
-                                         {p: getattr(model, p) * DRIFT_STEP for p in shifted},
-                                         {"K": "epsilon/rad^2", "epsilon": "epsilon"}, base.noise)
+        base_steps = {p: getattr(model, p) * DRIFT_STEP for p in shifted}
+        groups, drifts = parameter_drift(base.residuals, shifted, base_steps, base_units, base.noise)
         groups.to_csv(out / "drift_groups.csv", index=False)
         drifts.to_csv(out / "drift.csv", index=False)
     moved = {}
@@ -188,7 +242,8 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     shapes = misfit_shapes(base.residuals)
     vectors = {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()}
     null = null_draws(base.residuals, NULL_DRAWS, 0, base.noise,
-                      {**vectors, **{SHAPE + k: v["vector"] for k, v in shapes.items()}})
+                      {**vectors, **{SHAPE + k: v["vector"] for k, v in shapes.items()},
+                       **{BASE + p: raw_sensitivity(base.residuals, m, base_steps[p]) for p, m in shifted.items()}})
     lm_null = max_score_null(null, list(vectors))
     shape_table = shape_scores(base.residuals, shapes, base.noise)
     shape_null = max_score_null(null, [SHAPE + k for k in shapes], two_sided=True)
@@ -276,7 +331,14 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         result["refit"]["p_value_after_simulated"] = after_null["p_value_simulated"]
         result["refit"]["misfit_remains"] = after_null["alarm"]
     result["alternatives"] = alternatives(ranking) if alarm["alarm"] else []
-    result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi)
+    recal = []
+    if shifted:
+        bs = base_shifts(base.residuals, shifted, base_steps, base_units,
+                         {p: getattr(model, p) for p in shifted}, null, base.noise)
+        bs.to_csv(out / "base_shifts.csv", index=False)
+        recal = bs.to_dict(orient="records")
+    result["base_shifts"] = recal
+    result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi, recal)
     ranking.to_csv(out / "ranking.csv", index=False)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     return result

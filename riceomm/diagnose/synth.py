@@ -154,7 +154,8 @@ def score_case(dataset, result: dict, candidates) -> dict:
     """One blind case: the diagnosis ``result`` of ``dataset`` (a synth folder) against its truth, read now."""
     truth = json.loads((Path(dataset) / TRUTH).read_text())
     hidden = truth["hidden"][0] if truth["hidden"] else None
-    named = result["refit"]["candidate"] if "explains it" in result["verdict"] else None
+    refit = result.get("refit") or {}
+    named = refit["candidate"] if refit and result["verdict"].startswith(f"{refit['candidate']} explains it") else None
     kind = "null" if hidden is None else ("in library" if hidden["type"] in candidates else "outside library")
     correct = {"null": not result["alarm"]["alarm"], "in library": named == (hidden or {}).get("type"),
                "outside library": result["alarm"]["alarm"] and named is None}[kind]
