@@ -43,7 +43,7 @@ def _add_protocol(sub):
     p.add_argument("--friction", type=float, default=0.5, help="Langevin friction [1/tau] (default 0.5)")
     p.add_argument("--bonds", default="harmonic", choices=["harmonic", "constraints"],
                    help="grain bonds: stiff harmonic (default, k = 5000 epsilon/sigma^2) or rigid OpenMM "
-                        "constraints (the design card's reference; unstable for soft grains, see README)")
+                        "constraints (the design card's reference; its solver rebuilt as soft grains bend, see README)")
     p.add_argument("--lj", default="auto", choices=["auto", "plugin", "nonbonded", "custom"],
                    help="LJ kernel: riceomm's C++ GrainPairForce ('plugin': a Verlet list without the "
                         "excluded pairs; Reference/CPU), OpenMM's NonbondedForce ('nonbonded') or "

@@ -10,6 +10,7 @@ from openmm import app
 
 from .. import units
 from ..effects import FastLJAdhesion, LJAdhesion
+from ..effects.fast_lj import ENERGY_ONLY_GROUP
 from ..kernels import plugin
 from .grain import Grain
 
@@ -140,7 +141,9 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
         ``GrainBondedForce``, ``riceomm.kernels``: identical energies and forces, Reference and CPU
         platforms only); an effect of ``plugin_kind`` "own_angles" (MoistureHardness) gets a
         GrainBondedForce of its angles alone, in its own force group. With constraints the angles
-        stay a HarmonicAngleForce (the constraint solver reads it).
+        stay a HarmonicAngleForce, and the System gets, before every effect, the zero-stiffness
+        HarmonicAngleForce ``ConstraintCoupling`` (:func:`constraint_coupling_force`) from which
+        OpenMM's constraint solver takes its coupling matrix.
     """
     if bonds not in ("constraints", "harmonic"):
         raise ValueError(f"bonds={bonds!r} must be 'constraints' or 'harmonic'")
@@ -160,6 +163,8 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
     if bonds == "constraints":
         for i, j in assembly.bonds():
             system.addConstraint(int(i), int(j), b)
+        # first of the System's HarmonicAngleForces: the one whose angles CCMA reads
+        system.addForce(constraint_coupling_force(assembly))
     elif bonded == "native":
         hb = openmm.HarmonicBondForce()
         hb.setName("StiffBonds")
@@ -193,6 +198,47 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
     if cutoffs:  # riceomm's pair kernel alone takes a box down to one cutoff (image shifts)
         check_box(assembly.box, max(cutoffs), factor=1.0 if plugin.handles_small_boxes(system) else 2.0)
     return system
+
+
+#: Name of the zero-stiffness HarmonicAngleForce that tells OpenMM's constraint solver the grains' angles.
+CONSTRAINT_COUPLING = "ConstraintCoupling"
+
+
+def bond_angles(positions, triplets, box=None) -> np.ndarray:
+    """Angles [rad] (n,) at bead j of the triplets (i, j, k) (n, 3) in ``positions`` [sigma]; with ``box``
+    [sigma] (3,) the bond vectors are taken to their minimum image."""
+    p = np.asarray(positions, dtype=float)
+    t = np.asarray(triplets, dtype=int)
+    u, v = p[t[:, 0]] - p[t[:, 1]], p[t[:, 2]] - p[t[:, 1]]
+    if box is not None:
+        box = np.asarray(box, dtype=float)
+        u, v = u - box * np.round(u / box), v - box * np.round(v / box)
+    cos = (u * v).sum(1) / np.sqrt((u * u).sum(1) * (v * v).sum(1))
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def constraint_coupling_force(assembly: GrainAssembly) -> openmm.HarmonicAngleForce:
+    """A HarmonicAngleForce of stiffness 0 (no energy, no force; in the energy-only force group, left out
+    of integration) on every angle of every grain, at its reference angle theta0.
+
+    OpenMM's constraint solver (CCMA; ``ReferenceConstraints``, Reference and CPU platforms) builds its
+    coupling matrix once, when a Context is made, from the angles of the System's first
+    HarmonicAngleForce holding each pair of constraints at a bead (element 0.5 cos(theta)), and uses
+    its inverse, cut at 0.02, as a fixed approximate Newton matrix: the iteration converges only while
+    the grains stay close to those angles. A soft grain (K = 10) bends its angles 40-50 degrees from
+    theta0 under compression, the iteration's contraction rate passes 1 (its 150 iterations stop
+    unconverged, without an error) and the bond-length error grows ten-fold a step until NaN
+    (benchmarks/constraints_soft.py). This force carries the angles the solver reads, apart from the
+    hardness' own reference angles, so that ``riceomm.engine.ConstraintCouplingRefresh`` can set them
+    to the grains' current ones and rebuild the solver as the grains deform. Until it does, the
+    solver's matrix is the one it took from the hardness before (the same theta0)."""
+    force = openmm.HarmonicAngleForce()
+    force.setName(CONSTRAINT_COUPLING)
+    force.setForceGroup(ENERGY_ONLY_GROUP)
+    idx, theta0 = assembly.angle_table()
+    for (i, j, k), t in zip(idx, theta0):
+        force.addAngle(int(i), int(j), int(k), float(t), 0.0)
+    return force
 
 
 def _check_distinct(effects) -> None:
