@@ -295,8 +295,10 @@ def test_a_base_parameter_off_is_scored_two_sided_and_named_as_a_recalibration()
     text = verdict({"alarm": True}, ranking, refit, 2.0, recs)
     assert text.startswith("A explains it") and "recalibration fits about as well: K = 70" in text
     assert "removes 100 % of the misfit" in text
-    wild = [{**recs[0], "shift": -60.0, "refitted": 40.0}]  # beyond the linearised step's reach: not claimed
-    assert "recalibration" not in verdict({"alarm": True}, ranking, refit, 2.0, wild)
+    wild = [{**recs[0], "shift": -60.0, "refitted": 40.0}]  # beyond the linearised step's reach: a clue only
+    text = verdict({"alarm": True}, ranking, refit, 2.0, wild)
+    assert "recalibration fits" not in text
+    assert "moving K alone would remove 100 % of the misfit (linearised), but by -60 %" in text
     far = ranking.assign(LM=row["LM"] + 100.0)  # the candidate explains far more: no clause
     assert "recalibration" not in verdict({"alarm": True}, far, refit, 2.0, recs)
     assert "recalibration" not in verdict({"alarm": False, "p_value": 0.5}, ranking, None, 2.0, recs)

@@ -76,12 +76,16 @@ def _recalibration_note(base: list[dict] | None, best_lm: float) -> str:
     of its value, still > 0) removes about as much of the misfit as the best candidate (LM within
     :data:`TOLD_APART_CHI2` of it, or more): that is to be checked first."""
     for b in base or []:
-        ok = b["refitted"] > 0 and abs(b["shift"]) <= BASE_SHIFT_MAX * abs(b["value"])
-        if ok and b["p_value_corrected"] < ALPHA and b["LM"] >= best_lm - TOLD_APART_CHI2:
+        if b["p_value_corrected"] >= ALPHA or b["LM"] < best_lm - TOLD_APART_CHI2:
+            continue
+        share = f"{100 * b['fraction_of_misfit_explained']:.0f} % of the misfit (linearised)"
+        if b["refitted"] > 0 and abs(b["shift"]) <= BASE_SHIFT_MAX * abs(b["value"]):
             return (f"; a recalibration fits about as well: {b['parameter']} = {b['refitted']:.3g} +- "
-                    f"{b['shift_sd']:.2g} {b['unit']} instead of {b['value']:.3g} removes "
-                    f"{100 * b['fraction_of_misfit_explained']:.0f} % of the misfit (linearised); fit it "
+                    f"{b['shift_sd']:.2g} {b['unit']} instead of {b['value']:.3g} removes {share}; fit it "
                     f"(calibrate --fit {b['parameter']}) before reading the misfit as missing physics")
+        return (f"; moving {b['parameter']} alone would remove {share}, but by "
+                f"{100 * b['shift'] / b['value']:+.0f} %, beyond what the drift check's 10 % step can vouch for: "
+                f"a clue to the kind of physics (calibrate --fit {b['parameter']} simulates it)")
     return ""
 
 
