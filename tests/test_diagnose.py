@@ -298,6 +298,8 @@ def test_a_base_parameter_off_is_scored_two_sided_and_named_as_a_recalibration()
     wild = [{**recs[0], "shift": -60.0, "refitted": 40.0}]  # beyond the linearised step's reach: a clue only
     text = verdict({"alarm": True}, ranking, refit, 2.0, wild)
     assert "recalibration fits" not in text
+    assert verdict({"alarm": True}, ranking, refit, 2.0, [{**recs[0], "shift": -130.0, "refitted": -30.0}]) == \
+        "A explains it (strength 1)"  # a negative K: nothing said
     assert "moving K alone would remove 100 % of the misfit (linearised), but by -60 %" in text
     far = ranking.assign(LM=row["LM"] + 100.0)  # the candidate explains far more: no clause
     assert "recalibration" not in verdict({"alarm": True}, far, refit, 2.0, recs)

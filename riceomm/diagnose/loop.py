@@ -76,10 +76,10 @@ def _recalibration_note(base: list[dict] | None, best_lm: float) -> str:
     of its value, still > 0) removes about as much of the misfit as the best candidate (LM within
     :data:`TOLD_APART_CHI2` of it, or more): that is to be checked first."""
     for b in base or []:
-        if b["p_value_corrected"] >= ALPHA or b["LM"] < best_lm - TOLD_APART_CHI2:
-            continue
+        if b["p_value_corrected"] >= ALPHA or b["LM"] < best_lm - TOLD_APART_CHI2 or b["refitted"] <= 0:
+            continue  # not significant, not as good, or unphysical (K and epsilon are > 0)
         share = f"{100 * b['fraction_of_misfit_explained']:.0f} % of the misfit (linearised)"
-        if b["refitted"] > 0 and abs(b["shift"]) <= BASE_SHIFT_MAX * abs(b["value"]):
+        if abs(b["shift"]) <= BASE_SHIFT_MAX * abs(b["value"]):
             return (f"; a recalibration fits about as well: {b['parameter']} = {b['refitted']:.3g} +- "
                     f"{b['shift_sd']:.2g} {b['unit']} instead of {b['value']:.3g} removes {share}; fit it "
                     f"(calibrate --fit {b['parameter']}) before reading the misfit as missing physics")
