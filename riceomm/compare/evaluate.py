@@ -64,6 +64,16 @@ def not_simulated(meas: pd.DataFrame, residuals: pd.DataFrame, targets, quick: b
     return out
 
 
+def quick_rows(meas: pd.DataFrame) -> pd.Series:
+    """(rows,) bool: the rows of ``meas`` the quick scale simulates (:data:`QUICK_LIMITS`: the pull-off at
+    water ratio 1.4, the 10 mm/s moulding at 1.4; every row of the other observables)."""
+    obs = meas["observable"]
+    adhesion = obs == "grain_adhesion_force"
+    molding = obs.isin(["rice_ball_void_fraction", "rice_ball_coordination_number"])
+    wr14 = meas["water_ratio"] == 1.4
+    return (~adhesion | wr14) & (~molding | (wr14 & (meas["speed_mm_s"] == 10.0)))
+
+
 def targets_for(meas: pd.DataFrame) -> list[str]:
     """The targets that have measurements to score in ``meas``, in :data:`TARGETS` order."""
     have = set(meas["observable"])
@@ -115,15 +125,12 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
         elif name in targets:
             raise ValueError(f"--targets {name}: the measurements have no {obs!r} rows (a curve: one row per strain)")
     if "adhesion" in targets:
-        cond = meas[meas["observable"] == "grain_adhesion_force"]
-        if quick:  # the reference grain shape only
-            cond = cond[cond["water_ratio"] == 1.4]
+        cond = meas[(meas["observable"] == "grain_adhesion_force") & (quick_rows(meas) if quick else True)]
         got, simulated["adhesion"] = simulate_adhesion(model, scale, cond, seeds, out, engine, log, runner=runner)
         rows += got
     if "molding" in targets:
-        cond = meas[meas["observable"] == "rice_ball_void_fraction"]
-        if quick:  # the fast moulding speed only: 0.1 mm/s is 10^6 steps even for 8 grains
-            cond = cond[(cond["speed_mm_s"] == 10.0) & (cond["water_ratio"] == 1.4)]
+        # quick: the fast moulding speed only (0.1 mm/s is 10^6 steps even for 8 grains)
+        cond = meas[(meas["observable"] == "rice_ball_void_fraction") & (quick_rows(meas) if quick else True)]
         got, simulated["molding"] = simulate_molding(model, scale, cond, seeds, out, engine, log, quick=quick,
                                                     runner=runner)
         rows += got

@@ -18,6 +18,7 @@ from ..platforms import PLATFORM_CHOICES
 from ..effects import Model, load_plugins
 from .calibrate import calibrate_effects
 from .loop import candidate_names, diagnose
+from .separate import PROBE_TARGETS
 from .synth import blind, synth
 
 
@@ -40,6 +41,10 @@ def register(sub):
     p.add_argument("--no-refit", action="store_true", help="rank only")
     p.add_argument("--no-drift", action="store_true",
                    help="skip the drift check (K and epsilon refitted per condition group: two more models)")
+    p.add_argument("--separate", default=",".join(PROBE_TARGETS), metavar="TARGETS|none",
+                   help="where candidates are not told apart, simulate each at its fitted strength with these "
+                        "targets' virtual tests on the conditions the data lack, to name the test that would "
+                        f"separate them (default {','.join(PROBE_TARGETS)}; 'none': skip)")
     p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--format", default="text", choices=["text", "json"])
     p.add_argument("--out", default="runs/diagnose", help="output folder")
@@ -54,6 +59,7 @@ def run(args) -> int:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
     if not args.step > 0:
         raise ValueError(f"--step {args.step}: the trial strength must be > 0")
+    separate = parse_separate(args.separate)
     model = model_from_args(args)
     names = candidate_names(args.candidates)
     meas = load_measurement_frames(args.file, args.no_paper)
@@ -65,7 +71,7 @@ def run(args) -> int:
     with local_client(workers) as client:
         result = diagnose(model, meas, names, targets, list(range(1, args.seeds + 1)), out, engine,
                           quick=args.scale == "quick", tau_s=args.tau_s, step=args.step, refit=not args.no_refit,
-                          log=log, client=client, drift=not args.no_drift)
+                          log=log, client=client, drift=not args.no_drift, separate=separate)
     alarm, ranking = result["alarm"], pd.DataFrame(result["ranking"])
     lo, hi = alarm["range_99pct_if_model_is_right"]
     if args.format == "json":
@@ -88,9 +94,26 @@ def run(args) -> int:
         print("drift check (base parameters refitted per condition group; slope of the fitted shift):")
         print(drift[["parameter", "unit", "variable", "variable_unit", "n_groups", "slope", "slope_sd", "p_value"]]
               .to_string(index=False))
+    sep = pd.DataFrame(result.get("separating_tests", []))
+    if len(sep):
+        print(f"tests that would separate the candidates the data do not tell apart ({result['separating_tests_note']}):")
+        print(sep[["candidate_a", "candidate_b", "observable", "condition", "unit", "predicted_a", "predicted_b",
+                   "separation_se"]].to_string(index=False))
     print(f"verdict: {result['verdict']}")
     print(f"wrote {out / 'diagnosis.json'} and {out / 'ranking.csv'}")
     return 0
+
+
+def parse_separate(text: str) -> tuple:
+    """``--separate``: 'none' or target names among :data:`~riceomm.diagnose.separate.PROBE_TARGETS`."""
+    if text.strip() == "none":
+        return ()
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [t for t in names if t not in PROBE_TARGETS]
+    if bad or not names:
+        raise ValueError(f"--separate {text!r}: {', '.join(bad) or 'empty'} not a probe target; "
+                         f"give 'none' or some of {', '.join(PROBE_TARGETS)}")
+    return names
 
 
 def _key_table(items, option: str, many: bool = False) -> dict:

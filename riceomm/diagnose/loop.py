@@ -9,11 +9,13 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..compare.evaluate import evaluate
+from ..compare.evaluate import TARGET_OBSERVABLES, evaluate, quick_rows, targets_for
+from ..measurements import load_paper_measurements
 from ..sweeps.runner import TaskRunner
 from ..effects import BASE_EFFECTS, Model, available
 from .power import detectable_with_seeds
 from .score import candidate_scores, held_out_check, sensitivity_rows
+from .separate import EXTRA_PRELOADS_MN, PROBE_TARGETS, describe as describe_separation, probe_measurements, separation
 from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
 from .why import (alarm_from_null, max_score_null, min_p_null, null_draws, null_strength_sd, parameter_drift,
                   plot_residuals, residual_trends, scored_rows)
@@ -158,11 +160,13 @@ def _finite(x) -> float:
     return x if np.isfinite(x) else 0.0
 
 
-def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None = None) -> str:
+def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None = None,
+            separating: pd.DataFrame | None = None) -> str:
     """One of: no missing effect is needed; EFFECT explains it (strength s); something outside the
     candidate list remains (which the refitted model still misses). ``base``: the base parameters'
     shifts (:func:`base_shifts` records): where one explains the misfit about as well as the best
-    candidate, the verdict says so."""
+    candidate, the verdict says so. ``separating``: the probes that would tell the best from the
+    candidates it is not told apart from (:func:`riceomm.diagnose.separate.separation`)."""
     if not alarm["alarm"]:
         power = ""
         if "strength_detectable_80pct" in ranking and len(ranking):
@@ -188,7 +192,8 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
         alt = alternatives(ranking) if "LM" in ranking else []
         also = ("; these data do not tell it apart from " + ", ".join(
             f"{a['candidate']} (chi^2 drop {a['delta_LM']:.2g} less, strength {a['strength_hat']:.3g})" for a in alt)
-            + ": a test that separates them is needed before naming the mechanism") if alt else ""
+            + ": a test that separates them is needed before naming the mechanism"
+            + describe_separation(separating)) if alt else ""
         return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
                 + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd"))) + also
                 + recal)
@@ -203,14 +208,17 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
 
 def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, quick: bool = True,
              tau_s: float = 0.1, step: float = 1.0, refit: bool = True, log=print, client=None,
-             drift: bool = True, sim_dir=None) -> dict:
+             drift: bool = True, sim_dir=None, separate=PROBE_TARGETS) -> dict:
     """Run the diagnosis of ``model`` on the measurements ``meas`` into ``out_dir``; returns the result dict
     (alarm, ranking, drift, refit, verdict), JSON-able. Simulations go through the sweep engine: on the Dask
     ``client`` (in parallel) or in this process, each model's runs in the catalog of its folder.
     ``drift``: also simulate the model with K and epsilon each raised by :data:`DRIFT_STEP` (relative) and
     refit them per condition group (``drift.csv``, ``drift_groups.csv``).
     ``sim_dir``: the simulations' folder and catalog (default ``out_dir/simulations``): runs are keyed
-    by model, condition and seed, so diagnoses that share it (``blind``'s data sets) share their runs."""
+    by model, condition and seed, so diagnoses that share it (``blind``'s data sets) share their runs.
+    ``separate``: targets (of :data:`~riceomm.diagnose.separate.PROBE_TARGETS`; empty: none) whose
+    virtual tests probe, where candidates are not told apart, each at its fitted strength on the
+    conditions the data lack (:mod:`riceomm.diagnose.separate`), to name the test that separates them."""
     out = Path(out_dir)
     sims = Path(sim_dir) if sim_dir is not None else out / "simulations"
     runner = TaskRunner(sims, client=client, workers=0 if client is None else None, log=log)
@@ -335,6 +343,16 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         result["refit"]["p_value_after_simulated"] = after_null["p_value_simulated"]
         result["refit"]["misfit_remains"] = after_null["alarm"]
     result["alternatives"] = alternatives(ranking) if alarm["alarm"] else []
+    separating = None
+    if separate and result["alternatives"] and best["p_value_corrected"] < ALPHA:
+        fits = {best["candidate"]: fitted if "refit" in result else
+                model.with_effects({"type": best["candidate"], "strength": max(0.0, float(best["strength_hat"]))})}
+        for a in result["alternatives"]:
+            fits[a["candidate"]] = model.with_effects({"type": a["candidate"], "strength": max(0.0, a["strength_hat"])})
+        separating, note = separating_tests(fits, meas, tuple(separate), seeds, sims, engine, quick, tau_s, log,
+                                            runner, out)
+        result["separating_tests"] = separating.to_dict(orient="records")
+        result["separating_tests_note"] = note
     recal = []
     if shifted:
         bs = base_shifts(base.residuals, shifted, base_steps, base_units,
@@ -342,7 +360,35 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         bs.to_csv(out / "base_shifts.csv", index=False)
         recal = bs.to_dict(orient="records")
     result["base_shifts"] = recal
-    result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi, recal)
+    result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi, recal, separating)
     ranking.to_csv(out / "ranking.csv", index=False)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     return result
+
+
+def separating_tests(fits: dict, meas, probe_targets, seeds, sims, engine, quick, tau_s, log, runner, out: Path):
+    """The candidates ``fits`` ({name: model at its fitted strength}, the best first) simulated on the
+    probe conditions the data lack (:func:`~riceomm.diagnose.separate.probe_measurements`); returns the
+    ranked probes (written to ``separating_tests.csv``, each model's residuals to ``probe-NAME/``) and
+    a note of what was probed. ``probe_targets``: the virtual tests tried."""
+    observables = [o for t in probe_targets for o in TARGET_OBSERVABLES[t]]
+    probe = probe_measurements(load_paper_measurements(), meas, observables)
+    if quick:
+        probe = probe[quick_rows(probe)].reset_index(drop=True)
+    targets = [t for t in targets_for(probe) if t in probe_targets]
+    if not len(probe) or not targets:
+        return separation({}, list(fits)), "no probe condition: the data hold every condition riceomm can test"
+    residuals = {}
+    for name, m in fits.items():
+        log(f"probing {name} (strength {m.effects()[-1].strength:.3g}) on {len(probe)} conditions the data lack")
+        e = evaluate(m, probe, targets, seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)
+        (out / f"probe-{name}").mkdir(parents=True, exist_ok=True)
+        e.residuals.to_csv(out / f"probe-{name}" / "residuals.csv", index=False)
+        residuals[name] = e.residuals
+    table = separation(residuals, list(fits))
+    table.to_csv(out / "separating_tests.csv", index=False)
+    n = int((residuals[next(iter(fits))]["role"] == "test").sum())
+    extra = (f" and pull-offs after {', '.join(f'{x:g}' for x in EXTRA_PRELOADS_MN)} mN" if "adhesion" in targets
+             else "")
+    return table, (f"{n} probe conditions simulated ({', '.join(targets)}: the paper's conditions the data lack{extra}"
+                   f"{', at the quick scale' if quick else ''}), each candidate at its fitted strength")

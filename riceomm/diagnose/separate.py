@@ -1,0 +1,103 @@
+"""Which test would tell apart candidates that the data cannot: each candidate, at the strength that
+fits the data, simulated on probe conditions the data lack; the probes ranked by how many standard
+errors (a measurement like the paper's plus the simulations' replicate noise) the predictions differ."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..compare.core import CONDITION_COLUMNS
+
+#: Targets whose virtual tests can probe a condition the data lack (the curves need measured strains).
+PROBE_TARGETS = ("modulus", "ball", "adhesion", "molding")
+#: Preloads [mN] probed beyond the paper's 40-120 mN (a pull-off after a lighter and a heavier press).
+EXTRA_PRELOADS_MN = (20.0, 200.0)
+#: A probe separates two candidates when their predictions differ by at least this many standard errors.
+SEPARATES_SE = 2.0
+
+
+def _observable_base(obs: pd.Series) -> pd.Series:
+    """A range's two rows (``..._low``, ``..._high``) are one measurement."""
+    return obs.str.replace(r"_(low|high)$", "", regex=True)
+
+
+def _keys(df: pd.DataFrame) -> pd.Series:
+    cols = [c for c in CONDITION_COLUMNS if c in df]
+    parts = [_observable_base(df["observable"].astype(str))]
+    parts += [df[c].map(lambda v: "" if pd.isna(v) else f"{float(v):.9g}") for c in cols]
+    return pd.Series([" | ".join(p) for p in zip(*parts)], index=df.index)
+
+
+def probe_measurements(paper: pd.DataFrame, data: pd.DataFrame, observables) -> pd.DataFrame:
+    """Rows of the measurement-table format at the conditions a test could add: the paper's rows of
+    ``observables`` plus the pull-off after :data:`EXTRA_PRELOADS_MN` (mean and relative sd of the
+    nearest measured preload), less every condition already in ``data``. The means only give the
+    noise a real test would have; nothing is scored against them."""
+    p = paper[paper["observable"].isin(observables)].copy()
+    adh = p[p["observable"] == "grain_adhesion_force"]
+    extra = []
+    for wr, g in adh.groupby("water_ratio"):
+        for load in EXTRA_PRELOADS_MN:
+            if not np.isclose(g["preload_mN"], load).any():
+                near = g.iloc[int(np.argmin(np.abs(g["preload_mN"].to_numpy(float) - load)))].copy()
+                near["preload_mN"] = load
+                near["source"] = f"probe: preload beyond the paper's (mean and sd of its {load:g} mN neighbour's)"
+                extra.append(near)
+    if extra:
+        p = pd.concat([p, pd.DataFrame(extra)], ignore_index=True)
+    have = set(_keys(data)) if len(data) else set()
+    p = p[~_keys(p).isin(have)].reset_index(drop=True)
+    if "dataset" in p:
+        p["dataset"] = "probe"
+    return p
+
+
+def separation(residuals: dict, names: list[str], top: int = 5) -> pd.DataFrame:
+    """Probe rows ranked by how far the candidates' predictions lie apart.
+
+    residuals : ``{candidate: residual table}`` of each candidate's model on the probes (columns
+        ``row, observable, condition, unit, simulated, sim_sd, n_sim, sd, n, role``).
+    names : the best candidate first, then the ones it is not told apart from.
+    Returns one row per probe condition and pair (the best against each other): ``predicted_a``,
+    ``predicted_b`` [row unit], ``difference`` (b - a), ``se`` (sqrt(sd^2/n + sim_sd_a^2/n_sim_a +
+    sim_sd_b^2/n_sim_b), the measurement's noise as the paper's plus the simulations'), and
+    ``separation_se`` = |difference| / se, largest first; ``top`` rows per pair.
+    """
+    best = residuals[names[0]]
+    best = best[best["role"] == "test"].set_index("row")
+    out = []
+    for other in names[1:]:
+        o = residuals[other]
+        o = o[o["role"] == "test"].set_index("row")
+        rows = best.index.intersection(o.index)
+        a, b = best.loc[rows], o.loc[rows]
+        meas_var = (a["sd"].astype(float) ** 2 / a["n"].astype(float).clip(lower=1)).fillna(0.0)
+        se = np.sqrt(meas_var + a["sim_sd"] ** 2 / a["n_sim"] + b["sim_sd"] ** 2 / b["n_sim"])
+        d = b["simulated"] - a["simulated"]
+        t = pd.DataFrame({"candidate_a": names[0], "candidate_b": other, "observable": a["observable"],
+                          "condition": a["condition"], "unit": a["unit"], "predicted_a": a["simulated"],
+                          "predicted_b": b["simulated"], "difference": d, "se": se,
+                          "separation_se": (d.abs() / se).where(se > 0, np.inf * (d.abs() > 0))})
+        out.append(t.sort_values("separation_se", ascending=False).head(top))
+    if not out:
+        return pd.DataFrame(columns=["candidate_a", "candidate_b", "observable", "condition", "unit", "predicted_a",
+                                     "predicted_b", "difference", "se", "separation_se"])
+    return pd.concat(out, ignore_index=True).reset_index(drop=True)
+
+
+def describe(table: pd.DataFrame) -> str:
+    """The verdict's clause: per pair, the probe that separates it best, or that none does."""
+    if table is None or not len(table):
+        return ""
+    parts = []
+    for other, g in table.groupby("candidate_b", sort=False):
+        r = g.iloc[0]
+        if r["separation_se"] >= SEPARATES_SE:
+            parts.append(f"{r['observable']} at {r['condition']} would separate {r['candidate_a']} from {other} "
+                         f"({r['predicted_a']:.3g} vs {r['predicted_b']:.3g} {r['unit']}, "
+                         f"{r['separation_se']:.1f} se apart)")
+        else:
+            parts.append(f"no virtual test tried separates {r['candidate_a']} from {other} by {SEPARATES_SE:g} se "
+                         f"(best: {r['observable']} at {r['condition']}, {r['separation_se']:.1f} se)")
+    return "; " + "; ".join(parts) + " (separating_tests.csv)"

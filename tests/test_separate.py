@@ -1,0 +1,85 @@
+"""Naming the test that would tell apart candidates the data cannot: the probe conditions are the
+paper's (and extra preloads) less the data's own; the ranking's standard error is the measurement's
+and the simulations' noise; end to end, moduli at W/R 1.2 alone fit MoistureHardness and a plugin
+that stiffens only drier grains equally, and the diagnosis names the modulus at W/R 1.6 (where the
+power law softens the grain and the plugin does nothing) as the test that separates them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from riceomm.cli import main
+from riceomm.compare.evaluate import quick_rows
+from riceomm.diagnose.separate import EXTRA_PRELOADS_MN, SEPARATES_SE, describe, probe_measurements, separation
+from riceomm.measurements import load_paper_measurements
+
+PLUGIN = str(Path(__file__).parent / "plugins" / "dry_stiffening.py")
+
+
+def test_probes_are_the_conditions_the_data_lack():
+    paper = load_paper_measurements()
+    data = paper[(paper["observable"] == "grain_adhesion_force") & (paper["water_ratio"] == 1.4)]
+    obs = ["grain_adhesion_force", "grain_apparent_modulus", "rice_ball_inflection_strain_low",
+           "rice_ball_inflection_strain_high"]
+    p = probe_measurements(paper, data, obs)
+    adh = p[p["observable"] == "grain_adhesion_force"]
+    # the data's three pull-offs are gone; the other water ratios' stay; extra preloads at every water ratio
+    assert not ((adh["water_ratio"] == 1.4) & adh["preload_mN"].isin([40.0, 80.0, 120.0])).any()
+    assert len(adh) == 6 + 3 * len(EXTRA_PRELOADS_MN)
+    heavy = adh[(adh["water_ratio"] == 1.2) & (adh["preload_mN"] == 200.0)].iloc[0]
+    near = paper[(paper["observable"] == "grain_adhesion_force") & (paper["water_ratio"] == 1.2)
+                 & (paper["preload_mN"] == 120.0)].iloc[0]
+    assert heavy["mean"] == near["mean"] and heavy["sd"] == near["sd"]  # the nearest preload's noise
+    assert set(p["observable"]) == set(obs) and (p["dataset"] == "probe").all()
+    quick = p[quick_rows(p)]  # the quick scale pulls off at W/R 1.4 only
+    assert set(quick.loc[quick["observable"] == "grain_adhesion_force", "preload_mN"]) == set(EXTRA_PRELOADS_MN)
+    left = probe_measurements(paper, paper, obs)  # the paper's own conditions all measured: the extra preloads
+    assert set(left["preload_mN"]) == set(EXTRA_PRELOADS_MN) and len(left) == 3 * len(EXTRA_PRELOADS_MN)
+
+
+def _toy(sim, sim_sd):
+    return pd.DataFrame({"row": ["r1", "r2", "r3"], "observable": ["x", "x", "y"], "condition": ["a", "b", "c"],
+                         "unit": "kPa", "simulated": sim, "sim_sd": sim_sd, "n_sim": 3.0, "sd": [1.0, 1.0, 2.0],
+                         "n": [4.0, 4.0, 1.0], "role": ["test", "test", "calibration"]})
+
+
+def test_separation_ranks_by_the_difference_over_its_standard_error():
+    a = _toy([10.0, 10.0, 10.0], [0.3, 0.3, 0.0])
+    b = _toy([10.1, 13.0, 50.0], [0.6, 0.6, 0.0])
+    c = _toy([10.0, 10.4, 10.0], [0.3, 0.3, 0.0])
+    t = separation({"A": a, "B": b, "C": c}, ["A", "B", "C"])
+    ab = t[t["candidate_b"] == "B"]
+    assert list(ab["condition"]) == ["b", "a"]  # the calibration row (r3) is no test
+    se = np.sqrt(1.0 / 4 + 0.3 ** 2 / 3 + 0.6 ** 2 / 3)
+    assert ab.iloc[0]["se"] == pytest.approx(se) and ab.iloc[0]["separation_se"] == pytest.approx(3.0 / se)
+    text = describe(t)
+    assert "x at b would separate A from B (10 vs 13 kPa" in text
+    assert f"no virtual test tried separates A from C by {SEPARATES_SE:g} se" in text
+
+
+def test_diagnosis_names_the_test_that_separates_two_candidates(tmp_path):
+    assert main(["synth", "--effect", "MoistureHardness", "--strength", "1.0", "--targets", "modulus",
+                 "--conditions", "water_ratio=1.2", "--seeds", "1", "--sd-scale", "0.2",
+                 "--out", str(tmp_path / "data")]) == 0
+    out = tmp_path / "diag"
+    args = ["diagnose", "--no-paper", "--file", str(tmp_path / "data" / "measurements.csv"), "--targets", "modulus",
+            "--seeds", "1", "--no-drift", "--workers", "0", "--plugin", PLUGIN,
+            "--candidates", "MoistureHardness,DryStiffening"]
+    assert main([*args, "--separate", "modulus", "--out", str(out)]) == 0
+    d = json.loads((out / "diagnosis.json").read_text())
+    assert [a["candidate"] for a in d["alternatives"]] == ["DryStiffening"]
+    top = d["separating_tests"][0]
+    assert top["observable"] == "grain_apparent_modulus" and top["condition"] == "W/R 1.6"
+    assert top["predicted_a"] < 0.85 * top["predicted_b"]  # the power law softens the wet grain, the plugin not
+    assert top["separation_se"] == pytest.approx(abs(top["predicted_b"] - top["predicted_a"]) / 6.6)  # paper sd
+    assert "grain_apparent_modulus at W/R 1.6 would separate MoistureHardness from DryStiffening" in d["verdict"]
+    assert (out / "separating_tests.csv").is_file() and (out / "probe-DryStiffening" / "residuals.csv").is_file()
+    assert main([*args, "--separate", "none", "--out", str(tmp_path / "d2")]) == 0
+    d2 = json.loads((tmp_path / "d2" / "diagnosis.json").read_text())
+    assert "separating_tests" not in d2 and "would separate" not in d2["verdict"]
+    assert main([*args, "--separate", "grain_curve", "--out", str(tmp_path / "d3")]) == 2  # not a probe target
