@@ -153,7 +153,8 @@ def main():
     for c in s["cases"]:
         print(f"{c['kind']:16s} {str((c['hidden'] or {}).get('type')):20s} true {c['strength_true']:.3g} -> "
               f"{c['verdict']} [{'right' if c['correct'] else 'WRONG'}]")
-    print(f"identification {s['identification_accuracy']}, false alarms {s['false_alarm_rate']}, "
+    print(f"identification {s['identification_accuracy']} (alone, no alternative beside it: "
+          f"{s['identification_unambiguous']}), false alarms {s['false_alarm_rate']}, "
           f"outside flagged {s['outside_library_flagged']}; {s['wall_s']:.0f} s; wrote {res}.json and .png")
 
 

@@ -83,3 +83,24 @@ def test_diagnosis_names_the_test_that_separates_two_candidates(tmp_path):
     d2 = json.loads((tmp_path / "d2" / "diagnosis.json").read_text())
     assert "separating_tests" not in d2 and "would separate" not in d2["verdict"]
     assert main([*args, "--separate", "grain_curve", "--out", str(tmp_path / "d3")]) == 2  # not a probe target
+
+
+def test_blind_scoring_counts_a_name_with_an_alternative_beside_it_apart(tmp_path):
+    from riceomm.diagnose.synth import TRUTH, score_case, summarize_cases
+
+    def case(name, hidden, alternatives):
+        d = tmp_path / name
+        d.mkdir()
+        (d / TRUTH).write_text(json.dumps({"hidden": [{"type": hidden, "strength": 1.0}]}))
+        result = {"verdict": "A explains it (strength 1)", "alarm": {"alarm": True, "chi2_per_dof": 9.0},
+                  "refit": {"candidate": "A", "strength": 1.0, "strength_sd": 0.1, "chi2_per_dof_after": 1.0},
+                  "alternatives": [{"candidate": c} for c in alternatives], "ranking": [],
+                  "separating_tests": [{"observable": "x", "separation_se": 3.0}] if alternatives else []}
+        return score_case(d, result, ["A", "B"])
+
+    cases = [case("alone", "A", []), case("beside", "A", ["B"]), case("outside", "Z", ["B"])]
+    assert [c["correct"] for c in cases] == [True, True, False]
+    assert cases[1]["not_told_apart_from"] == ["B"] and cases[1]["separating_test"]["observable"] == "x"
+    s = summarize_cases(cases, ["A", "B"], "auto", [1])
+    assert s["identification_accuracy"] == 1.0 and s["identification_unambiguous"] == 0.5
+    assert s["outside_named_with_alternatives"] == 1 and s["outside_library_flagged"] == 0.0

@@ -216,7 +216,8 @@ def run_blind(args) -> int:
                   list(range(1, args.seeds + 1)), Path(args.out), engine, quick=args.scale == "quick", client=client,
                   measurements=measured)
     print(pd.DataFrame(s["cases"])[["kind", "hidden", "verdict", "correct"]].to_string(index=False))
-    print(f"identification accuracy {s['identification_accuracy']}, false-alarm rate {s['false_alarm_rate']}, "
+    print(f"identification accuracy {s['identification_accuracy']} (named alone: {s['identification_unambiguous']}), "
+          f"false-alarm rate {s['false_alarm_rate']}, "
           f"outside-library flagged {s['outside_library_flagged']}; wrote {Path(args.out) / 'blind.json'}")
     return 0
 

@@ -165,8 +165,12 @@ def score_case(dataset, result: dict, candidates) -> dict:
     s_true = hidden.get("strength", 1.0) if hidden else 0.0
     refit = result.get("refit", {})
     within = (abs(refit["strength"] - s_true) <= 2 * refit["strength_sd"]) if named and refit.get("strength_sd") else None
+    beside = [a["candidate"] for a in result.get("alternatives", [])] if named else []
     return {"dataset": str(dataset), "kind": kind, "hidden": hidden, "verdict": result["verdict"], "named": named,
             "correct": bool(correct), "alarm": result["alarm"]["alarm"],
+            # candidates the verdict names beside the one it names: the data did not tell them apart
+            "not_told_apart_from": beside,
+            "separating_test": (result.get("separating_tests") or [None])[0] if beside else None,
             "strength_detectable_80pct": detectable,
             "below_detectable": bool(s_true < detectable) if detectable is not None and kind == "in library" else None,
             "strength_within_2sd": within,
@@ -179,12 +183,20 @@ def score_case(dataset, result: dict, candidates) -> dict:
 
 def summarize_cases(cases: list, candidates, targets, seeds) -> dict:
     """Identification accuracy (in-library sets named right), false-alarm rate (null sets), and the
-    share of outside-library sets flagged as 'something outside the candidate list remains'."""
+    share of outside-library sets flagged as 'something outside the candidate list remains'; and how
+    many verdicts named an effect with others beside it that the data did not tell apart (right in
+    library: ``identification_unambiguous`` counts only those named alone; wrong outside:
+    ``outside_named_with_alternatives``)."""
     def rate(kind):
         sel = [c["correct"] for c in cases if c["kind"] == kind]
         return (sum(sel) / len(sel)) if sel else None
 
+    lib = [c for c in cases if c["kind"] == "in library"]
     return {"cases": cases, "identification_accuracy": rate("in library"),
+            "identification_unambiguous": (sum(c["correct"] and not c["not_told_apart_from"] for c in lib) / len(lib)
+                                           if lib else None),
+            "outside_named_with_alternatives": sum(1 for c in cases if c["kind"] == "outside library" and c["named"]
+                                                   and c["not_told_apart_from"]),
             "false_alarm_rate": (1 - rate("null")) if rate("null") is not None else None,
             "outside_library_flagged": rate("outside library"),
             "strength_within_2sd": (np.mean(w) if (w := [c["strength_within_2sd"] for c in cases
