@@ -104,3 +104,22 @@ def test_blind_scoring_counts_a_name_with_an_alternative_beside_it_apart(tmp_pat
     s = summarize_cases(cases, ["A", "B"], "auto", [1])
     assert s["identification_accuracy"] == 1.0 and s["identification_unambiguous"] == 0.5
     assert s["outside_named_with_alternatives"] == 1 and s["outside_library_flagged"] == 0.0
+
+
+def test_the_verdict_says_whether_another_observable_confirms_the_effect():
+    """corroboration(): an observable carrying misfit (chi^2 beyond its 99 % point) that the effect,
+    fitted on the rest, predicts confirms it; one that carries it alone does not."""
+    from riceomm.diagnose.loop import corroboration, verdict
+
+    quiet = {"held_out": "b", "strength_fitted_without_it": 0.3, "chi2_before": 2.0, "chi2_after": 2.0, "n_rows": 3}
+    alone = {"held_out": "a", "strength_fitted_without_it": 0.0, "chi2_before": 236.0, "chi2_after": 236.0, "n_rows": 3}
+    text = corroboration([alone, quiet])
+    assert "the evidence rests on a alone" in text and "strength is 0" in text
+    predicted = {**alone, "strength_fitted_without_it": 0.2, "chi2_after": 45.0}
+    assert "confirmed out of sample: fitted without a (strength 0.2), it predicts it (chi^2 236 -> 45)" in \
+        corroboration([predicted, quiet])
+    two = [alone, {**alone, "held_out": "c"}]
+    assert corroboration(two).startswith("; not confirmed out of sample") and corroboration([quiet]) == ""
+    ranking = pd.DataFrame([{"candidate": "A", "LM": 50.0, "p_value_corrected": 1e-4, "strength_hat": 1.0}])
+    refit = {"strength": 1.0, "misfit_remains": False, "chi2_per_dof_after": 1.0, "held_out": [alone, quiet]}
+    assert verdict({"alarm": True}, ranking, refit, 2.0).startswith("A explains it (strength 1); the evidence rests")

@@ -36,6 +36,9 @@ DRIFT_STEP = 0.1
 #: A significant candidate whose chi^2 drop (LM) is within this of the best one's is not told apart
 #: from it by these data (a likelihood ratio of e^2 ~ 7.4): the verdict names it beside the best.
 TOLD_APART_CHI2 = 4.0
+#: The rest of the data confirm the refitted effect where, fitted without an observable that carries
+#: misfit (its chi^2 beyond the 99 % point), the effect lowers that observable's chi^2 by at least this.
+CONFIRMS_CHI2 = 4.0
 
 
 #: Prefix of the base parameters' directions among the null's vectors.
@@ -105,6 +108,26 @@ def alternatives(ranking: pd.DataFrame) -> list[dict]:
         if r["p_value_corrected"] < ALPHA and d <= TOLD_APART_CHI2:
             out.append({"candidate": r["candidate"], "delta_LM": d, "strength_hat": float(r["strength_hat"])})
     return out
+
+
+def corroboration(held_out: list[dict]) -> str:
+    """The verdict's clause on the leave-one-observable-out check (``held_out`` records of
+    :func:`~riceomm.diagnose.score.held_out_check`): whether an observable carrying misfit is predicted
+    by the effect fitted on the others (confirmed out of sample), or the evidence rests on one alone."""
+    carry = [h for h in held_out if h["chi2_before"] > stats.chi2.ppf(0.99, max(1, int(h["n_rows"])))]
+    if not carry:
+        return ""
+    confirmed = [h for h in carry if h["chi2_before"] - h["chi2_after"] >= CONFIRMS_CHI2]
+    if confirmed:
+        h = max(confirmed, key=lambda h: h["chi2_before"] - h["chi2_after"])
+        return (f"; confirmed out of sample: fitted without {h['held_out']} (strength "
+                f"{h['strength_fitted_without_it']:.3g}), it predicts it (chi^2 {h['chi2_before']:.3g} -> "
+                f"{h['chi2_after']:.3g})")
+    if len(carry) == 1:
+        return (f"; the evidence rests on {carry[0]['held_out']} alone: no other observable confirms the "
+                f"mechanism (fitted without it, the strength is {carry[0]['strength_fitted_without_it']:.3g})")
+    return ("; not confirmed out of sample: fitted without any one of " + ", ".join(h["held_out"] for h in carry)
+            + ", it does not predict that one")
 
 
 def raw_sensitivity(base, moved, step: float) -> np.ndarray:
@@ -195,8 +218,8 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
             + ": a test that separates them is needed before naming the mechanism"
             + describe_separation(separating)) if alt else ""
         return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
-                + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd"))) + also
-                + recal)
+                + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd")))
+                + corroboration(refit.get("held_out", [])) + also + recal)
     after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
     where = ""
     if refit is not None and refit.get("remaining"):
