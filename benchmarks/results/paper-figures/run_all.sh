@@ -37,7 +37,7 @@ fi
 # the hard grains' time-step equivalence at full size (analysis/sweep_figure.py on both)
 for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.001 0.001 $s K; done
 for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.004 0.004 $s K; done
+# Simulation 4 without 0.0005/tau, fastest first (Fig. 11), three packings: the figure first
+for s in 1 2 3; do sweep sim4-fast.toml sim4-dt0.004 0.004 $s compression_rate --log-x; done
 # K = 1000 blew up at dt 0.004 (seed 1, strain 0.77, deterministic on resume; 2026-12-20): dt 0.002
 for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.002 0.002 $s K; done
-# Simulation 4 without 0.0005/tau, fastest first (Fig. 11), three packings (seed 1: 0.001/tau left)
-for s in 1 2 3; do sweep sim4-fast.toml sim4-dt0.004 0.004 $s compression_rate --log-x; done
