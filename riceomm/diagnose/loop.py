@@ -15,7 +15,8 @@ from ..sweeps.runner import TaskRunner
 from ..effects import BASE_EFFECTS, Model, available
 from .power import detectable_with_seeds
 from .score import candidate_scores, held_out_check, sensitivity_rows
-from .separate import EXTRA_PRELOADS_MN, PROBE_TARGETS, describe as describe_separation, probe_measurements, separation
+from .separate import (EXTRA_PRELOADS_MN, PROBE_MIN_SPEED_MM_S, PROBE_TARGETS, describe as describe_separation,
+                       probe_measurements, separation)
 from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
 from .why import (alarm_from_null, max_score_null, min_p_null, null_draws, null_strength_sd, parameter_drift,
                   plot_residuals, residual_trends, scored_rows)
@@ -396,8 +397,8 @@ def separating_tests(fits: dict, meas, probe_targets, seeds, sims, engine, quick
     a note of what was probed. ``probe_targets``: the virtual tests tried."""
     observables = [o for t in probe_targets for o in TARGET_OBSERVABLES[t]]
     probe = probe_measurements(load_paper_measurements(), meas, observables)
-    if quick:
-        probe = probe[quick_rows(probe)].reset_index(drop=True)
+    slow = probe["speed_mm_s"] < PROBE_MIN_SPEED_MM_S  # NaN (no speed) is not slow
+    probe = probe[quick_rows(probe) if quick else ~slow].reset_index(drop=True)
     targets = [t for t in targets_for(probe) if t in probe_targets]
     if not len(probe) or not targets:
         return separation({}, list(fits)), "no probe condition: the data hold every condition riceomm can test"
@@ -414,4 +415,5 @@ def separating_tests(fits: dict, meas, probe_targets, seeds, sims, engine, quick
     extra = (f" and pull-offs after {', '.join(f'{x:g}' for x in EXTRA_PRELOADS_MN)} mN" if "adhesion" in targets
              else "")
     return table, (f"{n} probe conditions simulated ({', '.join(targets)}: the paper's conditions the data lack{extra}"
-                   f"{', at the quick scale' if quick else ''}), each candidate at its fitted strength")
+                   f"{', at the quick scale' if quick else f', moulding at {PROBE_MIN_SPEED_MM_S:g} mm/s or faster'}), "
+                   f"each candidate at its fitted strength")

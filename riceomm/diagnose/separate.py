@@ -13,6 +13,8 @@ from ..compare.core import CONDITION_COLUMNS
 PROBE_TARGETS = ("modulus", "ball", "adhesion", "molding")
 #: Preloads [mN] probed beyond the paper's 40-120 mN (a pull-off after a lighter and a heavier press).
 EXTRA_PRELOADS_MN = (20.0, 200.0)
+#: Slowest moulding probed at full scale [mm/s] (0.1 mm/s is 10^6 steps of 27 grains per run).
+PROBE_MIN_SPEED_MM_S = 1.0
 #: A probe separates two candidates when their predictions differ by at least this many standard errors.
 SEPARATES_SE = 2.0
 
