@@ -18,7 +18,7 @@ from ..platforms import PLATFORM_CHOICES
 from ..effects import Model, load_plugins
 from .calibrate import calibrate_effects
 from .loop import candidate_names, diagnose
-from .separate import PROBE_TARGETS
+from .separate import DEFAULT_PROBE_TARGETS, PROBE_TARGETS
 from .synth import blind, synth
 
 
@@ -41,15 +41,17 @@ def register(sub):
     p.add_argument("--no-refit", action="store_true", help="rank only")
     p.add_argument("--no-drift", action="store_true",
                    help="skip the drift check (K and epsilon refitted per condition group: two more models)")
-    p.add_argument("--separate", default=",".join(PROBE_TARGETS), metavar="TARGETS|none",
-                   help="where candidates are not told apart, simulate each at its fitted strength with these "
-                        "targets' virtual tests on the conditions the data lack, to name the test that would "
-                        f"separate them (default {','.join(PROBE_TARGETS)}; 'none': skip)")
+    p.add_argument("--separate", default=",".join(DEFAULT_PROBE_TARGETS), metavar="TARGETS|none", help=SEPARATE_HELP)
     p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--format", default="text", choices=["text", "json"])
     p.add_argument("--out", default="runs/diagnose", help="output folder")
     p.set_defaults(func=run)
     return p
+
+
+SEPARATE_HELP = ("where candidates are not told apart, simulate each at its fitted strength with these targets' "
+                 "virtual tests on the conditions the data lack, to name the test that would separate them "
+                 f"(default {','.join(DEFAULT_PROBE_TARGETS)}; also: molding; 'none': skip)")
 
 
 def run(args) -> int:
@@ -193,12 +195,14 @@ def register_blind(sub):
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto: Reference where every force is riceomm's C++ kernel, else CPU)")
+    p.add_argument("--separate", default=",".join(DEFAULT_PROBE_TARGETS), metavar="TARGETS|none", help=SEPARATE_HELP)
     p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--out", required=True)
     p.set_defaults(func=run_blind)
 
 
 def run_blind(args) -> int:
+    separate = parse_separate(args.separate)
     load_plugins(args.plugin)
     for d in args.datasets:
         if not (Path(d) / "measurements.csv").is_file() or not (Path(d) / "truth.json").is_file():
@@ -214,7 +218,7 @@ def run_blind(args) -> int:
         s = blind(args.datasets, candidate_names(args.candidates),
                   args.targets.strip() if args.targets.strip() == "auto" else parse_targets(args.targets),
                   list(range(1, args.seeds + 1)), Path(args.out), engine, quick=args.scale == "quick", client=client,
-                  measurements=measured)
+                  measurements=measured, separate=separate)
     print(pd.DataFrame(s["cases"])[["kind", "hidden", "verdict", "correct"]].to_string(index=False))
     print(f"identification accuracy {s['identification_accuracy']} (named alone: {s['identification_unambiguous']}), "
           f"false-alarm rate {s['false_alarm_rate']}, "

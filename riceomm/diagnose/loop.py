@@ -15,8 +15,8 @@ from ..sweeps.runner import TaskRunner
 from ..effects import BASE_EFFECTS, Model, available
 from .power import detectable_with_seeds
 from .score import candidate_scores, held_out_check, sensitivity_rows
-from .separate import (EXTRA_PRELOADS_MN, PROBE_MIN_SPEED_MM_S, PROBE_TARGETS, describe as describe_separation,
-                       probe_measurements, separation)
+from .separate import (DEFAULT_PROBE_TARGETS, EXTRA_PRELOADS_MN, PROBE_MIN_SPEED_MM_S,
+                       describe as describe_separation, probe_measurements, separation)
 from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
 from .why import (alarm_from_null, max_score_null, min_p_null, null_draws, null_strength_sd, parameter_drift,
                   plot_residuals, residual_trends, scored_rows)
@@ -232,7 +232,7 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
 
 def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, quick: bool = True,
              tau_s: float = 0.1, step: float = 1.0, refit: bool = True, log=print, client=None,
-             drift: bool = True, sim_dir=None, separate=PROBE_TARGETS) -> dict:
+             drift: bool = True, sim_dir=None, separate=DEFAULT_PROBE_TARGETS) -> dict:
     """Run the diagnosis of ``model`` on the measurements ``meas`` into ``out_dir``; returns the result dict
     (alarm, ranking, drift, refit, verdict), JSON-able. Simulations go through the sweep engine: on the Dask
     ``client`` (in parallel) or in this process, each model's runs in the catalog of its folder.

@@ -11,6 +11,9 @@ from ..compare.core import CONDITION_COLUMNS
 
 #: Targets whose virtual tests can probe a condition the data lack (the curves need measured strains).
 PROBE_TARGETS = ("modulus", "ball", "adhesion", "molding")
+#: Those probed by default: the moulding's 15 quick runs cost about 5 min per model on 2 cores, more
+#: than the other three together (benchmarks/README.md), so it is probed only when asked.
+DEFAULT_PROBE_TARGETS = ("modulus", "ball", "adhesion")
 #: Preloads [mN] probed beyond the paper's 40-120 mN (a pull-off after a lighter and a heavier press).
 EXTRA_PRELOADS_MN = (20.0, 200.0)
 #: Slowest moulding probed at full scale [mm/s] (0.1 mm/s is 10^6 steps of 27 grains per run).

@@ -28,6 +28,7 @@ from ..effects import Model
 from ..measurements import combine, load_measurements, load_paper_measurements, validate
 from ..sweeps.runner import TaskRunner
 from .loop import diagnose
+from .separate import DEFAULT_PROBE_TARGETS
 
 MEASUREMENTS, TRUTH = "measurements.csv", "truth.json"
 #: The truth is simulated with seeds 1001..1000+N: its replicate noise is independent of the model's
@@ -208,11 +209,12 @@ def summarize_cases(cases: list, candidates, targets, seeds) -> dict:
 
 
 def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = True, log=print, client=None,
-          measurements=None) -> dict:
+          measurements=None, separate=DEFAULT_PROBE_TARGETS) -> dict:
     """Diagnose each dataset (its measurements only), then score against its truth: effect named, strength
     recovered, misfit before and after; identification accuracy and false-alarm rate over the sets.
     ``blind.json`` is rewritten after every set (an interrupted benchmark keeps what it scored).
-    ``measurements``: the data sets' measurement frames, where the caller has read them already."""
+    ``measurements``: the data sets' measurement frames, where the caller has read them already.
+    ``separate``: as :func:`~riceomm.diagnose.loop.diagnose`'s (the probe targets; empty: none)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cases = []
@@ -221,7 +223,7 @@ def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = T
         meas = load_measurements(d / MEASUREMENTS) if measurements is None else measurements[k]
         used = targets_for(meas) if targets == "auto" else targets
         result = diagnose(Model(), meas, candidates, used, seeds, out / f"set{k}", engine, quick=quick, log=log,
-                          client=client, sim_dir=out / "simulations")
+                          client=client, sim_dir=out / "simulations", separate=separate)
         cases.append(score_case(d, result, candidates))  # the truth is read only now
         log(f"blind set {k} ({cases[-1]['kind']}): {result['verdict']} -> {'right' if cases[-1]['correct'] else 'WRONG'}")
         summary = summarize_cases(cases, candidates, targets, seeds)
