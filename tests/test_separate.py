@@ -34,7 +34,11 @@ def test_probes_are_the_conditions_the_data_lack():
     heavy = adh[(adh["water_ratio"] == 1.2) & (adh["preload_mN"] == 200.0)].iloc[0]
     near = paper[(paper["observable"] == "grain_adhesion_force") & (paper["water_ratio"] == 1.2)
                  & (paper["preload_mN"] == 120.0)].iloc[0]
-    assert heavy["mean"] == near["mean"] and heavy["sd"] == near["sd"]  # the nearest preload's noise
+    assert heavy["mean"] == near["mean"]  # the nearest preload's
+    rel = np.median(data["sd"] / data["mean"])  # the data's own precision: 0.01/0.07, 0.01/0.10, 0.02/0.12
+    assert heavy["sd"] == pytest.approx(rel * heavy["mean"]) and heavy["n"] == 5
+    modulus = p[p["observable"] == "grain_apparent_modulus"]  # not in the data: the paper's noise
+    assert list(modulus["sd"]) == list(paper.loc[paper["observable"] == "grain_apparent_modulus", "sd"])
     assert set(p["observable"]) == set(obs) and (p["dataset"] == "probe").all()
     quick = p[quick_rows(p)]  # the quick scale pulls off at W/R 1.4 only
     assert set(quick.loc[quick["observable"] == "grain_adhesion_force", "preload_mN"]) == set(EXTRA_PRELOADS_MN)
@@ -45,7 +49,7 @@ def test_probes_are_the_conditions_the_data_lack():
 def _toy(sim, sim_sd):
     return pd.DataFrame({"row": ["r1", "r2", "r3"], "observable": ["x", "x", "y"], "condition": ["a", "b", "c"],
                          "unit": "kPa", "simulated": sim, "sim_sd": sim_sd, "n_sim": 3.0, "sd": [1.0, 1.0, 2.0],
-                         "n": [4.0, 4.0, 1.0], "role": ["test", "test", "calibration"]})
+                         "measured": [10.0, 20.0, 5.0], "n": [4.0, 4.0, 1.0], "role": ["test", "test", "calibration"]})
 
 
 def test_separation_ranks_by_the_difference_over_its_standard_error():
@@ -55,7 +59,9 @@ def test_separation_ranks_by_the_difference_over_its_standard_error():
     t = separation({"A": a, "B": b, "C": c}, ["A", "B", "C"])
     ab = t[t["candidate_b"] == "B"]
     assert list(ab["condition"]) == ["b", "a"]  # the calibration row (r3) is no test
-    se = np.sqrt(1.0 / 4 + 0.3 ** 2 / 3 + 0.6 ** 2 / 3)
+    meas_sd = (1.0 / 20.0) * (10.0 + 13.0) / 2  # the probe's relative sd on the predictions' scale
+    se = np.sqrt(meas_sd ** 2 / 4 + 0.3 ** 2 / 3 + 0.6 ** 2 / 3)
+    assert ab.iloc[0]["measurement_sd"] == pytest.approx(meas_sd)
     assert ab.iloc[0]["se"] == pytest.approx(se) and ab.iloc[0]["separation_se"] == pytest.approx(3.0 / se)
     text = describe(t)
     assert "x at b would separate A from B (10 vs 13 kPa" in text
@@ -76,7 +82,9 @@ def test_diagnosis_names_the_test_that_separates_two_candidates(tmp_path):
     top = d["separating_tests"][0]
     assert top["observable"] == "grain_apparent_modulus" and top["condition"] == "W/R 1.6"
     assert top["predicted_a"] < 0.85 * top["predicted_b"]  # the power law softens the wet grain, the plugin not
-    assert top["separation_se"] == pytest.approx(abs(top["predicted_b"] - top["predicted_a"]) / 6.6)  # paper sd
+    data = pd.read_csv(tmp_path / "data" / "measurements.csv").iloc[0]  # a test as precise as the data's own
+    sd = data["sd"] / data["mean"] * (top["predicted_a"] + top["predicted_b"]) / 2
+    assert top["separation_se"] == pytest.approx(abs(top["predicted_b"] - top["predicted_a"]) / sd)
     assert "grain_apparent_modulus at W/R 1.6 would separate MoistureHardness from DryStiffening" in d["verdict"]
     assert (out / "separating_tests.csv").is_file() and (out / "probe-DryStiffening" / "residuals.csv").is_file()
     assert main([*args, "--separate", "none", "--out", str(tmp_path / "d2")]) == 0

@@ -1,6 +1,7 @@
 """Which test would tell apart candidates that the data cannot: each candidate, at the strength that
 fits the data, simulated on probe conditions the data lack; the probes ranked by how many standard
-errors (a measurement like the paper's plus the simulations' replicate noise) the predictions differ."""
+errors (a measurement as precise as the data's own, else the paper's, plus the simulations'
+replicate noise) the predictions differ."""
 
 from __future__ import annotations
 
@@ -37,8 +38,9 @@ def _keys(df: pd.DataFrame) -> pd.Series:
 def probe_measurements(paper: pd.DataFrame, data: pd.DataFrame, observables) -> pd.DataFrame:
     """Rows of the measurement-table format at the conditions a test could add: the paper's rows of
     ``observables`` plus the pull-off after :data:`EXTRA_PRELOADS_MN` (mean and relative sd of the
-    nearest measured preload), less every condition already in ``data``. The means only give the
-    noise a real test would have; nothing is scored against them."""
+    nearest measured preload), less every condition already in ``data``. Where ``data`` measure an
+    observable, its probes take the data's median relative sd and n (a test like the user's own);
+    else the paper's. The means only carry that noise (sd / mean); nothing is scored against them."""
     p = paper[paper["observable"].isin(observables)].copy()
     adh = p[p["observable"] == "grain_adhesion_force"]
     extra = []
@@ -53,6 +55,20 @@ def probe_measurements(paper: pd.DataFrame, data: pd.DataFrame, observables) -> 
         p = pd.concat([p, pd.DataFrame(extra)], ignore_index=True)
     have = set(_keys(data)) if len(data) else set()
     p = p[~_keys(p).isin(have)].reset_index(drop=True)
+    # the noise of a test like the data's own where they measure the observable: their median
+    # relative sd and replicate count, carried by sd / mean (separation() scales it to the prediction)
+    if len(data) and "sd" in data:
+        for obs, d in data.groupby(_observable_base(data["observable"].astype(str))):
+            rel = (pd.to_numeric(d["sd"], errors="coerce") / pd.to_numeric(d["mean"], errors="coerce").abs())
+            rel = rel.replace([np.inf, -np.inf], np.nan).dropna()
+            rows = _observable_base(p["observable"].astype(str)) == obs
+            if not len(rel) or not rows.any():
+                continue
+            p.loc[rows, "sd"] = float(rel.median()) * p.loc[rows, "mean"].astype(float).abs()
+            n = pd.to_numeric(d["n"], errors="coerce").dropna() if "n" in d else pd.Series(dtype=float)
+            if len(n):
+                p.loc[rows, "n"] = int(n.median())
+            p.loc[rows, "source"] = "probe: the noise of the data's own rows of this observable"
     if "dataset" in p:
         p["dataset"] = "probe"
     return p
@@ -65,9 +81,11 @@ def separation(residuals: dict, names: list[str], top: int = 5) -> pd.DataFrame:
         ``row, observable, condition, unit, simulated, sim_sd, n_sim, sd, n, role``).
     names : the best candidate first, then the ones it is not told apart from.
     Returns one row per probe condition and pair (the best against each other): ``predicted_a``,
-    ``predicted_b`` [row unit], ``difference`` (b - a), ``se`` (sqrt(sd^2/n + sim_sd_a^2/n_sim_a +
-    sim_sd_b^2/n_sim_b), the measurement's noise as the paper's plus the simulations'), and
-    ``separation_se`` = |difference| / se, largest first; ``top`` rows per pair.
+    ``predicted_b`` [row unit], ``difference`` (b - a), ``measurement_sd`` (the probe's relative sd,
+    sd / measured, times the mean of the two predictions' magnitudes: a test of the same precision
+    on these values; the absolute sd where measured is 0), ``se`` (sqrt(measurement_sd^2/n +
+    sim_sd_a^2/n_sim_a + sim_sd_b^2/n_sim_b)) and ``separation_se`` = |difference| / se, largest
+    first; ``top`` rows per pair.
     """
     best = residuals[names[0]]
     best = best[best["role"] == "test"].set_index("row")
@@ -77,17 +95,21 @@ def separation(residuals: dict, names: list[str], top: int = 5) -> pd.DataFrame:
         o = o[o["role"] == "test"].set_index("row")
         rows = best.index.intersection(o.index)
         a, b = best.loc[rows], o.loc[rows]
-        meas_var = (a["sd"].astype(float) ** 2 / a["n"].astype(float).clip(lower=1)).fillna(0.0)
+        sd, measured = a["sd"].astype(float), a["measured"].astype(float)
+        rel = (sd / measured.abs()).where(measured != 0)
+        scale = (a["simulated"].abs() + b["simulated"].abs()) / 2
+        meas_sd = (rel * scale).where(rel.notna(), sd)
+        meas_var = (meas_sd ** 2 / a["n"].astype(float).clip(lower=1)).fillna(0.0)
         se = np.sqrt(meas_var + a["sim_sd"] ** 2 / a["n_sim"] + b["sim_sd"] ** 2 / b["n_sim"])
         d = b["simulated"] - a["simulated"]
         t = pd.DataFrame({"candidate_a": names[0], "candidate_b": other, "observable": a["observable"],
                           "condition": a["condition"], "unit": a["unit"], "predicted_a": a["simulated"],
-                          "predicted_b": b["simulated"], "difference": d, "se": se,
+                          "predicted_b": b["simulated"], "difference": d, "measurement_sd": meas_sd, "se": se,
                           "separation_se": (d.abs() / se).where(se > 0, np.inf * (d.abs() > 0))})
         out.append(t.sort_values("separation_se", ascending=False).head(top))
     if not out:
         return pd.DataFrame(columns=["candidate_a", "candidate_b", "observable", "condition", "unit", "predicted_a",
-                                     "predicted_b", "difference", "se", "separation_se"])
+                                     "predicted_b", "difference", "measurement_sd", "se", "separation_se"])
     return pd.concat(out, ignore_index=True).reset_index(drop=True)
 
 
