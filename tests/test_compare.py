@@ -175,3 +175,21 @@ def test_a_scale_that_differs_in_its_last_bits_keys_the_same_runs(tmp_path):
                               EngineSettings(), print, runner=cap)
         ids.append(cap.tasks[0]["run_id"])
     assert ids[0] == ids[1] != ids[2]
+
+
+def test_quick_moulding_scores_the_void_fraction_and_names_the_coordination_number_unscored(tmp_path):
+    """benchmarks/faithfulness_molding.py: the quick 8-grain packing's coordination number is 15-25 %
+    below the paper-size one (z -2.4 and -13), so the quick scale leaves it out - and says so."""
+    from riceomm.compare.evaluate import QUICK_UNFAITHFUL, evaluate, quick_rows
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings
+
+    paper = load_paper_measurements()
+    cond = (paper["water_ratio"] == 1.4) & (paper["speed_mm_s"] == 10.0) & (paper["fill_mass_g"] == 24.0)
+    meas = paper[cond & paper["observable"].isin(["rice_ball_void_fraction", "rice_ball_coordination_number"])]
+    assert set(meas["observable"]) == {"rice_ball_void_fraction", "rice_ball_coordination_number"}
+    assert set(meas.loc[quick_rows(meas), "observable"]) == {"rice_ball_void_fraction"}
+    e = evaluate(Model(), meas, ["molding"], [1], tmp_path, EngineSettings(), quick=True, log=lambda *a: None)
+    assert set(e.residuals["observable"]) == {"rice_ball_void_fraction"}
+    left = [r for r in e.summary["not_simulated"] if r["observable"] in QUICK_UNFAITHFUL]
+    assert left and all("not scored" in r["why"] and "faithfulness_molding" in r["why"] for r in left)

@@ -35,8 +35,13 @@ QUICK_LIMITS = {
     "grain_adhesion_force": "quick scale: the reference grain shape (water ratio 1.4) only",
     "rice_ball_void_fraction": "quick scale: the 10 mm/s moulding at water ratio 1.4 only (0.1 mm/s is 10^6 steps "
                                "even for 8 grains)",
-    "rice_ball_coordination_number": "quick scale: the 10 mm/s moulding at water ratio 1.4 only",
+    "rice_ball_coordination_number": "quick scale: not scored - the 8-grain packing counts fewer contacts per grain "
+                                     "than the paper's 27 (8.5 and 8.3 against 10.0 and 11.1 at 20 and 28 g, z -2.4 "
+                                     "and -13: benchmarks/faithfulness_molding.py)",
 }
+#: Observables the quick scale simulates but does not score: its setting does not predict the full one
+#: (QUICK_LIMITS says why).
+QUICK_UNFAITHFUL = ("rice_ball_coordination_number",)
 
 
 def not_simulated(meas: pd.DataFrame, residuals: pd.DataFrame, targets, quick: bool, dropped=()) -> list[dict]:
@@ -65,13 +70,15 @@ def not_simulated(meas: pd.DataFrame, residuals: pd.DataFrame, targets, quick: b
 
 
 def quick_rows(meas: pd.DataFrame) -> pd.Series:
-    """(rows,) bool: the rows of ``meas`` the quick scale simulates (:data:`QUICK_LIMITS`: the pull-off at
-    water ratio 1.4, the 10 mm/s moulding at 1.4; every row of the other observables)."""
+    """(rows,) bool: the rows of ``meas`` the quick scale scores (:data:`QUICK_LIMITS`: the pull-off at
+    water ratio 1.4, the 10 mm/s moulding's void fraction at 1.4, none of :data:`QUICK_UNFAITHFUL`;
+    every row of the other observables)."""
     obs = meas["observable"]
     adhesion = obs == "grain_adhesion_force"
     molding = obs.isin(["rice_ball_void_fraction", "rice_ball_coordination_number"])
     wr14 = meas["water_ratio"] == 1.4
-    return (~adhesion | wr14) & (~molding | (wr14 & (meas["speed_mm_s"] == 10.0)))
+    return ((~adhesion | wr14) & (~molding | (wr14 & (meas["speed_mm_s"] == 10.0)))
+            & ~obs.isin(QUICK_UNFAITHFUL))
 
 
 def targets_for(meas: pd.DataFrame) -> list[str]:
@@ -133,7 +140,7 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
         cond = meas[(meas["observable"] == "rice_ball_void_fraction") & (quick_rows(meas) if quick else True)]
         got, simulated["molding"] = simulate_molding(model, scale, cond, seeds, out, engine, log, quick=quick,
                                                     runner=runner)
-        rows += got
+        rows += [r for r in got if not (quick and r["observable"] in QUICK_UNFAITHFUL)]
     mismatch = {t: names for t, names in simulated.items() if names != model.names()}
     if mismatch:  # every target must have simulated the whole model
         raise RuntimeError(f"targets simulated other effects than the model's {model.names()}: {mismatch}")
