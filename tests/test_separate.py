@@ -68,7 +68,7 @@ def test_separation_ranks_by_the_difference_over_its_standard_error():
     assert f"no virtual test tried separates A from C by {SEPARATES_SE:g} se" in text
 
 
-def test_diagnosis_names_the_test_that_separates_two_candidates(tmp_path):
+def test_diagnosis_names_the_test_that_separates_two_candidates(tmp_path, monkeypatch):
     assert main(["synth", "--effect", "MoistureHardness", "--strength", "1.0", "--targets", "modulus",
                  "--conditions", "water_ratio=1.2", "--seeds", "1", "--sd-scale", "0.2",
                  "--out", str(tmp_path / "data")]) == 0
@@ -91,6 +91,17 @@ def test_diagnosis_names_the_test_that_separates_two_candidates(tmp_path):
     d2 = json.loads((tmp_path / "d2" / "diagnosis.json").read_text())
     assert "separating_tests" not in d2 and "would separate" not in d2["verdict"]
     assert main([*args, "--separate", "grain_curve", "--out", str(tmp_path / "d3")]) == 2  # not a probe target
+
+    def blows_up(*a, **k):
+        raise RuntimeError("probe run blew up")
+
+    import riceomm.diagnose.loop as loop
+    monkeypatch.setattr(loop, "separating_tests", blows_up)  # a failed probe keeps the diagnosis, and says so
+    assert main([*args, "--separate", "modulus", "--out", str(tmp_path / "d4")]) == 0
+    d4 = json.loads((tmp_path / "d4" / "diagnosis.json").read_text())
+    assert d4["verdict"].startswith("MoistureHardness explains it") and d4["separating_tests"] == []
+    assert d4["verdict"].endswith("no separating test named: the probe simulations failed (RuntimeError: probe run "
+                                  "blew up)")
 
 
 def test_blind_scoring_counts_a_name_with_an_alternative_beside_it_apart(tmp_path):

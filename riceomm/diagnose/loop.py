@@ -373,9 +373,13 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
                 model.with_effects({"type": best["candidate"], "strength": max(0.0, float(best["strength_hat"]))})}
         for a in result["alternatives"]:
             fits[a["candidate"]] = model.with_effects({"type": a["candidate"], "strength": max(0.0, a["strength_hat"])})
-        separating, note = separating_tests(fits, meas, tuple(separate), seeds, sims, engine, quick, tau_s, log,
-                                            runner, out)
-        result["separating_tests"] = separating.to_dict(orient="records")
+        try:  # an add-on after the diagnosis: a failed probe (a blow-up at a fitted strength) must not lose it
+            separating, note = separating_tests(fits, meas, tuple(separate), seeds, sims, engine, quick, tau_s, log,
+                                                runner, out)
+        except Exception as exc:  # reported in the result and the verdict, not dropped
+            separating, note = None, f"the probe simulations failed ({type(exc).__name__}: {exc})"
+            log(f"separating tests: {note}")
+        result["separating_tests"] = [] if separating is None else separating.to_dict(orient="records")
         result["separating_tests_note"] = note
     recal = []
     if shifted:
@@ -385,6 +389,8 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         recal = bs.to_dict(orient="records")
     result["base_shifts"] = recal
     result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi, recal, separating)
+    if result.get("separating_tests_note", "").startswith("the probe simulations failed"):
+        result["verdict"] += f"; no separating test named: {result['separating_tests_note']}"
     ranking.to_csv(out / "ranking.csv", index=False)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     return result
