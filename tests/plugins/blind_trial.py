@@ -13,10 +13,10 @@ AmyloseBridging (pair): leached amylose strands bridge two grains a little apart
 """
 
 import numpy as np
-import openmm
 
 from riceomm.effects import Effect, Parameter
 from riceomm.effects.intergrain import inter_grain_force
+from riceomm.effects.intragrain import every_angle_force
 
 
 class YieldSoftening(Effect):
@@ -30,11 +30,7 @@ class YieldSoftening(Effect):
 
     def add_to(self, system, assembly):
         expr = f"-{self.strength_name}*0.5*{self['k_y']:.17g}*max(0, abs(theta - theta0) - {self['theta_y']:.17g})^2"
-        force = self._own(openmm.CustomAngleForce(expr))
-        force.addPerAngleParameter("theta0")
-        idx, th = assembly.angle_table()
-        for (i, j, k), t in zip(np.asarray(idx).tolist(), np.asarray(th).tolist()):
-            force.addAngle(i, j, k, [t])
+        force = every_angle_force(self, expr, assembly)
         system.addForce(force)
         self._forces = [force]
 

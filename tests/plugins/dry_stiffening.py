@@ -3,10 +3,8 @@
 where MoistureHardness' power law also softens the wetter grains. On moduli at W/R 1.2 alone the two
 are not told apart; the modulus at 1.6 separates them."""
 
-import numpy as np
-import openmm
-
 from riceomm.effects import Effect, Parameter
+from riceomm.effects.intragrain import every_angle_force
 
 
 class DryStiffening(Effect):
@@ -18,10 +16,6 @@ class DryStiffening(Effect):
 
     def add_to(self, system, assembly):
         dk = self["k_d"] * max(0.0, 1.4 - assembly.grain.spec.water_ratio)
-        force = self._own(openmm.CustomAngleForce(f"{self.strength_name}*0.5*{dk:.17g}*(theta - theta0)^2"))
-        force.addPerAngleParameter("theta0")
-        idx, th = assembly.angle_table()
-        for (i, j, k), t in zip(np.asarray(idx).tolist(), np.asarray(th).tolist()):
-            force.addAngle(i, j, k, [t])
+        force = every_angle_force(self, f"{self.strength_name}*0.5*{dk:.17g}*(theta - theta0)^2", assembly)
         system.addForce(force)
         self._forces = [force]

@@ -1,10 +1,8 @@
 """An effect outside riceomm's library, for the blind test: wetter grains are *harder* (the opposite of
 MoistureHardness), an extra angle stiffness k_w (w - 1.4) on every bonded triplet."""
 
-import numpy as np
-import openmm
-
 from riceomm.effects import Effect, Parameter
+from riceomm.effects.intragrain import every_angle_force
 
 
 class WetStiffening(Effect):
@@ -16,10 +14,6 @@ class WetStiffening(Effect):
 
     def add_to(self, system, assembly):
         dk = self["k_w"] * (assembly.grain.spec.water_ratio - 1.4)
-        force = self._own(openmm.CustomAngleForce(f"{self.strength_name}*0.5*{dk}*(theta - theta0)^2"))
-        force.addPerAngleParameter("theta0")
-        idx, th = assembly.angle_table()
-        for (i, j, k), t in zip(np.asarray(idx).tolist(), np.asarray(th).tolist()):
-            force.addAngle(i, j, k, [t])
+        force = every_angle_force(self, f"{self.strength_name}*0.5*{dk}*(theta - theta0)^2", assembly)
         system.addForce(force)
         self._forces = [force]
