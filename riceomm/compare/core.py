@@ -83,6 +83,11 @@ def pool_specimens(measurements: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def range_observable(observable: pd.Series) -> pd.Series:
+    """The observable a range's two rows (``..._low``, ``..._high``) measure together."""
+    return observable.str.replace(r"_(low|high)$", "", regex=True)
+
+
 def measured_table(measurements: pd.DataFrame) -> pd.DataFrame:
     """One row per observable and condition: mean, sd, n used for scoring (ranges and specimens folded in)."""
     m = pool_specimens(measurements)
@@ -96,7 +101,7 @@ def measured_table(measurements: pd.DataFrame) -> pd.DataFrame:
     plain["sd_note"] = np.where(plain["sd"].notna(), "", "sd below last printed digit: half a unit used")
     rows.append(plain)
     ranges = m[stat.isin(["range_low", "range_high"])]
-    for obs, g in ranges.groupby(ranges["observable"].str.replace(r"_(low|high)$", "", regex=True)):
+    for obs, g in ranges.groupby(range_observable(ranges["observable"])):
         lo = float(g[g["statistic"] == "range_low"]["mean"].iloc[0])
         hi = float(g[g["statistic"] == "range_high"]["mean"].iloc[0])
         r = g.iloc[0].copy()

@@ -12,7 +12,7 @@ from ..effects import Model
 from ..physical import PhysicalScale
 from ..sweeps.runner import TaskRunner
 from .calibration import calibrate
-from .core import CONDITION_COLUMNS, residual_table, summarize
+from .core import CONDITION_COLUMNS, range_observable, residual_table, summarize
 from .noise import NoiseModel
 from .simulate import (simulate_adhesion, simulate_ball_curve, simulate_ball_inflection, simulate_grain_curve,
                        simulate_modulus, simulate_molding)
@@ -52,7 +52,7 @@ def not_simulated(meas: pd.DataFrame, residuals: pd.DataFrame, targets, quick: b
     m = meas[meas["observable"].isin(obs)].copy()
     if "statistic" in m:  # a range's two rows are one scored value (riceomm.compare.core.measured_table)
         folded = m["statistic"].isin(["range_low", "range_high"])
-        m.loc[folded, "observable"] = m.loc[folded, "observable"].str.replace(r"_(low|high)$", "", regex=True)
+        m.loc[folded, "observable"] = range_observable(m.loc[folded, "observable"])
     keys = ["observable", *CONDITION_COLUMNS]
 
     def key_set(df):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..compare.core import CONDITION_COLUMNS
+from ..compare.core import CONDITION_COLUMNS, range_observable
 
 #: Targets whose virtual tests can probe a condition the data lack (the curves need measured strains).
 PROBE_TARGETS = ("modulus", "ball", "adhesion", "molding")
@@ -23,14 +23,9 @@ PROBE_MIN_SPEED_MM_S = 1.0
 SEPARATES_SE = 2.0
 
 
-def _observable_base(obs: pd.Series) -> pd.Series:
-    """A range's two rows (``..._low``, ``..._high``) are one measurement."""
-    return obs.str.replace(r"_(low|high)$", "", regex=True)
-
-
 def _keys(df: pd.DataFrame) -> pd.Series:
     cols = [c for c in CONDITION_COLUMNS if c in df]
-    parts = [_observable_base(df["observable"].astype(str))]
+    parts = [range_observable(df["observable"].astype(str))]
     parts += [df[c].map(lambda v: "" if pd.isna(v) else f"{float(v):.9g}") for c in cols]
     return pd.Series([" | ".join(p) for p in zip(*parts)], index=df.index)
 
@@ -58,10 +53,10 @@ def probe_measurements(paper: pd.DataFrame, data: pd.DataFrame, observables) -> 
     # the noise of a test like the data's own where they measure the observable: their median
     # relative sd and replicate count, carried by sd / mean (separation() scales it to the prediction)
     if len(data) and "sd" in data:
-        for obs, d in data.groupby(_observable_base(data["observable"].astype(str))):
+        for obs, d in data.groupby(range_observable(data["observable"].astype(str))):
             rel = (pd.to_numeric(d["sd"], errors="coerce") / pd.to_numeric(d["mean"], errors="coerce").abs())
             rel = rel.replace([np.inf, -np.inf], np.nan).dropna()
-            rows = _observable_base(p["observable"].astype(str)) == obs
+            rows = range_observable(p["observable"].astype(str)) == obs
             if not len(rel) or not rows.any():
                 continue
             p.loc[rows, "sd"] = float(rel.median()) * p.loc[rows, "mean"].astype(float).abs()
