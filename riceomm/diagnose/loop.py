@@ -367,7 +367,7 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         result["refit"]["p_value_after_simulated"] = after_null["p_value_simulated"]
         result["refit"]["misfit_remains"] = after_null["alarm"]
     result["alternatives"] = alternatives(ranking) if alarm["alarm"] else []
-    separating = None
+    separating, probe_failure = None, ""
     if separate and result["alternatives"] and best["p_value_corrected"] < ALPHA:
         fits = {best["candidate"]: fitted if "refit" in result else
                 model.with_effects({"type": best["candidate"], "strength": max(0.0, float(best["strength_hat"]))})}
@@ -377,7 +377,7 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
             separating, note = separating_tests(fits, meas, tuple(separate), seeds, sims, engine, quick, tau_s, log,
                                                 runner, out)
         except Exception as exc:  # reported in the result and the verdict, not dropped
-            separating, note = None, f"the probe simulations failed ({type(exc).__name__}: {exc})"
+            note = probe_failure = f"the probe simulations failed ({type(exc).__name__}: {exc})"
             log(f"separating tests: {note}")
         result["separating_tests"] = [] if separating is None else separating.to_dict(orient="records")
         result["separating_tests_note"] = note
@@ -389,8 +389,8 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         recal = bs.to_dict(orient="records")
     result["base_shifts"] = recal
     result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi, recal, separating)
-    if result.get("separating_tests_note", "").startswith("the probe simulations failed"):
-        result["verdict"] += f"; no separating test named: {result['separating_tests_note']}"
+    if probe_failure:
+        result["verdict"] += f"; no separating test named: {probe_failure}"
     ranking.to_csv(out / "ranking.csv", index=False)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     return result
