@@ -91,6 +91,7 @@ def test_diagnosis_names_the_test_that_separates_two_candidates(tmp_path, monkey
     d2 = json.loads((tmp_path / "d2" / "diagnosis.json").read_text())
     assert "separating_tests" not in d2 and "would separate" not in d2["verdict"]
     assert main([*args, "--separate", "grain_curve", "--out", str(tmp_path / "d3")]) == 2  # not a probe target
+    assert main([*args, "--separate", "modulus,,ball", "--out", str(tmp_path / "d3")]) == 2  # an empty item
 
     def blows_up(*a, **k):
         raise RuntimeError("probe run blew up")

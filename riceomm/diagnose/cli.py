@@ -110,10 +110,10 @@ def parse_separate(text: str) -> tuple:
     """``--separate``: 'none' or target names among :data:`~riceomm.diagnose.separate.PROBE_TARGETS`."""
     if text.strip() == "none":
         return ()
-    names = tuple(t.strip() for t in text.split(",") if t.strip())
-    bad = [t for t in names if t not in PROBE_TARGETS]
-    if bad or not names:
-        raise ValueError(f"--separate {text!r}: {', '.join(bad) or 'empty'} not a probe target; "
+    names = tuple(t.strip() for t in text.split(","))
+    bad = [repr(t) for t in names if t not in PROBE_TARGETS]
+    if bad:
+        raise ValueError(f"--separate {text!r}: {', '.join(bad)} not a probe target; "
                          f"give 'none' or some of {', '.join(PROBE_TARGETS)}")
     return names
 
