@@ -78,9 +78,13 @@ def test_an_extra_pair_term_in_another_group_counts_in_the_pull_off_force(tmp_pa
 
 def test_an_extra_hardness_term_leaves_a_looser_moulded_ball(tmp_path):
     """A second angle term (K 100 + 900) in the moulding test: hard grains reach the moulding stress at a
-    smaller strain and stay looser (measured, 1 thread: strain 0.10 vs 0.21; void fraction at the end of
-    the hold 0.56 vs 0.51). After the release the 8-grain ball's void fraction moves by +-0.03 from run
-    to run, so the test reads the moulded state."""
+    smaller strain and stay looser. One 8-grain packing decides little (moulded at stress 3: strain ratio
+    hard / base 0.71-0.95 and void fraction +0.01 to +0.08 over seeds 1-4, and the earlier single-seed
+    figures, strain 0.10 vs 0.21, came out 0.39 vs 0.47 on a newer CPU: another trajectory), so the test
+    moulds two packings to stress 8, where the grains' own stiffness carries more of the load (measured,
+    1 thread, AMD EPYC Zen 4: strain 0.56, 0.54 vs 0.47, 0.43; void fraction at the end of the hold
+    0.21, 0.18 vs 0.31, 0.31), and reads the moulded state (after the release the 8-grain ball's void
+    fraction moves by +-0.03 from run to run)."""
     toml = tmp_path / "mould.toml"
     text = """kind = "molding"
 system = "quick8"
@@ -89,19 +93,23 @@ n_beads = 40
 fill_mass_g = 24.0
 speed_mm_s = 2.0
 tau_s = 2.0
-molding_stress = 3.0
+molding_stress = 8.0
 hold_time = 0.5
 release_time = 2.0
 final_relax_time = 0.3
+seeds = [1, 2]
 """
     toml.write_text(text)
     (tmp_path / "hard.toml").write_text(text + '[[effects]]\ntype = "GrainHardness"\nK = 900.0\n')
     one_thread = EngineSettings(platform="CPU", threads=1)  # reproducible (issue 12: threads reorder sums)
     base, hard = (run_virtual_protocol(Protocol(str(tmp_path / f)), tmp_path / "runs" / f, one_thread, **QUIET)
                   for f in ("mould.toml", "hard.toml"))
-    got = [d.set_index("observable")["value"] for d in (base, hard)]
-    assert got[1]["molding_strain"] < 0.8 * got[0]["molding_strain"]
-    assert got[1]["void_fraction_molded"] > got[0]["void_fraction_molded"] + 0.02
+    got = [d.pivot_table(index="seed", columns="observable", values="value") for d in (base, hard)]
+    assert list(got[0].index) == list(got[1].index) == [1, 2]
+    assert (got[0]["stress_reached"] == 1).all() and (got[1]["stress_reached"] == 1).all()
+    assert got[1]["molding_strain"].mean() < 0.9 * got[0]["molding_strain"].mean()
+    looser = got[1]["void_fraction_molded"] - got[0]["void_fraction_molded"]
+    assert (looser > 0).all() and looser.mean() > 0.04, looser
     assert base["model_key"].iloc[0] != hard["model_key"].iloc[0]
 
 
