@@ -4,6 +4,8 @@
 # and committed, so every sweep is archived when it ends and `archive_loop.sh` archives the
 # finished runs of the unfinished ones every 10 minutes. Archives of one seed per sweep, so that
 # a figure combines them (--archive a,b,c) and a rerun of a seed overwrites only its own file.
+# A sweep whose archive already holds every point of its TOML is skipped (a new machine starts
+# with an empty /work/paper-runs); a partial archive (a blow-up, a machine's end) is rerun.
 # Runs are deterministic (one seed, one run, at any thread count) on one CPU kind only: the seed-1
 # Fig. 8 runs redone on 2026-12-17 on an AMD EPYC VM differ from the Intel Xeon ones of 2026-12-16
 # from strain 0 on (other SIMD rounding, then chaos): another packing realisation, not the same run.
@@ -12,32 +14,37 @@ R=/work/paper-runs
 mkdir -p $R
 PY=/work/main/.venv/bin/python
 HERE=/work/main/benchmarks/results/paper-figures
+archived() {  # archived TOML NAME: the archive holds a run for every value of the TOML's sweep
+  $PY - "$HERE/$1" "$HERE/runs/$2.csv.gz" <<'PYEOF'
+import sys, tomllib, pathlib, pandas as pd
+toml, arch = sys.argv[1:]
+if not pathlib.Path(arch).exists():
+    sys.exit(1)
+sweep = tomllib.load(open(toml, "rb"))["sweep"]
+values = [v for k, v in sweep.items() if k != "mode"][0]
+got = set(pd.read_csv(arch)["value"].round(9))
+sys.exit(0 if all(round(float(v), 9) in got for v in values) else 1)
+PYEOF
+}
 sweep() {  # sweep TOML NAME DT SEED PARAM [sweep_figure options]
   local toml=$1 name=$2 dt=$3 s=$4 param=$5; shift 5
+  if archived $toml $name-s$s; then echo "$name-s$s: archived, skipped" >> $R/$name.log; return; fi
   $PY -m riceomm sweep $HERE/$toml --out $R/$name-s$s --dt $dt --workers 2 --threads-per-run 1 --seed $s --no-progress >> $R/$name.log 2>&1
   $PY /work/main/analysis/sweep_figure.py $R/$name-s$s --param $param "$@" --out /tmp/$name-s$s \
       --archive $HERE/runs/$name-s$s.csv.gz >> $R/$name.log 2>&1
 }
-# Simulation 1, K <= 200 at dt 0.004 (Fig. 8), three packings. Seeds 1-2 and seed 3 at K = 10, 50
-# are archived (runs/sim1-soft-dt0.004-s1,-s2,-s3.csv.gz); a new machine runs seed 3's rest as "s3b"
-# (same seed, the K values not yet archived), so the archived runs are kept, not overwritten
-# (all of seed 3 is archived since 2026-12-20: the block is skipped while runs/sim1-soft-dt0.004-s3b.csv.gz holds it)
-if [ -f $HERE/runs/sim1-soft-dt0.004-s3b.csv.gz ] && [ "$(zcat $HERE/runs/sim1-soft-dt0.004-s3b.csv.gz | wc -l)" -ge 1616 ]; then
-  echo "sim1-soft: seeds 1-3 archived" >> $R/sim1-soft-dt0.004.log
-elif [ "${RESUME_ONLY:-1}" = 1 ]; then
-  sed 's/^K = \[10, 50, 100, 125, 150, 175, 200\]/K = [100, 125, 150, 175, 200]/' $HERE/sim1-soft.toml > $R/sim1-soft-rest.toml
-  grep -q '^K = \[100, 125' $R/sim1-soft-rest.toml || { echo "sim1-soft-rest: sweep line not found" >&2; exit 1; }
-  $PY -m riceomm sweep $R/sim1-soft-rest.toml --out $R/sim1-soft-dt0.004-s3b --dt 0.004 --workers 2 --threads-per-run 1 --seed 3 --no-progress >> $R/sim1-soft-dt0.004.log 2>&1
-  $PY /work/main/analysis/sweep_figure.py $R/sim1-soft-dt0.004-s3b --param K --out /tmp/sim1-s3b \
-      --archive $HERE/runs/sim1-soft-dt0.004-s3b.csv.gz >> $R/sim1-soft-dt0.004.log 2>&1
-else
-  for s in 1 2 3; do sweep sim1-soft.toml sim1-soft-dt0.004 0.004 $s K; done
-fi
-# Simulation 1, K = 500 and 1000 at dt 0.001 (Fig. 8), three packings; then the same at dt 0.004,
-# the hard grains' time-step equivalence at full size (analysis/sweep_figure.py on both)
+# Simulation 1 (Fig. 8): K <= 200 at dt 0.004 (seed 3 archived as s3 (K = 10, 50) and s3b (the rest))
+for s in 1 2; do sweep sim1-soft.toml sim1-soft-dt0.004 0.004 $s K; done
+# K = 500 and 1000 at dt 0.001, three packings; then the same at dt 0.004 (the hard grains' time
+# step at full size; K = 1000 seed 1 blows up at dt 0.004, strain 0.77, deterministically)
 for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.001 0.001 $s K; done
-for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.004 0.004 $s K; done
-# Simulation 4 without 0.0005/tau, fastest first (Fig. 11), three packings: the figure first
+for s in 2 3; do sweep sim1-hard.toml sim1-hard-dt0.004 0.004 $s K; done
+# Simulation 4 without 0.0005/tau, fastest first (Fig. 11), three packings
 for s in 1 2 3; do sweep sim4-fast.toml sim4-dt0.004 0.004 $s compression_rate --log-x; done
-# K = 1000 blew up at dt 0.004 (seed 1, strain 0.77, deterministic on resume; 2026-12-20): dt 0.002
+# dt 0.002 for the hard grains (after the dt 0.004 blow-up)
 for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.002 0.002 $s K; done
+# Simulation 4 at 0.0005/tau: one run per seed, two seeds side by side
+sweep sim4-slow.toml sim4-slow-dt0.004 0.004 1 compression_rate --log-x &
+sweep sim4-slow.toml sim4-slow-dt0.004 0.004 2 compression_rate --log-x
+wait
+sweep sim4-slow.toml sim4-slow-dt0.004 0.004 3 compression_rate --log-x
