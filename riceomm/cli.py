@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .platforms import PLATFORM_CHOICES
+from .platforms import PLATFORM_CHOICES, PLATFORM_HELP
 
 
 def _add_protocol(sub):
@@ -26,7 +26,7 @@ def _add_protocol(sub):
                         "reduced system (8 grains) and faster compression, about a minute per run on 2 cores")
     p.add_argument("--out", default="runs", help="output folder (default: ./runs); each protocol writes "
                                                  "OUT/NAME[-SCALE]/")
-    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto: Reference where every force is riceomm's C++ kernel, else CPU)")
+    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--threads", type=int, default=None, help="threads (default: all cores): the CPU platform's, and riceomm's kernels' on Reference")
     p.add_argument("--seed", type=int, default=None, help="seed of orientations, packing and Langevin noise "
                                                           "(default: the system file's)")

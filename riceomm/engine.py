@@ -34,10 +34,11 @@ class EngineSettings:
     dt : float
         Time step [tau]. Paper: 0.001.
     platform : str
-        "auto" (default): Reference where every force of the run's System is riceomm's C++ kernel
-        and nothing is constrained (the default model: faster per step, the same run bit for bit),
-        else CPU (effects on OpenMM custom forces, apparatus, constraints); or Reference, CPU, CUDA,
-        OpenCL. A run records the platform it used.
+        "auto" (default): Reference where nothing is constrained and no force has a CPU kernel of
+        its own (pair-list forces: ``riceomm.platforms.CPU_KERNEL_FORCES``): the default model, a
+        test's apparatus, effects on bond, angle and external forces (faster per step, the same run
+        bit for bit); else CPU (effects on CustomNonbondedForce, constraints); or Reference, CPU,
+        CUDA, OpenCL. A run records the platform it used.
     threads : int or None
         CPU threads (None: all cores).
     bonds : str

@@ -11,6 +11,9 @@ from .kernels import plugin
 PLATFORM_NAMES = ("Reference", "CPU", "CUDA", "OpenCL")
 #: The names a user may give: a platform, or "auto" (:func:`choose_platform`).
 PLATFORM_CHOICES = ("auto",) + PLATFORM_NAMES
+#: The command lines' help for --platform.
+PLATFORM_HELP = ("OpenMM platform (default auto: Reference unless a force has a CPU kernel of its own or bonds are "
+                 "constraints, else CPU)")
 #: Every platform :func:`get_platform` gave in this process, in order (a task's record of where it ran).
 CHOSEN: list[str] = []
 
@@ -25,15 +28,26 @@ def is_riceomm_force(force) -> bool:
     return type(force) is openmm.Force
 
 
+#: OpenMM forces the CPU platform computes with kernels of its own, threaded and vectorised (pair
+#: lists); every other OpenMM force (external, bond, angle, torsion, compound, centroid forces) runs on
+#: the Reference platform's code on both platforms (the CPU platform inherits those kernels).
+CPU_KERNEL_FORCES = ("NonbondedForce", "CustomNonbondedForce", "CustomManyParticleForce", "CustomGBForce",
+                     "GBSAOBCForce", "GayBerneForce")
+
+
 def choose_platform(name: str, system=None) -> str:
-    """The platform a Context of ``system`` runs on: ``name``, or for "auto" Reference where every force
-    is riceomm's and nothing is constrained (the CPU platform's per-step bookkeeping is most of a small
-    system's step: ``benchmarks/platform_step_rate.py``; the run is the same bit for bit, tested), else
-    CPU (OpenMM's custom forces and constraint solver are threaded and vectorised there only)."""
+    """The platform a Context of ``system`` runs on: ``name``, or for "auto" Reference where nothing is
+    constrained and no force is one that the CPU platform computes with its own kernels
+    (:data:`CPU_KERNEL_FORCES`), else CPU. Reference skips the CPU platform's per-step bookkeeping, most
+    of a small system's step; the forces the CPU platform does not override are the same code on both
+    (``benchmarks/platform_step_rate.py``, ``benchmarks/platform_with_forces.py``: a test's apparatus
+    and the effects on bond, angle and external forces 1.2-1.8 times faster on Reference at one thread;
+    an effect on a CustomNonbondedForce 7-35 times slower there)."""
     if name != "auto":
         return name
     if system is not None and system.getNumConstraints() == 0 and system.getNumForces() > 0 and \
-            all(is_riceomm_force(f) for f in system.getForces()) and plugin.usable("Reference"):
+            any(is_riceomm_force(f) for f in system.getForces()) and plugin.usable("Reference") and \
+            not any(type(f).__name__ in CPU_KERNEL_FORCES for f in system.getForces()):
         return "Reference"
     return "CPU"
 

@@ -40,7 +40,7 @@ def test_unknown_platform_is_named():
         get_platform("Quantum")
 
 
-# ---- "auto": Reference where every force is riceomm's C++ kernel ------------------------------------
+# ---- "auto": Reference unless a force has a CPU kernel of its own or bonds are constraints -----------
 
 def _system(asm, *extra, engine=None):
     from riceomm.effects import Model
@@ -51,13 +51,17 @@ def _system(asm, *extra, engine=None):
 
 
 @plugin_only
-def test_auto_picks_reference_only_where_every_force_is_riceomms(small_packing):
-    from riceomm.effects import CapillaryBridge, MoistureHardness
+def test_auto_picks_reference_unless_a_force_has_a_cpu_kernel_or_bonds_are_constrained(small_packing):
+    from riceomm.effects import CapillaryBridge, MoistureHardness, PlasticCreep
     from riceomm.engine import EngineSettings
     asm, _ = small_packing
     assert choose_platform("auto", _system(asm)) == "Reference"
     assert choose_platform("auto", _system(asm, MoistureHardness(strength=0.5))) == "Reference"  # its C++ angles
-    assert choose_platform("auto", _system(asm, CapillaryBridge(strength=1.0))) == "CPU"  # an OpenMM custom force
+    assert choose_platform("auto", _system(asm, CapillaryBridge(strength=1.0))) == "CPU"  # a CustomNonbondedForce
+    assert choose_platform("auto", _system(asm, PlasticCreep(strength=1.0))) == "Reference"  # a CustomAngleForce
+    with_plate = _system(asm)
+    with_plate.addForce(openmm.CustomExternalForce("z^2"))  # a test's apparatus
+    assert choose_platform("auto", with_plate) == "Reference"
     assert choose_platform("auto", _system(asm, engine=EngineSettings(lj="custom"))) == "CPU"
     assert choose_platform("auto", _system(asm, engine=EngineSettings(bonds="constraints"))) == "CPU"
     assert choose_platform("auto", openmm.System()) == "CPU"  # nothing to judge by
@@ -142,3 +146,25 @@ def test_a_checkpoint_naming_an_unknown_platform_is_moved_aside_not_loaded(tmp_p
     assert any("checkpoint.json field platform='Quantum' is not a platform of this machine" in m for m in log), log
     assert list(run.glob("damaged-*"))
     pd.testing.assert_frame_equal(again, done, check_exact=True)
+
+
+@plugin_only
+@pytest.mark.skipif("CPU" not in PLATFORMS, reason="CPU platform not in this OpenMM build")
+def test_a_test_with_apparatus_and_an_angle_effect_runs_on_reference_as_on_cpu_bit_for_bit(tmp_path):
+    """The pull-off test (three CustomExternalForces) with PlasticCreep (a CustomAngleForce and its
+    updater): "auto" runs it on Reference, every observable the CPU platform's to the last bit."""
+    from riceomm import platforms
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings
+    from riceomm.virtual.adhesion import adhesion_test
+    model = Model().with_effects({"type": "PlasticCreep", "strength": 1.0})
+    params = {"n_beads": 30, "preload": 20.0, "hold_time": 0.2, "relax_time": 0.2, "max_pull_distance": 0.5,
+              "seed": 4}
+    rows = {}
+    for name in ("auto", "CPU"):
+        n = len(platforms.CHOSEN)
+        rows[name] = adhesion_test(params, tmp_path / name, EngineSettings(platform=name, threads=1), log=lambda *a: None,
+                                   model=model)
+        assert platforms.CHOSEN[n:][-1] == ("Reference" if name == "auto" else "CPU")
+    assert rows["auto"] == rows["CPU"]
+    assert rows["auto"][3]["value"] > 0  # the preload was reached: the run did something

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..platforms import PLATFORM_CHOICES
+from ..platforms import PLATFORM_CHOICES, PLATFORM_HELP
 
 
 def register(subparsers) -> None:
@@ -24,7 +24,7 @@ def register(subparsers) -> None:
     p.add_argument("--sizes", default=None,
                    help="comma-separated grain counts for the set-up timing (default 8,27,64,216; "
                         "--quick: 8,27); 8 and 27 are packings, 64 and 216 tile them")
-    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto: Reference where every force is riceomm's C++ kernel, else CPU)")
+    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all cores)")
     p.add_argument("--lammps", dest="lammps", action="store_true", default=True,
                    help="also run the same model in LAMMPS if the lammps package is installed (default)")

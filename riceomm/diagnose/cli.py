@@ -14,7 +14,7 @@ from ..measurements import load_measurements
 from ..effects.cli import add_model_arguments, model_from_args
 from ..engine import EngineSettings
 from ..sweeps.runner import local_client
-from ..platforms import PLATFORM_CHOICES
+from ..platforms import PLATFORM_CHOICES, PLATFORM_HELP
 from ..effects import Model, load_plugins
 from .calibrate import calibrate_effects
 from .loop import candidate_names, diagnose
@@ -37,7 +37,7 @@ def register(sub):
     p.add_argument("--seeds", type=int, default=3, help="replicate seeds (the same for every model)")
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
-    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto: Reference where every force is riceomm's C++ kernel, else CPU)")
+    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--no-refit", action="store_true", help="rank only")
     p.add_argument("--no-drift", action="store_true",
                    help="skip the drift check (K and epsilon refitted per condition group: two more models)")
@@ -154,7 +154,7 @@ def register_synth(sub):
     p.add_argument("--specimens", type=int, default=5,
                    help="specimens per curve of a deterministic test (grain_curve); a stochastic curve has one per seed")
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
-    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto: Reference where every force is riceomm's C++ kernel, else CPU)")
+    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--out", required=True, help="folder for measurements.csv and truth.json")
     p.set_defaults(func=run_synth)
@@ -194,7 +194,7 @@ def register_blind(sub):
     p.add_argument("--targets", default="auto", help="as diagnose's; 'auto': per dataset, what it measured")
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
-    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto: Reference where every force is riceomm's C++ kernel, else CPU)")
+    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--separate", default=",".join(DEFAULT_PROBE_TARGETS), metavar="TARGETS|none", help=SEPARATE_HELP)
     p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--out", required=True)
@@ -251,7 +251,7 @@ def register_calibrate(sub):
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
     p.add_argument("--design-seed", type=int, default=0, help="seed of the Latin hypercube")
-    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto: Reference where every force is riceomm's C++ kernel, else CPU)")
+    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--workers", type=int, default=None, help=WORKERS_HELP)
     p.add_argument("--out", required=True, help="output folder (history.csv accumulates across calls)")
     p.set_defaults(func=run_calibrate)

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..engine import EngineSettings
-from ..platforms import PLATFORM_CHOICES
+from ..platforms import PLATFORM_CHOICES, PLATFORM_HELP
 from .catalog import Catalog
 from .runner import run_sweep
 
@@ -28,7 +28,7 @@ def register(sub) -> None:
     p.add_argument("--threads-per-run", type=int, default=1, help="OpenMM CPU threads of each run (default 1)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="use this Dask scheduler instead")
     p.add_argument("--retries", type=int, default=2, help="retries of a run whose worker died (default 2)")
-    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help="OpenMM platform (default auto: Reference where every force is riceomm's C++ kernel, else CPU)")
+    p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--dt", type=float, default=0.001, help="time step [tau]")
     p.add_argument("--seed", type=int, default=None, help="one seed for every point instead of the file's seeds")
     p.add_argument("--replicates", type=int, default=None,
