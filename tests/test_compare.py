@@ -130,21 +130,17 @@ def test_a_dropped_replicate_is_reported(tmp_path, monkeypatch):
 def test_each_condition_has_its_own_replicate_seeds_shared_by_every_model(tmp_path):
     """Replicate n of a pull-off test gets one seed per preload (independent errors across conditions,
     as the per-row noise model assumes) and the same seed for every model (common random numbers)."""
+    from riceomm.compare.batch import Planned, PlanningRunner
     from riceomm.compare.simulate import condition_seed, simulate_adhesion
     from riceomm.effects import Model
     from riceomm.engine import EngineSettings
     from riceomm.physical import PhysicalScale
 
-    class Capture:
-        def run(self, tasks, name):
-            self.tasks = tasks
-            raise StopIteration
-
     cond = pd.DataFrame({"water_ratio": [1.4, 1.4, 1.4], "preload_mN": [40.0, 80.0, 120.0]})
     seeds = {}
     for model in (Model(), Model(K=200.0)):
-        cap = Capture()
-        with pytest.raises(StopIteration):
+        cap = PlanningRunner()
+        with pytest.raises(Planned):
             simulate_adhesion(model, PhysicalScale(sigma_mm=0.68, stress_kpa=0.14), cond, [1, 2], tmp_path, EngineSettings(), print, runner=cap)
         seeds[model.key()] = [t["test_params"]["seed"] for t in cap.tasks]
     a, b = seeds.values()
@@ -156,21 +152,17 @@ def test_each_condition_has_its_own_replicate_seeds_shared_by_every_model(tmp_pa
 def test_a_scale_that_differs_in_its_last_bits_keys_the_same_runs(tmp_path):
     """The preload comes through the calibrated stress unit (a simulation): a unit 1 ulp away must give
     the same run ids (cached runs are reused), a unit 1e-6 away other ones."""
+    from riceomm.compare.batch import Planned, PlanningRunner
     from riceomm.compare.simulate import simulate_adhesion
     from riceomm.effects import Model
     from riceomm.engine import EngineSettings
     from riceomm.physical import PhysicalScale
 
-    class Capture:
-        def run(self, tasks, name):
-            self.tasks = tasks
-            raise StopIteration
-
     cond = pd.DataFrame({"water_ratio": [1.4], "preload_mN": [80.0]})
     ids = []
     for unit in (0.14, np.nextafter(0.14, 1.0), 0.14 * (1 + 1e-6)):
-        cap = Capture()
-        with pytest.raises(StopIteration):
+        cap = PlanningRunner()
+        with pytest.raises(Planned):
             simulate_adhesion(Model(), PhysicalScale(sigma_mm=0.68, stress_kpa=unit), cond, [1], tmp_path,
                               EngineSettings(), print, runner=cap)
         ids.append(cap.tasks[0]["run_id"])

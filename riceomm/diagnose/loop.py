@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from ..compare.batch import prefetch
 from ..compare.evaluate import TARGET_OBSERVABLES, evaluate, quick_rows, targets_for
 from ..measurements import load_paper_measurements
 from ..sweeps.runner import TaskRunner
@@ -254,6 +255,11 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         e.simulated.to_csv(out / folder / "simulated.csv", index=False)
         return e
 
+    drifted = {p: model.replace(**{p: getattr(model, p) * (1 + DRIFT_STEP)}) for p in ("K", "epsilon")} if drift else {}
+    probes = {name: model.with_effects({"type": name, "strength": step}) for name in candidates}
+    # every model of the first round as one batch of the sweep engine (no worker idle between models)
+    prefetch([model, *drifted.values(), *probes.values()], meas, targets, seeds, sims, engine, runner, quick, tau_s,
+             log)
     base = ev(model, "base")
     s0 = base.summary
     lo, hi = s0["chi2_per_dof_99pct_range"]
@@ -265,15 +271,14 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     base_units = {"K": "epsilon/rad^2", "epsilon": "epsilon"}
     shifted, base_steps = {}, {}
     if drift:
-        shifted = {p: ev(model.replace(**{p: getattr(model, p) * (1 + DRIFT_STEP)}), f"drift-{p}").residuals
-                   for p in ("K", "epsilon")}
+        shifted = {p: ev(m, f"drift-{p}").residuals for p, m in drifted.items()}
         base_steps = {p: getattr(model, p) * DRIFT_STEP for p in shifted}
         groups, drifts = parameter_drift(base.residuals, shifted, base_steps, base_units, base.noise)
         groups.to_csv(out / "drift_groups.csv", index=False)
         drifts.to_csv(out / "drift.csv", index=False)
     moved = {}
     for name in candidates:
-        moved[name] = ev(model.with_effects({"type": name, "strength": step}), f"candidate-{name}").residuals
+        moved[name] = ev(probes[name], f"candidate-{name}").residuals
     ranking = candidate_scores(base.residuals, moved, {n: step for n in candidates}, base.noise)
     shapes = misfit_shapes(base.residuals)
     vectors = {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()}
@@ -409,6 +414,7 @@ def separating_tests(fits: dict, meas, probe_targets, seeds, sims, engine, quick
     if not len(probe) or not targets:
         return separation({}, list(fits)), "no probe condition: the data hold every condition riceomm can test"
     residuals = {}
+    prefetch(list(fits.values()), probe, targets, seeds, sims, engine, runner, quick, tau_s, log)
     for name, m in fits.items():
         log(f"probing {name} (strength {m.effects()[-1].strength:.3g}) on {len(probe)} conditions the data lack")
         e = evaluate(m, probe, targets, seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)

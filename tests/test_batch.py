@@ -1,0 +1,88 @@
+"""Several models' runs as one batch of the sweep engine (riceomm.compare.batch)."""
+
+import json
+
+import numpy as np
+import pandas as pd
+
+from riceomm.compare.batch import PlanningRunner, planned_tasks, prefetch
+from riceomm.compare.evaluate import evaluate
+from riceomm.effects import Model
+from riceomm.engine import EngineSettings
+from riceomm.measurements import load_paper_measurements
+from riceomm.sweeps.runner import TaskRunner
+
+
+def _fast_runs(monkeypatch, calls):
+    """Stand-ins for the ball compression and the pull-off test that record each execution."""
+    import riceomm.sweeps.tasks as T
+    from riceomm.virtual import registry
+
+    def ball(cfg, run_dir, **kw):
+        calls.append(("ball", cfg.model.key(), cfg.seed))
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "run.json").write_text(json.dumps({"config": cfg.to_dict()}))
+        x = np.linspace(0, 0.5, 21)
+        df = pd.DataFrame({"run": cfg.name, "strain": x, "stress_zz [epsilon/sigma^3]": cfg.model.K * x ** 3,
+                           "kinetic_temperature [epsilon/k_B]": 0.0257, "coordination_number": 6.0})
+        df.to_csv(run_dir / "frames.csv", index=False)
+        return df
+
+    def pull_off(params, out, engine, log, model=None, **kw):
+        calls.append(("adhesion", model.key(), params["seed"]))
+        f = 0.02 * params["preload"] * (1 + model.K / 100) * (1 + 0.01 * (params["seed"] % 7))
+        return [{"observable": "pull_off_force", "value": f, "unit": "epsilon/sigma"}]
+
+    monkeypatch.setattr(T, "run_compression", ball)
+    monkeypatch.setitem(registry.VIRTUAL_TESTS, "adhesion", pull_off)
+
+
+class BatchCounter(TaskRunner):
+    """A TaskRunner (in this process) that records the size of every batch it is given."""
+
+    def __init__(self, folder):
+        super().__init__(folder, workers=0, log=lambda *a: None)
+        self.batches = []
+
+    def run(self, tasks, name="tasks"):
+        self.batches.append(len(tasks))
+        return super().run(tasks, name)
+
+
+def test_prefetch_runs_several_models_in_one_batch_and_their_evaluations_only_score(tmp_path, monkeypatch):
+    calls = []
+    _fast_runs(monkeypatch, calls)
+    meas = load_paper_measurements()
+    targets, seeds, eng = ["modulus", "ball", "adhesion"], [1, 2], EngineSettings()
+    models = [Model(), Model(K=110.0), Model()]  # the repeated model is planned once
+    runner = BatchCounter(tmp_path / "batched")
+    n = prefetch(models, meas, targets, seeds, tmp_path / "batched", eng, runner, log=lambda *a: None)
+    per_model = len(seeds) * (1 + 3)  # the quick scale: one ball run and pull-offs after 40, 80, 120 mN per seed
+    assert n == 2 * per_model and runner.batches == [2 * per_model] and len(calls) == 2 * per_model
+    assert [c[0] for c in calls] == ["ball"] * 4 + ["adhesion"] * 12  # the long runs first
+    batched = [evaluate(m, meas, targets, seeds, tmp_path / "batched", eng, log=lambda *a: None, runner=runner)
+               for m in models[:2]]
+    assert len(calls) == 2 * per_model  # the evaluations ran nothing more
+    # and score what evaluations without the prefetch score
+    alone = [evaluate(m, meas, targets, seeds, tmp_path / "alone", eng, log=lambda *a: None,
+                      runner=TaskRunner(tmp_path / "alone", workers=0, log=lambda *a: None)) for m in models[:2]]
+    assert len(calls) == 4 * per_model
+    for a, b in zip(batched, alone):
+        pd.testing.assert_frame_equal(a.residuals, b.residuals)
+    assert batched[0].residuals["simulated"].ne(batched[1].residuals["simulated"]).any()  # two models, two results
+
+
+def test_planning_records_the_runs_without_running_them(tmp_path, monkeypatch):
+    calls = []
+    _fast_runs(monkeypatch, calls)
+    tasks, notes = planned_tasks(Model(), load_paper_measurements(), ["modulus", "ball", "adhesion", "ball_curve"], [1],
+                                 tmp_path, EngineSettings())
+    assert calls == [] and [t["kind"] for t in tasks] == ["compression", "adhesion", "adhesion", "adhesion"]
+    # a target its evaluation will refuse is named, not dropped (the paper has no ball curve to score)
+    assert len(notes) == 1 and "ball_curve" in notes[0] and "rice_ball_stress" in notes[0]
+    runner = PlanningRunner()
+    try:
+        runner.run(tasks[:1])
+    except Exception as exc:  # noqa: BLE001
+        assert type(exc).__name__ == "Planned"
+    assert runner.tasks == tasks[:1]
