@@ -132,8 +132,22 @@ def rows_of_curve(df: pd.DataFrame, first) -> pd.DataFrame:
     return df[sel]
 
 
-def _key(df, columns=CONDITION_COLUMNS):
-    return df[columns].astype(float).fillna(-1.0).round(6).apply(tuple, axis=1)
+#: Significant digits to which :func:`condition_key` compares a condition's values.
+KEY_DIGITS = 9
+
+
+def condition_key(df: pd.DataFrame, columns=CONDITION_COLUMNS, observable: bool = False) -> pd.Series:
+    """(rows,) tuples naming each row's condition: the value of each of ``columns`` to :data:`KEY_DIGITS`
+    significant digits, None where it is empty or the column is absent; with ``observable``, the
+    observable first (a range's ``_low``/``_high`` rows folded: :func:`range_observable`). The one key by
+    which measured and simulated rows, scored and unscored rows and probes are matched."""
+    def value(v):
+        return None if pd.isna(v) else float(f"{float(v):.{KEY_DIGITS}g}")
+
+    parts = [[value(v) for v in df[c]] if c in df else [None] * len(df) for c in columns]  # lists keep None
+    if observable:
+        parts.insert(0, list(range_observable(df["observable"].astype(str))))
+    return pd.Series(list(zip(*parts)) if parts else [()] * len(df), index=df.index, dtype=object)
 
 
 def compare(measurements: pd.DataFrame, simulated: pd.DataFrame) -> pd.DataFrame:
@@ -159,9 +173,9 @@ def residual_table(measurements: pd.DataFrame, simulated: pd.DataFrame) -> tuple
             sim[c] = np.nan
     if "seed" not in sim:
         sim["seed"] = 0
-    sim["_k"] = _key(sim)
+    sim["_k"] = condition_key(sim)
     agg = sim.groupby(["observable", "_k"])["value"].agg(["mean", "std", "count"]).reset_index()
-    meas["_k"] = _key(meas)
+    meas["_k"] = condition_key(meas)
     j = meas.merge(agg, on=["observable", "_k"], how="inner")
     z = standardized_residual(j["mean_x"], j["sd_used"], j["n_used"], j["mean_y"], j["std"].fillna(0), j["count"])
     out = pd.DataFrame({
@@ -211,7 +225,7 @@ def residual_table(measurements: pd.DataFrame, simulated: pd.DataFrame) -> tuple
 def _curves(res: pd.DataFrame):
     """Row-index lists (strain increasing) of each curve in a residual table."""
     c = res[res["observable"].isin(CURVE_OBSERVABLES) & res["strain"].notna()]
-    for _, g in c.groupby(["observable", "dataset", _key(c, CURVE_CONDITIONS)], sort=False):
+    for _, g in c.groupby(["observable", "dataset", condition_key(c, CURVE_CONDITIONS)], sort=False):
         yield list(g.sort_values("strain").index)
 
 

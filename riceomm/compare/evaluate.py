@@ -12,7 +12,7 @@ from ..effects import Model
 from ..physical import PhysicalScale
 from ..sweeps.runner import TaskRunner
 from .calibration import calibrate
-from .core import CONDITION_COLUMNS, range_observable, residual_table, summarize
+from .core import CONDITION_COLUMNS, condition_key, residual_table, summarize
 from .noise import NoiseModel
 from .simulate import (simulate_adhesion, simulate_ball_curve, simulate_ball_inflection, simulate_grain_curve,
                        simulate_modulus, simulate_molding)
@@ -49,22 +49,13 @@ def not_simulated(meas: pd.DataFrame, residuals: pd.DataFrame, targets, quick: b
     one dict per observable and condition (unique), with the reason (``dropped``: observables whose
     replicates were dropped)."""
     obs = {o for t in targets for o in TARGET_OBSERVABLES[t]}
-    m = meas[meas["observable"].isin(obs)].copy()
-    if "statistic" in m:  # a range's two rows are one scored value (riceomm.compare.core.measured_table)
-        folded = m["statistic"].isin(["range_low", "range_high"])
-        m.loc[folded, "observable"] = range_observable(m.loc[folded, "observable"])
-    keys = ["observable", *CONDITION_COLUMNS]
-
-    def key_set(df):
-        return {tuple("" if pd.isna(v) else round(float(v), 9) if not isinstance(v, str) else v for v in row)
-                for row in df[keys].itertuples(index=False)}
-
-    scored, dropped = key_set(residuals), set(dropped)
+    m = meas[meas["observable"].isin(obs)]
+    scored, dropped = set(condition_key(residuals, observable=True)), set(dropped)
     out = []
-    for k in sorted(key_set(m) - scored, key=str):
+    for k in sorted(set(condition_key(m, observable=True)) - scored, key=str):  # a range's two rows: one value
         why = "every simulated replicate dropped (see dropped_replicates)" if k[0] in dropped else \
             (QUICK_LIMITS.get(k[0], "") if quick else "")
-        out.append({"observable": k[0], **{c: (None if v == "" else v) for c, v in zip(CONDITION_COLUMNS, k[1:])},
+        out.append({"observable": k[0], **dict(zip(CONDITION_COLUMNS, k[1:])),
                     "why": why or "no simulated counterpart"})
     return out
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..compare.core import CONDITION_COLUMNS, range_observable
+from ..compare.core import condition_key, range_observable
 
 #: Targets whose virtual tests can probe a condition the data lack (the curves need measured strains).
 PROBE_TARGETS = ("modulus", "ball", "adhesion", "molding")
@@ -21,13 +21,6 @@ EXTRA_PRELOADS_MN = (20.0, 200.0)
 PROBE_MIN_SPEED_MM_S = 1.0
 #: A probe separates two candidates when their predictions differ by at least this many standard errors.
 SEPARATES_SE = 2.0
-
-
-def _keys(df: pd.DataFrame) -> pd.Series:
-    cols = [c for c in CONDITION_COLUMNS if c in df]
-    parts = [range_observable(df["observable"].astype(str))]
-    parts += [df[c].map(lambda v: "" if pd.isna(v) else f"{float(v):.9g}") for c in cols]
-    return pd.Series([" | ".join(p) for p in zip(*parts)], index=df.index)
 
 
 def probe_measurements(paper: pd.DataFrame, data: pd.DataFrame, observables) -> pd.DataFrame:
@@ -48,8 +41,8 @@ def probe_measurements(paper: pd.DataFrame, data: pd.DataFrame, observables) -> 
                 extra.append(near)
     if extra:
         p = pd.concat([p, pd.DataFrame(extra)], ignore_index=True)
-    have = set(_keys(data)) if len(data) else set()
-    p = p[~_keys(p).isin(have)].reset_index(drop=True)
+    have = set(condition_key(data, observable=True)) if len(data) else set()
+    p = p[~condition_key(p, observable=True).isin(have)].reset_index(drop=True)
     # the noise of a test like the data's own where they measure the observable: their median
     # relative sd and replicate count, carried by sd / mean (separation() scales it to the prediction)
     if len(data) and "sd" in data:
