@@ -249,6 +249,7 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     runner = TaskRunner(sims, client=client, workers=0 if client is None else None, log=log)
 
     def ev(m, folder):
+        prefetch([m], meas, targets, seeds, sims, engine, runner, quick, tau_s, log)  # its targets as one batch
         e = evaluate(m, meas, targets, seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)
         (out / folder).mkdir(parents=True, exist_ok=True)
         e.residuals.to_csv(out / folder / "residuals.csv", index=False)
