@@ -86,3 +86,28 @@ def test_planning_records_the_runs_without_running_them(tmp_path, monkeypatch):
     except Exception as exc:  # noqa: BLE001
         assert type(exc).__name__ == "Planned"
     assert runner.tasks == tasks[:1]
+
+
+def test_calibrate_runs_each_design_round_as_one_batch(tmp_path, monkeypatch):
+    """A calibration of one strength on the pull-off targets: the 4d+2 design points and the start
+    are simulated as one batch (not one model after another), each model's runs once."""
+    from riceomm.diagnose.calibrate import calibrate_effects
+    from riceomm.sweeps import runner as R
+    calls, batches = [], []
+    _fast_runs(monkeypatch, calls)
+    real = R.TaskRunner.run
+
+    def counting(self, tasks, name="tasks"):
+        batches.append(len(tasks))
+        return real(self, tasks, name)
+
+    monkeypatch.setattr(R.TaskRunner, "run", counting)
+    meas = load_paper_measurements()
+    meas = meas[meas["observable"] == "grain_adhesion_force"]
+    calibrate_effects(Model(), meas, ["ContactDamping"], ["adhesion"], [1], tmp_path, EngineSettings(),
+                      log=lambda *a: None)
+    per_model = 3  # pull-offs after 40, 80, 120 mN at W/R 1.4, one seed
+    models = {c[1] for c in calls}
+    assert len(calls) == per_model * len(models)  # every model's runs once
+    assert max(batches) >= per_model * (4 + 2)  # a round's design as one batch (the start is already done)
+    assert len(list((tmp_path / "models").glob("model-*/residuals.csv"))) == len(models)  # each model's scores kept

@@ -27,6 +27,25 @@ def test_a_strength_traded_against_an_exponent_is_followed_to_the_truth():
     assert 1 <= fit.rounds <= 3 and len(fit.design) == (10 + 1 + 1) + fit.rounds * (5 + 1)  # the stated design
 
 
+def test_each_rounds_design_is_announced_before_it_is_evaluated():
+    """``prepare`` gets every design point of a round (to simulate them as one batch) before any of them
+    is evaluated; the surrogate's minimum of each round comes alone."""
+    seen, batches = [], []
+
+    def residuals(x):
+        seen.append(np.array(x, dtype=float))
+        return pd.Series((x[0] - 0.6) * np.array([3.0, -1.0, 2.0]))
+
+    def prepare(points):
+        batches.append((len(seen), [np.array(p, dtype=float) for p in points]))
+
+    fit = minimise_residuals(residuals, [0.0], [0.0], [5.0], prepare=prepare)
+    assert [len(b) for _, b in batches] == [4 + 2 + 1] + [2 + 1] * fit.rounds  # 4d+2 and the start, then 2d+1
+    for before, points in batches:  # announced first, then evaluated in that order
+        assert all(np.array_equal(a, b) for a, b in zip(seen[before:before + len(points)], points))
+    assert len(seen) == sum(len(b) for _, b in batches) + 1 + fit.rounds  # + each round's minimum
+
+
 def test_the_covariance_is_the_inverse_of_j_transpose_j_at_the_minimum():
     """Rosenbrock residuals (10 (y - x^2), 1 - x): minimum (1, 1), J = [[-20, 10], [-1, 0]], so
     (J^T J)^-1 = [[1, 2], [2, 4.01]] exactly."""

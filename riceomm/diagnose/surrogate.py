@@ -43,10 +43,11 @@ class ResidualFit:
     rounds: int
 
 
-def minimise_residuals(residuals_at, x0, lo, hi, seed: int = 0, rounds: int = ROUNDS) -> ResidualFit:
+def minimise_residuals(residuals_at, x0, lo, hi, seed: int = 0, rounds: int = ROUNDS, prepare=None) -> ResidualFit:
     """Minimise the sum of squares of ``residuals_at(x)`` (a pd.Series, indexed by row) over [lo, hi].
 
-    Rows missing at some points are left out of the fits that use those points."""
+    Rows missing at some points are left out of the fits that use those points. ``prepare``: called
+    with the list of a round's design points before they are evaluated (to simulate them as one batch)."""
     x0, lo, hi = (np.asarray(v, dtype=float) for v in (x0, lo, hi))
     d = len(x0)
     design, values, resid = [], [], []
@@ -63,7 +64,10 @@ def minimise_residuals(residuals_at, x0, lo, hi, seed: int = 0, rounds: int = RO
         centre = (lo + hi) / 2 if rnd == 0 else x_hat
         a, b = np.maximum(lo, centre - half), np.minimum(hi, centre + half)
         U = qmc.LatinHypercube(d=d, seed=seed + rnd).random(4 * d + 2 if rnd == 0 else 2 * d + 1)
-        for x in [a + u * (b - a) for u in U] + ([x0] if rnd == 0 else []):
+        points = [a + u * (b - a) for u in U] + ([x0] if rnd == 0 else [])
+        if prepare is not None:
+            prepare(points)
+        for x in points:
             evaluate(x)
         x_try, predicted, on_edge = _surrogate_minimum(design, resid, values, a, b, lo, hi)
         evaluate(x_try)
