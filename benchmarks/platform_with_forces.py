@@ -12,9 +12,8 @@ stateful effects included (a Simulation's step calls them); the two platforms al
 import argparse
 import json
 import platform as host
-import sys
 
-import numpy as np
+import openmm
 
 from riceomm.effects import Model, available
 from riceomm.engine import EngineSettings, make_simulation
@@ -27,7 +26,6 @@ from step_rate import best_steps_per_s, sim1_packing  # benchmarks/ is the scrip
 
 def adhesion_system(model):
     """The five-grain pull-off layout of riceomm.virtual.adhesion with its three apparatus forces."""
-    import openmm
     grain = build_grain(GrainSpec())
     pos, box = adhesion.five_grain_layout(grain, 2 ** (1 / 6), model.max_cutoff, 12.0)
     asm = GrainAssembly(grain, pos, box)
@@ -53,9 +51,14 @@ if __name__ == "__main__":
     names = [n for n in a.effects.split(",") if n]
     unknown = set(names) - set(available())
     if unknown:
-        sys.exit(f"--effects: unknown {sorted(unknown)}; known: {', '.join(available())}")
+        ap.error(f"--effects: unknown {sorted(unknown)}; known: {', '.join(available())}")
+    scales = a.scales.split(",")
+    if set(scales) - {"quick", "full"}:
+        ap.error(f"scales {a.scales!r}: give quick, full or quick,full")
+    if a.repeats < 1:
+        ap.error(f"--repeats {a.repeats}: at least 1")
     rows = []
-    cases = [("adhesion", "base", None)] + [(s, n, n) for s in a.scales.split(",") for n in ["base"] + names]
+    cases = [("adhesion", "base", None)] + [(s, n, n) for s in scales for n in ["base"] + names]
     print(f"# {host.processor() or host.machine()}; ms/step, 1 thread")
     print("system effect auto Reference CPU CPU/Reference")
     for system, label, name in cases:

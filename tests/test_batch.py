@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from riceomm.compare.batch import PlanningRunner, planned_tasks, prefetch
+from riceomm.compare.batch import ModelBatches, PlanningRunner, planned_tasks, prefetch
 from riceomm.compare.evaluate import evaluate
 from riceomm.effects import Model
 from riceomm.engine import EngineSettings
@@ -70,6 +70,18 @@ def test_prefetch_runs_several_models_in_one_batch_and_their_evaluations_only_sc
     for a, b in zip(batched, alone):
         pd.testing.assert_frame_equal(a.residuals, b.residuals)
     assert batched[0].residuals["simulated"].ne(batched[1].residuals["simulated"]).any()  # two models, two results
+
+
+def test_a_model_is_batched_once(tmp_path, monkeypatch):
+    """ModelBatches: a model whose runs went in a batch is not planned or checked again; a new one is."""
+    calls = []
+    _fast_runs(monkeypatch, calls)
+    runner = BatchCounter(tmp_path)
+    b = ModelBatches(load_paper_measurements(), ["ball", "adhesion"], [1], tmp_path, EngineSettings(), runner,
+                     log=lambda *a: None)
+    assert b.run([Model(), Model(K=110.0), Model()]) == 2 * 4 and runner.batches == [8]
+    assert b.run([Model()]) == 0 and runner.batches == [8]  # nothing planned, nothing submitted
+    assert b.run([Model(), Model(K=120.0)]) == 4 and runner.batches == [8, 4] and len(calls) == 12
 
 
 def test_planning_records_the_runs_without_running_them(tmp_path, monkeypatch):

@@ -54,6 +54,7 @@ def prefetch(models, meas, targets, seeds, out_dir, engine, runner, quick: bool 
     """Run the simulations of the evaluations of ``models`` as one batch through ``runner``; returns the
     number of distinct runs. Failed runs are left in the catalog as failed: each model's own evaluation
     meets them and reports them as it would without the prefetch."""
+    models = list(models)
     tasks, seen = [], set()
     for model in models:
         got, notes = planned_tasks(model, meas, targets, seeds, out_dir, engine, quick, tau_s, log)
@@ -67,8 +68,25 @@ def prefetch(models, meas, targets, seeds, out_dir, engine, runner, quick: bool 
         # the longest first, so that the last runs to finish are short ones (and in the models' order
         # within a kind, so that a packing is built by the first run that needs it)
         order = sorted(range(len(tasks)), key=lambda n: -_expected_cost(tasks[n]))
-        runner.run([tasks[n] for n in order], f"{len(list(models))} models in one batch")
+        runner.run([tasks[n] for n in order], f"{len(models)} models in one batch")
     return len(tasks)
+
+
+class ModelBatches:
+    """:func:`prefetch` with its arguments bound, each model batched once: a model whose runs went in an
+    earlier batch is not planned and checked against the catalog again before its evaluation (which
+    checks them itself)."""
+
+    def __init__(self, meas, targets, seeds, out_dir, engine, runner, quick: bool = True, tau_s: float = 0.1,
+                 log=print):
+        self._args = (meas, targets, seeds, out_dir, engine, runner, quick, tau_s, log)
+        self._batched: set[str] = set()
+
+    def run(self, models) -> int:
+        """Batch the models not batched before (see :func:`prefetch`); returns the number of distinct runs."""
+        new = {m.key(): m for m in models if m.key() not in self._batched}
+        self._batched.update(new)
+        return prefetch(list(new.values()), *self._args) if new else 0
 
 
 def _expected_cost(task: dict) -> float:

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..compare.batch import prefetch
+from ..compare.batch import ModelBatches
 from ..compare.core import CONDITION_COLUMNS, residual_table
 from ..compare.evaluate import evaluate
 from ..effects import GrainHardness, LJAdhesion, Model
@@ -223,13 +223,11 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
     # design round's models run as one batch of the sweep engine
     sims = out / "runs"
     runner = TaskRunner(sims, client=client, workers=0 if client is None else None, log=log)
-
-    def batch(models):
-        prefetch(models, meas, targets, seeds, sims, engine, runner, quick, tau_s, log)
+    batches = ModelBatches(meas, targets, seeds, sims, engine, runner, quick, tau_s, log)
 
     def ev_model(m):
         if m.key() not in cache:
-            batch([m])
+            batches.run([m])
             e = cache[m.key()] = evaluate(m, meas, targets, seeds, sims, engine, quick=quick, tau_s=tau_s, log=log,
                                           runner=runner)
             folder = out / "models" / f"model-{m.key()}"  # what this model scored, beside the shared runs
@@ -254,7 +252,7 @@ def calibrate_effects(base: Model, meas, effects: list[str], targets, seeds, out
         raise ValueError("no training rows left: every test condition is held out")
     lo, hi = np.array([p["low"] for p in params]), np.array([p["high"] for p in params])
     fit = minimise_residuals(lambda x: _train_z(ev(x)[1].residuals, train), x0, lo, hi, design_seed,
-                             prepare=lambda xs: batch([model_at(base, params, x) for x in xs]))
+                             prepare=lambda xs: batches.run([model_at(base, params, x) for x in xs]))
     x_hat, cov, design, values = fit.x, fit.cov, fit.design, fit.values
     m_hat, e_hat = ev(x_hat)
     sd = np.sqrt(np.diag(cov))

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..compare.batch import prefetch
+from ..compare.batch import ModelBatches, prefetch
 from ..compare.evaluate import TARGET_OBSERVABLES, evaluate, quick_rows, targets_for
 from ..measurements import load_paper_measurements
 from ..sweeps.runner import TaskRunner
@@ -247,9 +247,10 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     out = Path(out_dir)
     sims = Path(sim_dir) if sim_dir is not None else out / "simulations"
     runner = TaskRunner(sims, client=client, workers=0 if client is None else None, log=log)
+    batches = ModelBatches(meas, targets, seeds, sims, engine, runner, quick, tau_s, log)
 
     def ev(m, folder):
-        prefetch([m], meas, targets, seeds, sims, engine, runner, quick, tau_s, log)  # its targets as one batch
+        batches.run([m])  # its targets as one batch, unless it went in an earlier one
         e = evaluate(m, meas, targets, seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)
         (out / folder).mkdir(parents=True, exist_ok=True)
         e.residuals.to_csv(out / folder / "residuals.csv", index=False)
@@ -257,10 +258,9 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         return e
 
     drifted = {p: model.replace(**{p: getattr(model, p) * (1 + DRIFT_STEP)}) for p in ("K", "epsilon")} if drift else {}
-    probes = {name: model.with_effects({"type": name, "strength": step}) for name in candidates}
+    stepped = {name: model.with_effects({"type": name, "strength": step}) for name in candidates}
     # every model of the first round as one batch of the sweep engine (no worker idle between models)
-    prefetch([model, *drifted.values(), *probes.values()], meas, targets, seeds, sims, engine, runner, quick, tau_s,
-             log)
+    batches.run([model, *drifted.values(), *stepped.values()])
     base = ev(model, "base")
     s0 = base.summary
     lo, hi = s0["chi2_per_dof_99pct_range"]
@@ -279,7 +279,7 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         drifts.to_csv(out / "drift.csv", index=False)
     moved = {}
     for name in candidates:
-        moved[name] = ev(probes[name], f"candidate-{name}").residuals
+        moved[name] = ev(stepped[name], f"candidate-{name}").residuals
     ranking = candidate_scores(base.residuals, moved, {n: step for n in candidates}, base.noise)
     shapes = misfit_shapes(base.residuals)
     vectors = {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()}
