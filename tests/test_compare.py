@@ -169,6 +169,36 @@ def test_a_scale_that_differs_in_its_last_bits_keys_the_same_runs(tmp_path):
     assert ids[0] == ids[1] != ids[2]
 
 
+def test_another_setting_of_the_pull_off_test_is_another_run_in_another_folder_with_the_same_seeds(tmp_path):
+    """benchmarks/faithfulness_adhesion.py runs the loop's pull-off with other test parameters: each
+    setting keys its own runs and folders (no collision with the loop's), with the same replicate seeds
+    (common random numbers); the conditions' own parameters cannot be overridden."""
+    from riceomm.compare.batch import Planned, PlanningRunner
+    from riceomm.compare.simulate import simulate_adhesion
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings
+    from riceomm.physical import PhysicalScale
+
+    cond = pd.DataFrame({"water_ratio": [1.4], "preload_mN": [80.0]})
+    scale = PhysicalScale(sigma_mm=0.68, stress_kpa=0.14)
+    got = []
+    for params in (None, {"hold_time": 10.0}, {"hold_time": 10.0, "force_hold": True}):
+        cap = PlanningRunner()
+        with pytest.raises(Planned):
+            simulate_adhesion(Model(), scale, cond, [1, 2], tmp_path, EngineSettings(), print, runner=cap,
+                              test_params=params)
+        got.append(cap.tasks)
+    ids = [{t["run_id"] for t in ts} for ts in got]
+    dirs = [{t["out_dir"] for t in ts} for ts in got]
+    assert all(len(i) == 2 for i in ids) and not (ids[0] & ids[1]) and not (ids[1] & ids[2])
+    assert not (dirs[0] & dirs[1]) and not (dirs[1] & dirs[2])
+    assert [t["test_params"]["seed"] for t in got[0]] == [t["test_params"]["seed"] for t in got[2]]
+    assert got[2][0]["test_params"]["hold_time"] == 10.0 and got[2][0]["test_params"]["force_hold"] is True
+    with pytest.raises(ValueError, match="preload"):
+        simulate_adhesion(Model(), scale, cond, [1], tmp_path, EngineSettings(), print, runner=PlanningRunner(),
+                          test_params={"preload": 5.0})
+
+
 def test_quick_moulding_scores_the_void_fraction_and_names_the_coordination_number_unscored(tmp_path):
     """benchmarks/faithfulness_molding.py: the quick 8-grain packing's coordination number is 15-25 %
     below the paper-size one (z -2.4 and -13), so the quick scale leaves it out - and says so."""

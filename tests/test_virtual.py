@@ -88,6 +88,18 @@ def test_pull_off_force_vanishes_for_the_purely_repulsive_cutoff(tmp_path):
     assert rows["preload_force"]["value"] > 0.5 * ADHESION_SMALL["preload"]
     trace = pd.read_csv(tmp_path / "trace.csv")
     assert set(trace["phase"]) == {"approach", "hold", "pull"}
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert set(result["kinetic_temperature_mean [epsilon/k_B]"]) == {"approach", "hold", "pull"}
+
+
+def test_adhesion_trace_temperature_is_the_set_one_after_a_long_relaxation(tmp_path):
+    # equipartition under Langevin NVT: 2 KE / dof of the 200 beads before the plunger touches,
+    # after 8 tau (4 relaxation times 1/friction), is the set temperature within its sampling noise
+    params = dict(ADHESION_SMALL, relax_time=8.0, hold_time=0.2, max_pull_distance=0.5)
+    adhesion_test(params, tmp_path, CPU, model=Model(cutoff=WCA), **QUIET)
+    trace = pd.read_csv(tmp_path / "trace.csv")
+    first = trace["kinetic_temperature [epsilon/k_B]"].iloc[:5].mean()  # 0.1 tau
+    assert abs(first / CPU.temperature - 1) < 0.15
 
 
 def test_cli_virtual_adhesion_quick_and_pull_off_rises_with_epsilon(tmp_path):
@@ -194,3 +206,17 @@ def test_replicate_seeds_give_one_row_per_seed(tmp_path):
     assert sorted(mod["seed"]) == [1, 2]
     # quasi-static on the (deterministic) Reference platform: the same curve for every seed
     assert mod["value"].iloc[0] == pytest.approx(mod["value"].iloc[1], rel=1e-9)
+
+
+def test_force_hold_presses_with_the_preload_and_the_layer_carries_it(tmp_path):
+    # force control without the servo: the applied force is the preload exactly, and the layer's
+    # support of the top grain (contact force, compressive negative) balances it on average
+    params = dict(ADHESION_SMALL, hold_time=2.0, max_pull_distance=0.5, force_hold=True)
+    rows = {r["observable"]: r["value"] for r in adhesion_test(params, tmp_path, CPU, model=Model(cutoff=WCA), **QUIET)}
+    assert rows["preload_force"] == pytest.approx(params["preload"])
+    trace = pd.read_csv(tmp_path / "trace.csv")
+    hold = trace[trace["phase"] == "hold"]
+    support = hold["contact_force [epsilon/sigma]"].iloc[len(hold) // 2:].mean()
+    assert support == pytest.approx(-params["preload"], rel=0.2)
+    with pytest.raises(ValueError, match="force_hold"):
+        adhesion_test(dict(ADHESION_SMALL, force_hold=1.0), tmp_path / "bad", CPU, **QUIET)

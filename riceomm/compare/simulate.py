@@ -172,17 +172,24 @@ def key_float(x) -> float:
 
 
 def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
-                      runner=None):
-    """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed."""
+                      runner=None, test_params: dict | None = None):
+    """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed. ``test_params``:
+    further parameters of the adhesion test (``riceomm.virtual.adhesion.PARAMS``, e.g. a longer
+    ``hold_time`` [tau]); not water_ratio, preload or seed, which come from the conditions."""
+    fixed = sorted({"water_ratio", "preload", "seed"} & set(test_params or {}))
+    if fixed:
+        raise ValueError(f"simulate_adhesion: test_params {fixed} come from the conditions and seeds")
     keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
     tasks, conds = [], []
     for _, c in keys.iterrows():
         preload = key_float(scale.force_reduced(c["preload_mN"] * 1e-3))
         for seed in seeds:
             label = f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}"
-            params = {"water_ratio": float(c["water_ratio"]), "preload": preload,
+            params = {**(test_params or {}), "water_ratio": float(c["water_ratio"]), "preload": preload,
                       "seed": condition_seed(seed, f"adhesion/{label}")}
-            point = Path(out_dir) / "adhesion" / f"model-{model.key()}" / label / f"seed{seed}-s{params['seed']}"
+            setting = label + (f"-test{zlib.crc32(json.dumps(test_params, sort_keys=True).encode()):08x}"
+                               if test_params else "")  # another setting of the test: another folder
+            point = Path(out_dir) / "adhesion" / f"model-{model.key()}" / setting / f"seed{seed}-s{params['seed']}"
             tasks.append(virtual_task("adhesion", params, model, engine, point, "compare:adhesion", label))
             conds.append((c, seed))
     results = _run(runner, tasks, "adhesion test") if tasks else []

@@ -17,7 +17,9 @@ epsilon, cutoff and extra effects):
 * **Plunger (preload).** A flat one-sided harmonic wall above the top grain, as the plates of
   :mod:`riceomm.virtual.single_grain`, acting on the top grain's beads at a bead radius from its
   face. It comes down at ``approach_speed`` until the (averaged) force on it reaches ``preload``,
-  then is force-controlled at the preload for ``hold_time`` (a proportional servo on its height).
+  then is force-controlled at the preload for ``hold_time`` (a proportional servo on its height;
+  ``force_hold``: the preload as a constant force shared by the top grain's upper bead layer, the
+  wall withdrawn - no servo steps, which otherwise heat the packing during the hold).
 * **Pull-off.** The plunger's face is glued to the top grain's upper bead layer (each of those
   beads tethered to where it is at the end of the hold, the tethers together of stiffness
   ``pull_k``: the load cell) and rises at ``pull_speed``. The glue starts compressed by the
@@ -44,6 +46,9 @@ Observables (model units):
   distance (1.1 x 2^(1/6) sigma) at the end of the hold: the real contact area.
 * ``detached`` [1]: 1 if the grain came off within ``max_pull_distance``.
 
+``trace.csv`` holds every sample (phase, plunger, anchor, forces and the kinetic temperature
+2 KE / dof [epsilon/k_B] of all beads); ``result.json`` also the mean kinetic temperature per phase.
+
 The mapping of the paper's mN to epsilon/sigma is done elsewhere (``riceomm.physical``).
 """
 
@@ -57,6 +62,7 @@ import openmm
 import pandas as pd
 from scipy.spatial import cKDTree
 
+from .. import units
 from ..analysis.contacts import CONTACT_DISTANCE
 from ..effects import Model, Parameter
 from ..engine import SimulationBlewUpError, make_simulation, read_state
@@ -82,6 +88,9 @@ PARAMS = {
     "tether_k": Parameter(1000.0, "epsilon/sigma^2", "substrate tether of the bottom grains' lowest beads", low=0.0, low_open=True),
     "servo_k": Parameter(200.0, "epsilon/sigma^2", "force-controlled plunger: height step per sample = "
                 "0.2 x (5-sample mean force - preload) / servo_k", low=0.0, low_open=True),
+    "force_hold": Parameter(False, "", "hold the preload as a constant force on the top grain's upper bead layer "
+                            "(wall withdrawn) instead of the servo on the wall's height, whose steps heat the "
+                            "packing to 2-3 x the set temperature (benchmarks/faithfulness_adhesion.py)"),
     "relax_time": Parameter(1.0, "tau", "Langevin relaxation of the set-up before the preload", low=0.0),
     "sample_interval": Parameter(20, "steps", "steps between force samples", low=0.0, low_open=True),
     "smooth_time": Parameter(0.5, "tau", "moving-average window of the force signals", low=0.0),
@@ -164,13 +173,23 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     for i in glued:
         spring.addParticle(int(i), [0.0, 0.0, 0.0])
     spring.setForceGroup(9)
+    # force_hold: the preload as a constant downward force shared by the same top layer (the plunger
+    # face under force control, no servo); hold_f [epsilon/sigma] per bead, 0 outside the hold
+    press = openmm.CustomExternalForce("hold_f*z")
+    press.addGlobalParameter("hold_f", 0.0)
+    for i in glued:
+        press.addParticle(int(i), [])
+    press.setForceGroup(7)
 
     effects = model.effects()
     model_groups = {e.group for e in effects}  # every inter-grain effect counts in the pull-off force
-    sim = make_simulation(asm, effects, engine, p["seed"], apparatus=(plunger, tether, spring))
+    sim = make_simulation(asm, effects, engine, p["seed"], apparatus=(plunger, tether, spring, press))
     ctx = sim.context
     dt = engine.dt
     every = p["sample_interval"]
+    # kinetic temperature 2 KE / dof [epsilon/k_B] (k_B = 1 in reduced units) of all beads
+    mass = np.array([sim.system.getParticleMass(i).value_in_unit(units.MASS) for i in range(asm.n_particles)])
+    dof = 3 * asm.n_particles - sim.system.getNumConstraints()
     n_smooth = max(1, int(round(p["smooth_time"] / (every * dt))))
     openmm.LocalEnergyMinimizer.minimize(ctx, 1e-2, 2000)
     sim.step(max(0, int(round(p["relax_time"] / dt))))
@@ -185,21 +204,24 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
         except openmm.OpenMMException as exc:
             raise SimulationBlewUpError(f"adhesion test blew up in phase {phase!r} at t={t[0]:.3f} tau: {exc}") from None
         t[0] += every * dt
-        st = ctx.getState(getPositions=True, getForces=True, groups=model_groups)
+        st = ctx.getState(getPositions=True, getForces=True, getVelocities=True, groups=model_groups)
         x = st.getPositions(asNumpy=True)._value
         f = st.getForces(asNumpy=True)._value
+        v = st.getVelocities(asNumpy=True)._value
         if not np.all(np.isfinite(x)):
             raise SimulationBlewUpError(f"adhesion test blew up in phase {phase!r} at t={t[0]:.3f} tau")
         zc = x[top, 2].mean()
         zp = ctx.getParameter("z_plunger")
-        f_plunger = 2 * ctx.getParameter("plunger_k") * np.clip(x[top, 2] - zp + rb, 0, None).sum()
+        f_plunger = (2 * ctx.getParameter("plunger_k") * np.clip(x[top, 2] - zp + rb, 0, None).sum()
+                     + ctx.getParameter("hold_f") * len(glued))
         f_contact = -float(f[top, 2].sum())  # tensile positive: the layer pulls the top grain down
         f_spring = (ctx.getParameter("glue_k") * (glue_z0 + ctx.getParameter("pull_dz") - x[glued, 2]).sum()
                     if np.isfinite(anchor) else 0.0)
         row = {"time [tau]": t[0], "phase": phase, "plunger_z [sigma]": zp,
                "plunger_force [epsilon/sigma]": f_plunger, "anchor_z [sigma]": anchor,
                "top_centre_z [sigma]": zc, "spring_force [epsilon/sigma]": f_spring,
-               "contact_force [epsilon/sigma]": f_contact}
+               "contact_force [epsilon/sigma]": f_contact,
+               "kinetic_temperature [epsilon/k_B]": float(mass @ (v * v).sum(axis=1)) / dof}
         trace.append(row)
         return x, row
 
@@ -222,16 +244,22 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
         if t[0] > max_approach:
             raise SimulationBlewUpError(f"adhesion test: the plunger did not reach the preload {p['preload']} "
                                         f"epsilon/sigma within {max_approach:.1f} tau (force {np.mean(recent):.3g})")
-    # 2. hold at the preload (proportional servo on the plunger height)
+    # 2. hold at the preload: a proportional servo on the plunger height, or (force_hold) the
+    #    preload as a constant force on the top layer with the wall withdrawn
     n_hold = int(round(p["hold_time"] / (every * dt)))
     hold_forces = []
+    if p["force_hold"]:
+        ctx.setParameter("plunger_k", 0.0)
+        ctx.setParameter("hold_f", p["preload"] / len(glued))
     for _ in range(n_hold):
         _, row = sample("hold")
         recent = (recent + [row["plunger_force [epsilon/sigma]"]])[-5:]
-        err = float(np.mean(recent)) - p["preload"]
-        z_p += float(np.clip(0.2 * err / p["servo_k"], -0.01, 0.01))  # short average, gentle steps
-        ctx.setParameter("z_plunger", z_p)
+        if not p["force_hold"]:
+            err = float(np.mean(recent)) - p["preload"]
+            z_p += float(np.clip(0.2 * err / p["servo_k"], -0.01, 0.01))  # short average, gentle steps
+            ctx.setParameter("z_plunger", z_p)
         hold_forces.append(row["plunger_force [epsilon/sigma]"])
+    ctx.setParameter("hold_f", 0.0)
     preload_force = float(np.mean(hold_forces[len(hold_forces) // 2:])) if hold_forces else float(recent[-1])
     x = read_state(ctx)["positions"]
     tree_bottom = cKDTree(x[bottom])
@@ -289,6 +317,9 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     atomic_write_json(out / "result.json", {"test": "adhesion", "params": p, "model": model.to_dict(),
                                             "effects": model.names(), "rows": rows,
                                             "drag_tare [epsilon/sigma]": tare,
+                                            "kinetic_temperature_mean [epsilon/k_B]": {
+                                                ph: float(g.mean()) for ph, g in
+                                                df.groupby("phase", sort=False)["kinetic_temperature [epsilon/k_B]"]},
                                             "n_beads_total": int(asm.n_particles), "box [sigma]": box.tolist()})
     log(f"adhesion: {model}, preload {p['preload']} -> pull-off "
         f"{pull_off:.3g} epsilon/sigma (spring {pull_off_spring:.3g}), {contact_pairs} contact pairs, "

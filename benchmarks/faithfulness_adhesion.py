@@ -1,0 +1,207 @@
+"""Is the quick pull-off test faithful? Its pull-off force, and an adhesion effect's shift of it, against a slower setting.
+
+    python benchmarks/faithfulness_adhesion.py [--preloads 40,80,120] [--seeds 4]
+        [--effects LoadHistoryAdhesion,CapillaryBridge]
+        [--full approach_speed=0.05,hold_time=10,relax_time=4,smooth_time=0.1] [--each]
+        [--workers 2] [--work runs/faithfulness-adhesion] [--json benchmarks/results/faithfulness-adhesion.json]
+
+The loop's ``adhesion`` target is the five-grain pull-off test (``riceomm.virtual.adhesion``) at
+W/R 1.4 and the paper's preloads [mN], pulled at the paper's 1 mm/s (0.1 sigma/tau through the
+physical scale), with quick choices the paper does not fix: the plunger approaches at 0.2 sigma/tau,
+holds the preload 2 tau (0.2 s), the set-up relaxes 1 tau and the force is averaged over 0.5 tau.
+The full setting (``--full``, the test's parameter names) approaches 4 x slower, holds 5 x longer
+(1 s), relaxes 4 tau (two relaxation times 1/friction) and averages over 0.1 tau (the paper's
+100 Hz sampling is 0.1 tau). ``--each`` also runs every override of ``--full`` alone, to say which
+one matters. Every run goes through ``compare``'s own ``simulate_adhesion``, the same seeds for
+every model and setting (common random numbers).
+
+Per preload, for the base model and each effect (at its default strength): the mean pull-off
+force [mN] and its seed sd per setting, z = (quick - full) / se with se from both seed spreads
+(simulation noise alone) and z_loop with the measured mean's standard error beside it (the noise the
+loop assumes for the row: the paper's sd / sqrt(n) at that preload); for each effect also its shift (effect - base, seed by
+seed) in each setting and z of the shifts' difference (the sensitivity the loop's score test
+reads). |z_loop| < 2: the quick test predicts the full one within the loop's noise. Also the mean kinetic
+temperature per phase relative to the set one, and the time of one run [s] of each setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riceomm.compare.calibration import calibrate
+from riceomm.compare.simulate import simulate_adhesion
+from riceomm.effects import Model, available
+from riceomm.engine import EngineSettings
+from riceomm.measurements.dataset import load_paper_measurements
+from riceomm.sweeps.catalog import Catalog
+from riceomm.sweeps.runner import TaskRunner
+from riceomm.virtual.adhesion import PARAMS
+from riceomm.virtual.params import resolve
+
+FULL = "approach_speed=0.05,hold_time=10,relax_time=4,smooth_time=0.1"
+NAME = "faithfulness_adhesion.py"
+
+
+def parse_settings(text: str) -> dict:
+    """'key=value,...' -> {key: float}, every key a parameter of the adhesion test, checked."""
+    out = {}
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        key, sep, value = item.partition("=")
+        value = value.strip().lower()
+        if not sep:
+            raise SystemExit(f"{NAME}: --full {item!r}: give KEY=VALUE (a number, true or false)")
+        if value in ("true", "false"):
+            out[key.strip()] = value == "true"
+            continue
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise SystemExit(f"{NAME}: --full {item!r}: give KEY=VALUE (a number, true or false)") from None
+    if not out:
+        raise SystemExit(f"{NAME}: --full {text!r}: no setting given")
+    fixed = sorted({"water_ratio", "preload", "seed"} & set(out))
+    if fixed:
+        raise SystemExit(f"{NAME}: --full {fixed}: these come from the conditions and seeds")
+    try:
+        resolve(PARAMS, out, "adhesion")
+    except ValueError as exc:
+        raise SystemExit(f"{NAME}: --full: {exc}") from None
+    return out
+
+
+def numbers(text: str, name: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise SystemExit(f"{NAME}: {name} {text!r}: give numbers joined by commas") from None
+    if not vals or any(v <= 0 for v in vals):
+        raise SystemExit(f"{NAME}: {name} {text!r}: every value must be > 0")
+    return vals
+
+
+def z_of(a: np.ndarray, b: np.ndarray) -> float:
+    """(mean a - mean b) / se, se from both spreads (unpaired)."""
+    se = np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))
+    return float((a.mean() - b.mean()) / se) if se > 0 else float("nan")
+
+
+def compare_settings(forces: dict, settings: list[str], models: list[str], measured_se: dict) -> pd.DataFrame:
+    """forces[(model, setting)]: DataFrame of preload_mN, seed, value [mN]; measured_se: preload [mN]
+    -> standard error [mN] of the measured mean. One row per model, setting (other than quick) and
+    preload: both means and sds; z against the seed spreads alone and z_loop against the loop's
+    noise for the row (the seed spreads and the measurement's se); for effects the shifts and their z."""
+    rows = []
+    for m in models:
+        for s in settings[1:]:
+            for p in sorted(forces[(m, "quick")]["preload_mN"].unique()):
+                def at(model, setting):
+                    f = forces[(model, setting)]
+                    return f[f["preload_mN"] == p].set_index("seed")["value"].sort_index()
+                q, f = at(m, "quick"), at(m, s)
+                row = {"model": m, "setting": s, "preload [mN]": p, "quick_mean [mN]": q.mean(),
+                       "quick_sd [mN]": q.std(ddof=1), "other_mean [mN]": f.mean(), "other_sd [mN]": f.std(ddof=1),
+                       "n": len(q), "z": z_of(q.values, f.values)}
+                se_loop = np.sqrt(q.var(ddof=1) / len(q) + f.var(ddof=1) / len(f) + measured_se.get(p, np.nan) ** 2)
+                row["z_loop"] = float((q.mean() - f.mean()) / se_loop)
+                if m != "base":
+                    dq, df = (q - at("base", "quick")).dropna(), (f - at("base", s)).dropna()
+                    row.update({"shift_quick [mN]": dq.mean(), "shift_other [mN]": df.mean(),
+                                "z_shift": z_of(dq.values, df.values)})
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def temperatures(work: Path, set_temperature: float) -> dict:
+    """Mean kinetic temperature per phase over the runs under ``work``, relative to the set one."""
+    per = {}
+    for f in work.rglob("result.json"):
+        d = json.loads(f.read_text()).get("kinetic_temperature_mean [epsilon/k_B]", {})
+        for phase, t in d.items():
+            per.setdefault(phase, []).append(t / set_temperature)
+    return {ph: {"mean": float(np.mean(v)), "max": float(np.max(v)), "n": len(v)} for ph, v in per.items()}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preloads", default="40,80,120", help="preloads [mN] (the paper's Table 2)")
+    ap.add_argument("--water-ratio", type=float, default=1.4)
+    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--effects", default="LoadHistoryAdhesion,CapillaryBridge",
+                    help="effects whose shift of the pull-off force is compared ('none': the base model only)")
+    ap.add_argument("--full", default=FULL, help=f"the full setting: test parameters KEY=VALUE,... (default {FULL})")
+    ap.add_argument("--each", action="store_true", help="also every override of --full alone")
+    ap.add_argument("--workers", type=int, default=None, help="Dask workers (default one per core; 0: in this process)")
+    ap.add_argument("--work", default="runs/faithfulness-adhesion", help="runs (reused when intact on a rerun)")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    if a.seeds < 2:
+        raise SystemExit(f"{NAME}: --seeds must be >= 2 (the noise is the seed spread)")
+    preloads = numbers(a.preloads, "--preloads")
+    full = parse_settings(a.full)
+    effects = [] if a.effects == "none" else [e.strip() for e in a.effects.split(",") if e.strip()]
+    unknown = [e for e in effects if e not in available()]
+    if unknown:
+        raise SystemExit(f"{NAME}: --effects: unknown {unknown}; known: {', '.join(available())}")
+    settings = {"quick": {}, "full": full}
+    if a.each and len(full) > 1:
+        settings.update({k: {k: v} for k, v in full.items()})
+    t0 = time.perf_counter()
+    engine = EngineSettings()
+    base = Model()
+    scale = calibrate(base, engine=engine)
+    models = {"base": base, **{e: base.with_effects({"type": e}) for e in effects}}
+    cond = pd.DataFrame([{"water_ratio": a.water_ratio, "preload_mN": p} for p in preloads])
+    seeds = list(range(1, a.seeds + 1))
+    work = Path(a.work)
+    runner = TaskRunner(work / "simulations", workers=a.workers, log=lambda *x: None)
+    out = {"command": f"python benchmarks/{NAME} " + " ".join(sys.argv[1:] if argv is None else argv),
+           "settings": settings, "preloads [mN]": preloads, "water_ratio": a.water_ratio, "seeds": seeds,
+           "dt [tau]": engine.dt, "friction [1/tau]": engine.friction,
+           "set_temperature [epsilon/k_B]": engine.temperature, "force_unit [mN per epsilon/sigma]":
+           float(scale.force_N(1.0)) * 1e3, "run_s": {}, "temperature_over_set": {}}
+    forces = {}
+    for s, params in settings.items():
+        for m, model in models.items():
+            rows, _ = simulate_adhesion(model, scale, cond, seeds, work / s / m, engine, lambda *x: None,
+                                        runner=runner, test_params=params or None)
+            f = pd.DataFrame(rows)
+            f["value"] = f["value"] * 1e3  # N -> mN
+            forces[(m, s)] = f
+        out["temperature_over_set"][s] = temperatures(work / s, engine.temperature)
+    runs = Catalog(work / "simulations").table()
+    for s in settings:  # one run's own time on its worker [s] (the runs of a setting, made or reused)
+        mine = runs[runs["out_dir"].map(lambda d: Path(d).is_relative_to((work / s).resolve()) or
+                                        Path(d).is_relative_to(work / s))]
+        out["run_s"][s] = float((mine["finished_at"] - mine["started_at"]).mean())
+    meas = load_paper_measurements()
+    meas = meas[(meas["observable"] == "grain_adhesion_force") & np.isclose(meas["water_ratio"], a.water_ratio)]
+    measured_se = {float(r.preload_mN): 1e3 * r.sd / np.sqrt(r.n) for r in meas.itertuples()}  # N -> mN
+    out["measured_se [mN]"] = measured_se
+    table = compare_settings(forces, list(settings), list(models), measured_se)
+    out["rows"] = table.to_dict(orient="records")
+    out["max_abs_z"] = float(table["z"].abs().max())
+    out["max_abs_z_loop"] = float(table["z_loop"].abs().max())
+    if "z_shift" in table:
+        out["max_abs_z_shift"] = float(table["z_shift"].abs().max())
+    out["wall_s"] = time.perf_counter() - t0
+    with pd.option_context("display.width", 200):
+        print(table.round(3).to_string(index=False))
+    for s in settings:
+        temps = ", ".join(f"{ph} {v['mean']:.2f} (max {v['max']:.2f})" for ph, v in out["temperature_over_set"][s].items())
+        print(f"{s}: {out['run_s'][s]:.1f} s per run (its worker's time, {a.workers if a.workers is not None else 'one per core'} "
+              f"workers); kinetic temperature / set: {temps}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=1, default=float) + "\n")
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
