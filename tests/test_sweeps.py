@@ -3,6 +3,7 @@ and the designs (grid, list, Latin hypercube, Sobol, replicate seeds)."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import signal
@@ -21,7 +22,9 @@ from riceomm.protocols import compression as C
 from riceomm.protocols.design import Design, DesignError
 from riceomm.protocols.integrity import FolderLock, RunBusyError
 from riceomm.protocols.sweep import Protocol
+from riceomm.effects import Model
 from riceomm.sweeps import Catalog, run_sweep
+from riceomm.sweeps import tasks as T
 from riceomm.sweeps.runner import close_client, make_client
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -285,3 +288,19 @@ def test_progress_is_a_bar_in_a_terminal_and_one_line_per_run_otherwise():
     quiet_lines = []
     SweepProgress(2, "sim1", enabled=False, stream=Terminal()).update(*runs[0], quiet_lines.append)
     assert quiet_lines == []  # --no-progress: nothing
+
+
+def test_a_raised_method_version_gives_a_virtual_test_other_run_ids(tmp_path, monkeypatch):
+    """A test whose code changed its results raises its METHOD_VERSION: its runs get other ids (the
+    old ones are not reused); version 1 keeps the ids of the runs made before versions existed."""
+    params = {"water_ratio": 1.4, "preload": 20.0, "seed": 3}
+    made = lambda: T.virtual_task("adhesion", params, Model(), EngineSettings(), tmp_path, "s", "p")["run_id"]  # noqa: E731
+    v1 = made()
+    ident = {"kind": "adhesion", "params": params, "model": Model().to_dict(), "kwargs": {},
+             "engine": EngineSettings().physics_dict()}
+    assert v1 == hashlib.sha1(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    monkeypatch.setitem(T.METHOD_VERSIONS, "adhesion", 2)
+    v2 = made()
+    assert v2 != v1
+    monkeypatch.setitem(T.METHOD_VERSIONS, "adhesion", 3)
+    assert made() not in (v1, v2)

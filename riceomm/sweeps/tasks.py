@@ -24,7 +24,7 @@ from ..effects.registry import loaded_plugin_files
 from ..engine import EngineSettings, SimulationBlewUpError
 from ..protocols.compression import RunConfig, run_compression
 from ..protocols.integrity import FolderLock, RunBusyError, sha256_file
-from ..virtual.registry import _json_clean, run_virtual_point, virtual_runs
+from ..virtual.registry import METHOD_VERSIONS, _json_clean, run_virtual_point, virtual_runs
 
 #: Strains [1] at which a compression run's summary reports the stress.
 SUMMARY_STRAINS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
@@ -48,12 +48,17 @@ def compression_task(cfg: RunConfig, out_dir, packing_cache, sweep: str, label: 
 
 def virtual_task(kind: str, params: dict, model: Model, engine: EngineSettings, out_dir, sweep: str, label: str,
                  kwargs: dict | None = None, point: dict | None = None, plugins=None) -> dict:
-    """A virtual-test point as a task; ``kwargs`` (packing_cache, system) go to the test function."""
+    """A virtual-test point as a task; ``kwargs`` (packing_cache, system) go to the test function. Its
+    run id hashes the test, its parameters, the model, the engine's physics and the test's
+    ``METHOD_VERSION`` (above 1), so a changed method does not reuse the runs of the old one."""
     clean = _json_clean(params)
     kwargs = {k: str(v) for k, v in (kwargs or {}).items()}
     ident = {"kind": kind, "params": clean, "model": model.to_dict(), "kwargs": {k: v for k, v in kwargs.items()
                                                                                  if k != "packing_cache"},
              "engine": engine.physics_dict()}
+    version = METHOD_VERSIONS[kind]
+    if version != 1:  # version 1 leaves the id as it was before versions existed (those runs stay reusable)
+        ident["method_version"] = version
     return {"run_id": _hash(ident), "kind": kind, "sweep": sweep, "label": label, "seed": int(params.get("seed", 0)),
             "model_key": model.key(), "params": _json_clean({**(point or {}), "seed": params.get("seed", 0)}),
             "test_params": clean, "model": model.to_dict(), "kwargs": kwargs, "engine": engine.to_dict(),

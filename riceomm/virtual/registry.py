@@ -45,6 +45,7 @@ MODEL_UNITS = {"K": "epsilon/rad^2", "epsilon": "epsilon", "cutoff": "sigma"}
 BASE_COLUMNS = ["observable", "value", "unit", "seed", "point", "model_key"]
 
 
+from . import adhesion as _adhesion, molding as _molding, single_grain as _single_grain
 from .adhesion import PARAMS as _ADHESION_PARAMS, adhesion_test
 from .molding import PARAMS as _MOLDING_PARAMS, molding_test
 from .params import resolve
@@ -54,6 +55,9 @@ from .single_grain import PARAMS as _SINGLE_GRAIN_PARAMS, single_grain_test
 VIRTUAL_TESTS = {"single_grain": single_grain_test, "adhesion": adhesion_test, "molding": molding_test}
 #: kind -> parameter table name -> (default, unit, meaning).
 PARAM_TABLES = {"single_grain": _SINGLE_GRAIN_PARAMS, "adhesion": _ADHESION_PARAMS, "molding": _MOLDING_PARAMS}
+#: kind -> the test module's METHOD_VERSION (1: the method of every run made before versions existed).
+METHOD_VERSIONS = {"single_grain": _single_grain.METHOD_VERSION, "adhesion": _adhesion.METHOD_VERSION,
+                   "molding": _molding.METHOD_VERSION}
 
 
 def param_table(kind: str) -> dict:
