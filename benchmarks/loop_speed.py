@@ -3,7 +3,7 @@ candidates, then a calibration with the effect it names (issue 11's targets: 30 
 2 cores). Each command runs as a user runs it, from a fresh folder (no simulation reused).
 
     python benchmarks/loop_speed.py [--targets modulus,ball,adhesion] [--seeds 3] [--workers 0]
-        [--effects auto] [--work runs/loop-speed] [--results benchmarks/results/loop-speed-DATE.json]
+        [--effects auto] [--commands diagnose,calibrate] [--work runs/loop-speed] [--results benchmarks/results/loop-speed-DATE.json]
 
 Prints and writes, per command: wall time [min], simulations run (the catalog's rows), their summed
 run time [core-min] and per kind, the CPU model and core count. ``--effects auto``: calibrate the
@@ -63,6 +63,8 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--effects", default="auto", help="calibrate these (NAME[,NAME]), 'auto' (the diagnosis' first) or 'none'")
+    p.add_argument("--commands", default="diagnose,calibrate",
+                   help="which to time: diagnose, calibrate or both (calibrate alone needs --effects NAME)")
     p.add_argument("--work", default="runs/loop-speed")
     p.add_argument("--results", default=f"benchmarks/results/loop-speed-{date.today()}.json")
     a = p.parse_args(argv)
@@ -74,6 +76,11 @@ def main(argv=None) -> int:
             unknown = [e for e in a.effects.split(",") if e.strip() not in available()]
             if unknown:
                 raise ValueError(f"--effects: unknown {unknown}; known: {', '.join(available())}")
+        commands = [c.strip() for c in a.commands.split(",") if c.strip()]
+        if not commands or set(commands) - {"diagnose", "calibrate"}:
+            raise ValueError(f"--commands {a.commands!r}: give diagnose, calibrate or both")
+        if "diagnose" not in commands and a.effects in ("auto", "none"):
+            raise ValueError(f"--commands calibrate alone needs --effects NAME[,NAME] (not {a.effects!r})")
         if a.workers < 0:
             raise ValueError(f"--workers {a.workers}: must be >= 0")
     except ValueError as exc:
@@ -84,18 +91,20 @@ def main(argv=None) -> int:
     common = ["--targets", a.targets, "--seeds", str(a.seeds), "--workers", str(a.workers)]
     result = {"cpu": cpu_model(), "cores": os.cpu_count(), "targets": a.targets, "seeds": a.seeds,
               "date": str(date.today()), "benchmark": " ".join([Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])])}
-    d = timed([*py, "diagnose", *common, "--format", "json", "--out", str(work / "diagnose")], work / "diagnose",
-              work / "diagnose.log")
-    result["diagnose"] = d
+    d = {"exit": 0}
+    if "diagnose" in commands:
+        d = timed([*py, "diagnose", *common, "--format", "json", "--out", str(work / "diagnose")], work / "diagnose",
+                  work / "diagnose.log")
+        result["diagnose"] = d
     diag = work / "diagnose" / "diagnosis.json"
-    if diag.exists():
+    if "diagnose" in commands and diag.exists():
         j = json.loads(diag.read_text())
         d["verdict"] = j["verdict"]
         d["first"] = j["ranking"][0]["candidate"] if j["ranking"] else None
     effects = a.effects
     if effects == "auto":
         effects = d.get("first") or "none"
-    if effects != "none":
+    if effects != "none" and "calibrate" in commands:
         c = timed([*py, "calibrate", *common, "--effects", effects, "--out", str(work / "calibrate")],
                   work / "calibrate", work / "calibrate.log")
         hist = work / "calibrate" / "history.csv"
