@@ -19,7 +19,7 @@ epsilon, cutoff and extra effects):
   face. It comes down at ``approach_speed`` until the (averaged) force on it reaches ``preload``,
   then is force-controlled at the preload for ``hold_time`` (a proportional servo on its height;
   ``force_hold``: the preload as a constant force shared by the top grain's upper bead layer, the
-  wall withdrawn - no servo steps, which otherwise heat the packing during the hold).
+  wall withdrawn, no servo steps; the hold runs at 2-3 x the set temperature either way).
 * **Pull-off.** The plunger's face is glued to the top grain's upper bead layer (each of those
   beads tethered to where it is at the end of the hold, the tethers together of stiffness
   ``pull_k``: the load cell) and rises at ``pull_speed``. The glue starts compressed by the
@@ -93,8 +93,8 @@ PARAMS = {
     "servo_k": Parameter(200.0, "epsilon/sigma^2", "force-controlled plunger: height step per sample = "
                 "0.2 x (5-sample mean force - preload) / servo_k", low=0.0, low_open=True),
     "force_hold": Parameter(False, "", "hold the preload as a constant force on the top grain's upper bead layer "
-                            "(wall withdrawn) instead of the servo on the wall's height, whose steps heat the "
-                            "packing to 2-3 x the set temperature (benchmarks/faithfulness_adhesion.py)"),
+                            "(wall withdrawn) instead of the servo on the wall's height; the hold runs at 2-3 x "
+                            "the set temperature either way (benchmarks/faithfulness_adhesion.py)"),
     "relax_time": Parameter(1.0, "tau", "Langevin relaxation of the set-up before the preload", low=0.0),
     "sample_interval": Parameter(20, "steps", "steps between force samples", low=0.0, low_open=True),
     "smooth_time": Parameter(0.5, "tau", "moving-average window of the force signals", low=0.0),
