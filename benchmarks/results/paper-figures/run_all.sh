@@ -43,6 +43,10 @@ for s in 2 3; do sweep sim1-hard.toml sim1-hard-dt0.004 0.004 $s K; done
 for s in 1 2 3; do sweep sim4-fast.toml sim4-dt0.004 0.004 $s compression_rate --log-x; done
 # dt 0.002 for the hard grains (after the dt 0.004 blow-up)
 for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.002 0.002 $s K; done
+# Simulations 2 and 3 (Figs. 9, 10) again, seed by seed: their per-run frames of 2026-12-16 were
+# never committed (the figures, curves and summaries were)
+for s in 1 2 3; do sweep ../../../protocols/sim2.toml sim2-dt0.004 0.004 $s epsilon; done
+for s in 1 2 3; do sweep ../../../protocols/sim3.toml sim3-dt0.004 0.004 $s free_volume; done
 # Simulation 4 at 0.0005/tau: one run per seed, two seeds side by side
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 1 compression_rate --log-x &
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 2 compression_rate --log-x
