@@ -72,11 +72,11 @@ from ..model.grain import GrainSpec, build_grain
 from .params import resolve
 from .single_grain import BEAD_RADIUS
 
-#: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 #: Version of this test's method; raise it when a change of the code changes its results, so that
 #: runs made before get other run ids and are not reused (``riceomm.sweeps.tasks.virtual_task``).
 METHOD_VERSION = 1
 
+#: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 PARAMS = {
     "water_ratio": Parameter(1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
     "n_beads": Parameter(125, "", "beads per grain (paper: 125)", low=2),

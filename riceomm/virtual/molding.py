@@ -113,11 +113,11 @@ def compression_rate(speed_mm_s: float, tau_s: float = DEFAULT_TAU_S) -> float:
     return speed_mm_s * tau_s / MOULD_HEIGHT_MM
 
 
-#: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 #: Version of this test's method; raise it when a change of the code changes its results, so that
 #: runs made before get other run ids and are not reused (``riceomm.sweeps.tasks.virtual_task``).
 METHOD_VERSION = 1
 
+#: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 PARAMS = {
     "fill_mass_g": Parameter(24.0, "g", "cooked rice filled into the 40 mm ring (paper: 20-28 g)", low=0.0, low_open=True),
     "speed_mm_s": Parameter(1.0, "mm/s", "moulding (lid) speed (paper: 0.1-10 mm/s)", low=0.0, low_open=True),

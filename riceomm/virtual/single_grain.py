@@ -130,11 +130,11 @@ def apparent_modulus(curve: pd.DataFrame, max_strain: float = 0.1) -> float:
     return float(np.polyfit(d["strain"], d["stress [epsilon/sigma^3]"], 1)[0])
 
 
-#: Parameters of the ``single_grain`` virtual test: name -> Parameter (default, unit, meaning, bounds).
 #: Version of this test's method; raise it when a change of the code changes its results, so that
 #: runs made before get other run ids and are not reused (``riceomm.sweeps.tasks.virtual_task``).
 METHOD_VERSION = 1
 
+#: Parameters of the ``single_grain`` virtual test: name -> Parameter (default, unit, meaning, bounds).
 PARAMS = {
     "water_ratio": Parameter(1.4, "", "Table 1 grain shape: 1.2, 1.4 or 1.6"),
     "n_beads": Parameter(125, "", "beads per grain (paper: 125)", low=2),
