@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from riceomm.compare.calibration import calibrate
-from riceomm.compare.simulate import simulate_adhesion
+from riceomm.compare.simulate import ADHESION_CONDITION_PARAMS, setting_tag, simulate_adhesion
 from riceomm.effects import Model, available
 from riceomm.engine import EngineSettings
 from riceomm.measurements.dataset import load_paper_measurements
@@ -44,6 +44,9 @@ from riceomm.sweeps.catalog import Catalog
 from riceomm.sweeps.runner import TaskRunner
 from riceomm.virtual.adhesion import PARAMS
 from riceomm.virtual.params import resolve
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from faithfulness_molding import numbers, seed_se, seed_z, write_json  # noqa: E402  the same statistics
 
 FULL = "approach_speed=0.05,hold_time=10,relax_time=4,smooth_time=0.1"
 NAME = "faithfulness_adhesion.py"
@@ -66,7 +69,7 @@ def parse_settings(text: str) -> dict:
             raise SystemExit(f"{NAME}: --full {item!r}: give KEY=VALUE (a number, true or false)") from None
     if not out:
         raise SystemExit(f"{NAME}: --full {text!r}: no setting given")
-    fixed = sorted({"water_ratio", "preload", "seed"} & set(out))
+    fixed = sorted(set(ADHESION_CONDITION_PARAMS) & set(out))
     if fixed:
         raise SystemExit(f"{NAME}: --full {fixed}: these come from the conditions and seeds")
     try:
@@ -76,54 +79,47 @@ def parse_settings(text: str) -> dict:
     return out
 
 
-def numbers(text: str, name: str) -> list[float]:
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise SystemExit(f"{NAME}: {name} {text!r}: give numbers joined by commas") from None
-    if not vals or any(v <= 0 for v in vals):
-        raise SystemExit(f"{NAME}: {name} {text!r}: every value must be > 0")
-    return vals
-
-
-def z_of(a: np.ndarray, b: np.ndarray) -> float:
-    """(mean a - mean b) / se, se from both spreads (unpaired)."""
-    se = np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))
-    return float((a.mean() - b.mean()) / se) if se > 0 else float("nan")
-
-
 def compare_settings(forces: dict, settings: list[str], models: list[str], measured_se: dict) -> pd.DataFrame:
     """forces[(model, setting)]: DataFrame of preload_mN, seed, value [mN]; measured_se: preload [mN]
     -> standard error [mN] of the measured mean. One row per model, setting (other than quick) and
     preload: both means and sds; z against the seed spreads alone and z_loop against the loop's
     noise for the row (the seed spreads and the measurement's se); for effects the shifts and their z."""
+    def at(model, setting, p):  # the pull-off forces [mN] at preload p, indexed by seed
+        f = forces[(model, setting)]
+        return f[f["preload_mN"] == p].set_index("seed")["value"].sort_index()
+
     rows = []
     for m in models:
         for s in settings[1:]:
             for p in sorted(forces[(m, "quick")]["preload_mN"].unique()):
-                def at(model, setting):
-                    f = forces[(model, setting)]
-                    return f[f["preload_mN"] == p].set_index("seed")["value"].sort_index()
-                q, f = at(m, "quick"), at(m, s)
+                q, f = at(m, "quick", p), at(m, s, p)
                 row = {"model": m, "setting": s, "preload [mN]": p, "quick_mean [mN]": q.mean(),
                        "quick_sd [mN]": q.std(ddof=1), "other_mean [mN]": f.mean(), "other_sd [mN]": f.std(ddof=1),
-                       "n": len(q), "z": z_of(q.values, f.values)}
-                se_loop = np.sqrt(q.var(ddof=1) / len(q) + f.var(ddof=1) / len(f) + measured_se.get(p, np.nan) ** 2)
+                       "n": len(q), "z": seed_z(q.values, f.values)}
+                se_loop = np.sqrt(seed_se(q, f) ** 2 + measured_se.get(p, np.nan) ** 2)
                 row["z_loop"] = float((q.mean() - f.mean()) / se_loop)
                 if m != "base":
-                    dq, df = (q - at("base", "quick")).dropna(), (f - at("base", s)).dropna()
+                    dq, df = (q - at("base", "quick", p)).dropna(), (f - at("base", s, p)).dropna()
                     row.update({"shift_quick [mN]": dq.mean(), "shift_other [mN]": df.mean(),
-                                "z_shift": z_of(dq.values, df.values)})
+                                "z_shift": seed_z(dq.values, df.values)})
                 rows.append(row)
     return pd.DataFrame(rows)
 
 
-def temperatures(work: Path, set_temperature: float) -> dict:
-    """Mean kinetic temperature per phase over the runs under ``work``, relative to the set one."""
+def setting_runs(work: Path, setting: str, params: dict) -> list[Path]:
+    """The run folders of one setting under ``work/setting``: those whose point folder carries the
+    setting's tag (an earlier invocation's other ``--full`` shares the folder ``work/full``)."""
+    tag = setting_tag(params or None)
+    return [f.parent for f in (work / setting).rglob("result.json")
+            if f.parent.parent.name.endswith(tag) and (tag or "-test" not in f.parent.parent.name)]
+
+
+def temperatures(runs: list[Path], set_temperature: float) -> dict:
+    """Mean kinetic temperature per phase over the runs' folders, relative to the set one."""
     per = {}
-    for f in work.rglob("result.json"):
-        d = json.loads(f.read_text()).get("kinetic_temperature_mean [epsilon/k_B]", {})
-        for phase, t in d.items():
+    for d in runs:
+        got = json.loads((d / "result.json").read_text()).get("kinetic_temperature_mean [epsilon/k_B]", {})
+        for phase, t in got.items():
             per.setdefault(phase, []).append(t / set_temperature)
     return {ph: {"mean": float(np.mean(v)), "max": float(np.max(v)), "n": len(v)} for ph, v in per.items()}
 
@@ -143,7 +139,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.seeds < 2:
         raise SystemExit(f"{NAME}: --seeds must be >= 2 (the noise is the seed spread)")
-    preloads = numbers(a.preloads, "--preloads")
+    preloads = numbers(a.preloads, "--preloads", NAME)
     full = parse_settings(a.full)
     effects = [] if a.effects == "none" else [e.strip() for e in a.effects.split(",") if e.strip()]
     unknown = [e for e in effects if e not in available()]
@@ -174,11 +170,12 @@ def main(argv=None) -> int:
             f = pd.DataFrame(rows)
             f["value"] = f["value"] * 1e3  # N -> mN
             forces[(m, s)] = f
-        out["temperature_over_set"][s] = temperatures(work / s, engine.temperature)
     runs = Catalog(work / "simulations").table()
-    for s in settings:  # one run's own time on its worker [s] (the runs of a setting, made or reused)
-        mine = runs[runs["out_dir"].map(lambda d: Path(d).is_relative_to((work / s).resolve()) or
-                                        Path(d).is_relative_to(work / s))]
+    for s, params in settings.items():  # per setting: kinetic temperatures, one run's own time on its worker [s]
+        folders = setting_runs(work, s, params)
+        out["temperature_over_set"][s] = temperatures(folders, engine.temperature)
+        where = {f.resolve() for f in folders}
+        mine = runs[runs["out_dir"].map(lambda d: Path(d).resolve() in where)]
         out["run_s"][s] = float((mine["finished_at"] - mine["started_at"]).mean())
     meas = load_paper_measurements()
     meas = meas[(meas["observable"] == "grain_adhesion_force") & np.isclose(meas["water_ratio"], a.water_ratio)]
@@ -197,9 +194,7 @@ def main(argv=None) -> int:
         temps = ", ".join(f"{ph} {v['mean']:.2f} (max {v['max']:.2f})" for ph, v in out["temperature_over_set"][s].items())
         print(f"{s}: {out['run_s'][s]:.1f} s per run (its worker's time, {a.workers if a.workers is not None else 'one per core'} "
               f"workers); kinetic temperature / set: {temps}")
-    if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=1, default=float) + "\n")
-        print(f"wrote {a.json}")
+    write_json(a.json, out)
     return 0
 
 

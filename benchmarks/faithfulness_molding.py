@@ -35,14 +35,34 @@ from riceomm.sweeps.runner import TaskRunner
 OBSERVABLES = ("rice_ball_void_fraction", "rice_ball_coordination_number")
 
 
-def numbers(text: str, name: str) -> list[float]:
+def numbers(text: str, name: str, script: str = "faithfulness_molding.py") -> list[float]:
+    """Option ``name``'s comma-separated positive numbers; a bad one exits naming ``script``, the option and the text."""
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise SystemExit(f"faithfulness_molding.py: {name} {text!r}: give numbers joined by commas") from None
+        raise SystemExit(f"{script}: {name} {text!r}: give numbers joined by commas") from None
     if not vals or any(v <= 0 for v in vals):
-        raise SystemExit(f"faithfulness_molding.py: {name} {text!r}: every value must be > 0")
+        raise SystemExit(f"{script}: {name} {text!r}: every value must be > 0")
     return vals
+
+
+def seed_se(a, b) -> float:
+    """Standard error of mean(a) - mean(b) from both replicate spreads (unpaired; a, b 1-d, n >= 2 each)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b)))
+
+
+def seed_z(a, b) -> float:
+    """(mean a - mean b) / :func:`seed_se` (NaN where both spreads are 0)."""
+    se = seed_se(a, b)
+    return float((np.mean(a) - np.mean(b)) / se) if se > 0 else float("nan")
+
+
+def write_json(path, out: dict) -> None:
+    """Write a benchmark's result document (when ``--json`` names a file) and say so."""
+    if path:
+        Path(path).write_text(json.dumps(out, indent=1, default=float) + "\n")
+        print(f"wrote {path}")
 
 
 def compare_sizes(quick: pd.DataFrame, full: pd.DataFrame) -> pd.DataFrame:
@@ -50,11 +70,10 @@ def compare_sizes(quick: pd.DataFrame, full: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (m, obs), q in quick.groupby(["fill_mass_g", "observable"]):
         f = full[(full["fill_mass_g"] == m) & (full["observable"] == obs)]
-        se = np.sqrt(q["value"].var(ddof=1) / len(q) + f["value"].var(ddof=1) / len(f))
         rows.append({"fill_mass [g]": m, "observable": obs, "quick_mean": q["value"].mean(),
                      "quick_sd": q["value"].std(ddof=1), "full_mean": f["value"].mean(),
                      "full_sd": f["value"].std(ddof=1), "n_quick": len(q), "n_full": len(f),
-                     "z": (q["value"].mean() - f["value"].mean()) / se if se > 0 else np.nan})
+                     "z": seed_z(q["value"], f["value"])})
     return pd.DataFrame(rows)
 
 
@@ -95,9 +114,7 @@ def main(argv=None) -> int:
     print(table.round(4).to_string(index=False))
     print(f"quick {out['quick_wall_s']:.0f} s for {out['quick_runs']} runs, full {out['full_wall_s']:.0f} s for "
           f"{out['full_runs']} runs (walls, {a.workers if a.workers is not None else 'one per core'} workers)")
-    if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=1, default=float) + "\n")
-        print(f"wrote {a.json}")
+    write_json(a.json, out)
     return 0
 
 

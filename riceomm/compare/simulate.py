@@ -171,12 +171,21 @@ def key_float(x) -> float:
     return float(f"{float(x):.10g}")
 
 
+#: Parameters of the adhesion test that a condition and a replicate set (``test_params`` may not).
+ADHESION_CONDITION_PARAMS = ("water_ratio", "preload", "seed")
+
+
+def setting_tag(test_params: dict | None) -> str:
+    """The suffix of a run folder made with other test parameters than the defaults ("" for none)."""
+    return f"-test{zlib.crc32(json.dumps(test_params, sort_keys=True).encode()):08x}" if test_params else ""
+
+
 def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
                       runner=None, test_params: dict | None = None):
     """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed. ``test_params``:
     further parameters of the adhesion test (``riceomm.virtual.adhesion.PARAMS``, e.g. a longer
     ``hold_time`` [tau]); not water_ratio, preload or seed, which come from the conditions."""
-    fixed = sorted({"water_ratio", "preload", "seed"} & set(test_params or {}))
+    fixed = sorted(set(ADHESION_CONDITION_PARAMS) & set(test_params or {}))
     if fixed:
         raise ValueError(f"simulate_adhesion: test_params {fixed} come from the conditions and seeds")
     keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
@@ -187,9 +196,8 @@ def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFra
             label = f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}"
             params = {**(test_params or {}), "water_ratio": float(c["water_ratio"]), "preload": preload,
                       "seed": condition_seed(seed, f"adhesion/{label}")}
-            setting = label + (f"-test{zlib.crc32(json.dumps(test_params, sort_keys=True).encode()):08x}"
-                               if test_params else "")  # another setting of the test: another folder
-            point = Path(out_dir) / "adhesion" / f"model-{model.key()}" / setting / f"seed{seed}-s{params['seed']}"
+            point = (Path(out_dir) / "adhesion" / f"model-{model.key()}" / (label + setting_tag(test_params))
+                     / f"seed{seed}-s{params['seed']}")
             tasks.append(virtual_task("adhesion", params, model, engine, point, "compare:adhesion", label))
             conds.append((c, seed))
     results = _run(runner, tasks, "adhesion test") if tasks else []

@@ -177,17 +177,19 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     for i in glued:
         spring.addParticle(int(i), [0.0, 0.0, 0.0])
     spring.setForceGroup(9)
-    # force_hold: the preload as a constant downward force shared by the same top layer (the plunger
-    # face under force control, no servo); hold_f [epsilon/sigma] per bead, 0 outside the hold
-    press = openmm.CustomExternalForce("hold_f*z")
-    press.addGlobalParameter("hold_f", 0.0)
-    for i in glued:
-        press.addParticle(int(i), [])
-    press.setForceGroup(7)
+    apparatus = [plunger, tether, spring]
+    if p["force_hold"]:  # the preload as a constant downward force shared by the same top layer (the
+        # plunger face under force control, no servo); hold_f [epsilon/sigma] per bead, 0 outside the hold
+        press = openmm.CustomExternalForce("hold_f*z")
+        press.addGlobalParameter("hold_f", 0.0)
+        for i in glued:
+            press.addParticle(int(i), [])
+        press.setForceGroup(7)
+        apparatus.append(press)
 
     effects = model.effects()
     model_groups = {e.group for e in effects}  # every inter-grain effect counts in the pull-off force
-    sim = make_simulation(asm, effects, engine, p["seed"], apparatus=(plunger, tether, spring, press))
+    sim = make_simulation(asm, effects, engine, p["seed"], apparatus=apparatus)
     ctx = sim.context
     dt = engine.dt
     every = p["sample_interval"]
@@ -217,7 +219,7 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
         zc = x[top, 2].mean()
         zp = ctx.getParameter("z_plunger")
         f_plunger = (2 * ctx.getParameter("plunger_k") * np.clip(x[top, 2] - zp + rb, 0, None).sum()
-                     + ctx.getParameter("hold_f") * len(glued))
+                     + (ctx.getParameter("hold_f") * len(glued) if p["force_hold"] else 0.0))
         f_contact = -float(f[top, 2].sum())  # tensile positive: the layer pulls the top grain down
         f_spring = (ctx.getParameter("glue_k") * (glue_z0 + ctx.getParameter("pull_dz") - x[glued, 2]).sum()
                     if np.isfinite(anchor) else 0.0)
@@ -263,7 +265,8 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
             z_p += float(np.clip(0.2 * err / p["servo_k"], -0.01, 0.01))  # short average, gentle steps
             ctx.setParameter("z_plunger", z_p)
         hold_forces.append(row["plunger_force [epsilon/sigma]"])
-    ctx.setParameter("hold_f", 0.0)
+    if p["force_hold"]:
+        ctx.setParameter("hold_f", 0.0)
     preload_force = float(np.mean(hold_forces[len(hold_forces) // 2:])) if hold_forces else float(recent[-1])
     x = read_state(ctx)["positions"]
     tree_bottom = cKDTree(x[bottom])
