@@ -36,14 +36,12 @@ import numpy as np
 import pandas as pd
 
 from riceomm.compare.calibration import calibrate
-from riceomm.compare.simulate import ADHESION_CONDITION_PARAMS, setting_tag, simulate_adhesion
+from riceomm.compare.simulate import check_adhesion_test_params, setting_tag, simulate_adhesion
 from riceomm.effects import Model, available
 from riceomm.engine import EngineSettings
 from riceomm.measurements.dataset import load_paper_measurements
 from riceomm.sweeps.catalog import Catalog
 from riceomm.sweeps.runner import TaskRunner
-from riceomm.virtual.adhesion import PARAMS
-from riceomm.virtual.params import resolve
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from faithfulness_molding import numbers, seed_se, seed_z, write_json  # noqa: E402  the same statistics
@@ -69,11 +67,8 @@ def parse_settings(text: str) -> dict:
             raise SystemExit(f"{NAME}: --full {item!r}: give KEY=VALUE (a number, true or false)") from None
     if not out:
         raise SystemExit(f"{NAME}: --full {text!r}: no setting given")
-    fixed = sorted(set(ADHESION_CONDITION_PARAMS) & set(out))
-    if fixed:
-        raise SystemExit(f"{NAME}: --full {fixed}: these come from the conditions and seeds")
     try:
-        resolve(PARAMS, out, "adhesion")
+        check_adhesion_test_params(out)
     except ValueError as exc:
         raise SystemExit(f"{NAME}: --full: {exc}") from None
     return out

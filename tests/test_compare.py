@@ -197,6 +197,11 @@ def test_another_setting_of_the_pull_off_test_is_another_run_in_another_folder_w
     with pytest.raises(ValueError, match="preload"):
         simulate_adhesion(Model(), scale, cond, [1], tmp_path, EngineSettings(), print, runner=PlanningRunner(),
                           test_params={"preload": 5.0})
+    for bad, msg in (({"hold_tme": 10.0}, r"unknown parameter\(s\) \['hold_tme'\]"),
+                     ({"hold_time": -1.0}, "hold_time=-1.0 is outside")):
+        with pytest.raises(ValueError, match=msg):  # before any run is planned
+            simulate_adhesion(Model(), scale, cond, [1], tmp_path, EngineSettings(), print, runner=PlanningRunner(),
+                              test_params=bad)
 
 
 def test_quick_moulding_scores_the_void_fraction_and_names_the_coordination_number_unscored(tmp_path):

@@ -23,6 +23,8 @@ from ..engine import SimulationBlewUpError
 from ..protocols.compression import CompressionSpec, RunConfig
 from ..protocols.sweep import load_system
 from ..sweeps.tasks import compression_task, virtual_task
+from ..virtual.adhesion import PARAMS as ADHESION_PARAMS
+from ..virtual.params import resolve
 from .calibration import grain_curve, grain_modulus
 
 
@@ -180,14 +182,20 @@ def setting_tag(test_params: dict | None) -> str:
     return f"-test{zlib.crc32(json.dumps(test_params, sort_keys=True).encode()):08x}" if test_params else ""
 
 
+def check_adhesion_test_params(test_params: dict) -> None:
+    """Refuse (ValueError) an unknown name, a bad value, or one of :data:`ADHESION_CONDITION_PARAMS`."""
+    fixed = sorted(set(ADHESION_CONDITION_PARAMS) & set(test_params))
+    if fixed:
+        raise ValueError(f"simulate_adhesion: test_params {fixed} come from the conditions and seeds")
+    resolve(ADHESION_PARAMS, test_params, "adhesion")
+
+
 def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
                       runner=None, test_params: dict | None = None):
     """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed. ``test_params``:
     further parameters of the adhesion test (``riceomm.virtual.adhesion.PARAMS``, e.g. a longer
     ``hold_time`` [tau]); not water_ratio, preload or seed, which come from the conditions."""
-    fixed = sorted(set(ADHESION_CONDITION_PARAMS) & set(test_params or {}))
-    if fixed:
-        raise ValueError(f"simulate_adhesion: test_params {fixed} come from the conditions and seeds")
+    check_adhesion_test_params(test_params or {})
     keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
     tasks, conds = [], []
     for _, c in keys.iterrows():
