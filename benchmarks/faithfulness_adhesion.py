@@ -7,8 +7,9 @@
 
 The loop's ``adhesion`` target is the five-grain pull-off test (``riceomm.virtual.adhesion``) at
 W/R 1.4 and the paper's preloads [mN], pulled at the paper's 1 mm/s (0.1 sigma/tau through the
-physical scale), with quick choices the paper does not fix: the plunger approaches at 0.2 sigma/tau,
-holds the preload 2 tau (0.2 s), the set-up relaxes 1 tau and the force is averaged over 0.5 tau.
+physical scale), with quick choices the paper does not fix: the plunger approaches at 0.2 sigma/tau
+until the contacts carry the preload, stays there 2 tau (0.2 s), the set-up relaxes 1 tau and the
+force is averaged over 0.5 tau.
 The full setting (``--full``, the test's parameter names) approaches 4 x slower, holds 5 x longer
 (1 s), relaxes 4 tau (two relaxation times 1/friction) and averages over 0.1 tau (the paper's
 100 Hz sampling is 0.1 tau). ``--each`` also runs every override of ``--full`` alone, to say which
@@ -44,61 +45,22 @@ from riceomm.sweeps.catalog import Catalog
 from riceomm.sweeps.runner import TaskRunner
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from faithfulness_molding import numbers, seed_se, seed_z, write_json  # noqa: E402  the same statistics
+from faithfulness_molding import compare_settings as _compare_settings  # noqa: E402  the same statistics
+from faithfulness_molding import numbers, parse_settings as _parse_settings, write_json  # noqa: E402
 
 FULL = "approach_speed=0.05,hold_time=10,relax_time=4,smooth_time=0.1"
 NAME = "faithfulness_adhesion.py"
 
 
 def parse_settings(text: str) -> dict:
-    """'key=value,...' -> {key: float}, every key a parameter of the adhesion test, checked."""
-    out = {}
-    for item in (x.strip() for x in text.split(",") if x.strip()):
-        key, sep, value = item.partition("=")
-        value = value.strip().lower()
-        if not sep:
-            raise SystemExit(f"{NAME}: --full {item!r}: give KEY=VALUE (a number, true or false)")
-        if value in ("true", "false"):
-            out[key.strip()] = value == "true"
-            continue
-        try:
-            out[key.strip()] = float(value)
-        except ValueError:
-            raise SystemExit(f"{NAME}: --full {item!r}: give KEY=VALUE (a number, true or false)") from None
-    if not out:
-        raise SystemExit(f"{NAME}: --full {text!r}: no setting given")
-    try:
-        check_adhesion_test_params(out)
-    except ValueError as exc:
-        raise SystemExit(f"{NAME}: --full: {exc}") from None
-    return out
+    """'key=value,...' -> {key: float or bool}, every key a parameter of the adhesion test, checked."""
+    return _parse_settings(text, check_adhesion_test_params, NAME)
 
 
 def compare_settings(forces: dict, settings: list[str], models: list[str], measured_se: dict) -> pd.DataFrame:
-    """forces[(model, setting)]: DataFrame of preload_mN, seed, value [mN]; measured_se: preload [mN]
-    -> standard error [mN] of the measured mean. One row per model, setting (other than quick) and
-    preload: both means and sds; z against the seed spreads alone and z_loop against the loop's
-    noise for the row (the seed spreads and the measurement's se); for effects the shifts and their z."""
-    def at(model, setting, p):  # the pull-off forces [mN] at preload p, indexed by seed
-        f = forces[(model, setting)]
-        return f[f["preload_mN"] == p].set_index("seed")["value"].sort_index()
-
-    rows = []
-    for m in models:
-        for s in settings[1:]:
-            for p in sorted(forces[(m, "quick")]["preload_mN"].unique()):
-                q, f = at(m, "quick", p), at(m, s, p)
-                row = {"model": m, "setting": s, "preload [mN]": p, "quick_mean [mN]": q.mean(),
-                       "quick_sd [mN]": q.std(ddof=1), "other_mean [mN]": f.mean(), "other_sd [mN]": f.std(ddof=1),
-                       "n": len(q), "z": seed_z(q.values, f.values)}
-                se_loop = np.sqrt(seed_se(q, f) ** 2 + measured_se.get(p, np.nan) ** 2)
-                row["z_loop"] = float((q.mean() - f.mean()) / se_loop)
-                if m != "base":
-                    dq, df = (q - at("base", "quick", p)).dropna(), (f - at("base", s, p)).dropna()
-                    row.update({"shift_quick [mN]": dq.mean(), "shift_other [mN]": df.mean(),
-                                "z_shift": seed_z(dq.values, df.values)})
-                rows.append(row)
-    return pd.DataFrame(rows)
+    """forces[(model, setting)]: DataFrame of preload_mN, seed, value [mN]; the rows of
+    :func:`faithfulness_molding.compare_settings` per preload [mN]."""
+    return _compare_settings(forces, settings, models, measured_se, "preload_mN", "preload [mN]", "mN")
 
 
 def setting_runs(work: Path, setting: str, params: dict) -> list[Path]:
@@ -144,7 +106,7 @@ def main(argv=None) -> int:
     if a.each and len(full) > 1:
         settings.update({k: {k: v} for k, v in full.items()})
     t0 = time.perf_counter()
-    engine = EngineSettings()
+    engine = EngineSettings(threads=1 if a.workers != 0 else None)  # one thread per worker: no oversubscription
     base = Model()
     scale = calibrate(base, engine=engine)
     models = {"base": base, **{e: base.with_effects({"type": e}) for e in effects}}

@@ -65,6 +65,64 @@ def write_json(path, out: dict) -> None:
         print(f"wrote {path}")
 
 
+def parse_settings(text: str, check, script: str, option: str = "--full") -> dict:
+    """'key=value,...' -> {key: float or bool} of a virtual test's parameters, checked by ``check``
+    (a ValueError names the bad one); a bad item exits naming ``script``, ``option`` and the item."""
+    out = {}
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        key, sep, value = item.partition("=")
+        value = value.strip().lower()
+        if not sep:
+            raise SystemExit(f"{script}: {option} {item!r}: give KEY=VALUE (a number, true or false)")
+        if value in ("true", "false"):
+            out[key.strip()] = value == "true"
+            continue
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise SystemExit(f"{script}: {option} {item!r}: give KEY=VALUE (a number, true or false)") from None
+    if not out:
+        raise SystemExit(f"{script}: {option} {text!r}: no setting given")
+    try:
+        check(out)
+    except ValueError as exc:
+        raise SystemExit(f"{script}: {option}: {exc}") from None
+    return out
+
+
+def compare_settings(values: dict, settings: list[str], models: list[str], measured_se: dict,
+                     condition: str, label: str, unit: str) -> pd.DataFrame:
+    """values[(model, setting)]: DataFrame of ``condition``, seed, value [``unit``]; measured_se:
+    condition value -> standard error [unit] of the measured mean. One row per model, setting (other
+    than the first, the reference) and condition (column ``label``): both means and sds; z against
+    the seed spreads alone and z_loop against the loop's noise for the row (the seed spreads and the
+    measurement's se); for the models other than "base" their shifts (model - base, seed by seed) and
+    the z of the shifts' difference (the sensitivity the loop's score test reads)."""
+    ref = settings[0]
+
+    def at(model, setting, c):  # the values at condition c, indexed by seed
+        f = values[(model, setting)]
+        return f[f[condition] == c].set_index("seed")["value"].sort_index()
+
+    rows = []
+    for m in models:
+        for s in settings[1:]:
+            for c in sorted(values[(m, ref)][condition].unique()):
+                q, f = at(m, ref, c), at(m, s, c)
+                row = {"model": m, "setting": s, label: c, f"{ref}_mean [{unit}]": q.mean(),
+                       f"{ref}_sd [{unit}]": q.std(ddof=1), f"other_mean [{unit}]": f.mean(),
+                       f"other_sd [{unit}]": f.std(ddof=1), "n": len(q), "z": seed_z(q.values, f.values)}
+                se_loop = np.sqrt(seed_se(q, f) ** 2 + measured_se.get(c, np.nan) ** 2)
+                row["z_loop"] = float((q.mean() - f.mean()) / se_loop)
+                if m != "base":
+                    dq, df = (q - at("base", ref, c)).dropna(), (f - at("base", s, c)).dropna()
+                    row.update({f"shift_{ref} [{unit}]": dq.mean(), f"shift_other [{unit}]": df.mean(),
+                                "z_shift": seed_z(dq.values, df.values),
+                                "shift_over_se_loop": float(dq.mean() / measured_se.get(c, np.nan))})
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def compare_sizes(quick: pd.DataFrame, full: pd.DataFrame) -> pd.DataFrame:
     """One row per fill mass and observable: mean, sd, n of each size and z (quick - full) / se."""
     rows = []
@@ -90,7 +148,7 @@ def main(argv=None) -> int:
         raise SystemExit("faithfulness_molding.py: --seeds must be >= 2 (the noise is the seed spread)")
     masses, speeds = numbers(a.masses, "--masses"), numbers(a.speed, "--speed")
     t0 = time.perf_counter()
-    engine = EngineSettings()
+    engine = EngineSettings(threads=1 if a.workers != 0 else None)  # one thread per worker: no oversubscription
     model = Model()
     scale = calibrate(model, engine=engine)
     cond = pd.DataFrame([{"water_ratio": 1.4, "fill_mass_g": m, "speed_mm_s": v} for m in masses for v in speeds])

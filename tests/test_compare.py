@@ -204,6 +204,40 @@ def test_another_setting_of_the_pull_off_test_is_another_run_in_another_folder_w
                               test_params=bad)
 
 
+def test_another_setting_of_the_moulding_test_is_another_run_with_the_same_seeds(tmp_path):
+    """benchmarks/faithfulness_molding_settings.py runs the loop's moulding with another time step: its
+    runs and folders are its own, the replicate seeds and the packing folder the same; the conditions'
+    and the physical scale's parameters cannot be overridden, unknown names are refused up front."""
+    from riceomm.compare.batch import Planned, PlanningRunner
+    from riceomm.compare.simulate import QUICK_MOLDING_SETTING, simulate_molding
+    from riceomm.effects import Model
+    from riceomm.engine import EngineSettings
+    from riceomm.physical import PhysicalScale
+
+    cond = pd.DataFrame({"water_ratio": [1.4], "fill_mass_g": [24.0], "speed_mm_s": [10.0]})
+    scale = PhysicalScale(sigma_mm=0.68, stress_kpa=0.14)
+    got = []
+    for params, quick in (({}, True), ({"dt": 0.004}, True), (None, True), (None, False),
+                          (dict(QUICK_MOLDING_SETTING), True)):
+        cap = PlanningRunner()
+        with pytest.raises(Planned):
+            simulate_molding(Model(), scale, cond, [1, 2], tmp_path, EngineSettings(), print, runner=cap,
+                             test_params=params, quick=quick)
+        got.append(cap.tasks)
+    assert not ({t["run_id"] for t in got[0]} & {t["run_id"] for t in got[1]})
+    assert not ({t["out_dir"] for t in got[0]} & {t["out_dir"] for t in got[1]})
+    assert [t["test_params"]["seed"] for t in got[0]] == [t["test_params"]["seed"] for t in got[1]]
+    assert got[1][0]["test_params"]["dt"] == 0.004 and "dt" not in got[0][0]["test_params"]
+    # no test_params: the loop's setting - QUICK_MOLDING_SETTING at the quick scale, the defaults at full size
+    assert [t["run_id"] for t in got[2]] == [t["run_id"] for t in got[4]]
+    assert "dt" not in got[3][0]["test_params"] and got[3][0]["kwargs"]["system"] == "paper27"
+    for bad, msg in (({"tau_s": 1.0}, "come from the conditions"), ({"fill_mass_g": 20.0}, "come from the conditions"),
+                     ({"d_t": 0.004}, r"unknown parameter\(s\) \['d_t'\]"), ({"dt": -1.0}, "dt=-1.0 is outside")):
+        with pytest.raises(ValueError, match=msg):
+            simulate_molding(Model(), scale, cond, [1], tmp_path, EngineSettings(), print, runner=PlanningRunner(),
+                             test_params=bad)
+
+
 def test_quick_moulding_scores_the_void_fraction_and_names_the_coordination_number_unscored(tmp_path):
     """benchmarks/faithfulness_molding.py: the quick 8-grain packing's coordination number is 15-25 %
     below the paper-size one (z -2.4 and -13), so the quick scale leaves it out - and says so."""

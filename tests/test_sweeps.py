@@ -294,6 +294,7 @@ def test_a_raised_method_version_gives_a_virtual_test_other_run_ids(tmp_path, mo
     """A test whose code changed its results raises its METHOD_VERSION: its runs get other ids (the
     old ones are not reused); version 1 keeps the ids of the runs made before versions existed."""
     params = {"water_ratio": 1.4, "preload": 20.0, "seed": 3}
+    monkeypatch.setitem(T.METHOD_VERSIONS, "adhesion", 1)
     made = lambda: T.virtual_task("adhesion", params, Model(), EngineSettings(), tmp_path, "s", "p")["run_id"]  # noqa: E731
     v1 = made()
     ident = {"kind": "adhesion", "params": params, "model": Model().to_dict(), "kwargs": {},

@@ -167,6 +167,31 @@ molding_stress = [1.0, 8.0]   # epsilon/sigma^3
     pd.testing.assert_frame_equal(again, df)
 
 
+def test_molding_time_step_is_its_own_and_the_packing_stays_the_engines(tmp_path):
+    """``dt`` [tau] steps the moulding (samples fall on multiples of it) while the loose fill is packed
+    at the engine's dt: both settings of one seed start from one cached packing."""
+    from riceomm.virtual.molding import molding_test
+    params = {"n_beads": 40, "fill_mass_g": 24.0, "speed_mm_s": 1.0, "tau_s": 2.0, "molding_stress": 4.0,
+              "hold_time": 0.2, "release_time": 0.4, "final_relax_time": 0.1, "relax_time": 0.1, "seed": 3}
+    cache = tmp_path / "packings"
+    got = {}
+    for dt in (None, 0.004):
+        out = tmp_path / f"dt{dt}"
+        rows = molding_test({**params, **({} if dt is None else {"dt": dt})}, out, CPU, packing_cache=cache, **QUIET)
+        trace = pd.read_csv(out / "trace.csv")
+        step = dt or CPU.dt
+        ticks = trace["time [tau]"].to_numpy() / step
+        assert np.allclose(ticks, np.round(ticks), atol=1e-6)  # every sample after a whole number of steps
+        got[dt] = ({r["observable"]: r["value"] for r in rows}, json.loads((out / "result.json").read_text()))
+    assert len(list(cache.glob("packing-*.npz"))) == 1  # one packing for both
+    (a, ra), (b, rb) = got[None], got[0.004]
+    assert ra["packing"] == rb["packing"] and a["initial_void_fraction"] == b["initial_void_fraction"]
+    assert rb["params"]["dt"] == 0.004 and ra["params"]["dt"] is None
+    assert a["void_fraction"] != b["void_fraction"]  # another trajectory
+    with pytest.raises(ValueError, match="dt"):
+        molding_test({**params, "dt": 0.0}, tmp_path / "bad", CPU, packing_cache=cache, **QUIET)
+
+
 # ---- protocol files and registry ------------------------------------------------------------
 
 @pytest.mark.parametrize("name,kind", [("virtual_single_grain", "single_grain"), ("virtual_adhesion", "adhesion"),
@@ -208,8 +233,31 @@ def test_replicate_seeds_give_one_row_per_seed(tmp_path):
     assert mod["value"].iloc[0] == pytest.approx(mod["value"].iloc[1], rel=1e-9)
 
 
+def test_a_still_plunger_holds_the_preload_cool_where_the_old_servo_ran_a_hot_limit_cycle(tmp_path):
+    # the approach stops when the contacts carry the preload; the plunger then stays still, so the
+    # hold's force is the preload less the contacts' relaxation (125-bead grains at the quick
+    # setting: 1.00 +- 0.01 x) and the packing stays near the set temperature. The height servo
+    # of METHOD_VERSION 1 (servo = true) steps at its clip in a limit cycle and heats the packing.
+    params = dict(ADHESION_SMALL, hold_time=2.0, max_pull_distance=0.5, preload=300.0, approach_speed=0.2)
+    got = {}
+    for mode in ("still", "servo"):
+        rows = {r["observable"]: r["value"] for r in adhesion_test(dict(params, servo=mode == "servo"),
+                                                                    tmp_path / mode, CPU, **QUIET)}
+        trace = pd.read_csv(tmp_path / mode / "trace.csv")
+        hold = trace[trace["phase"] == "hold"]
+        got[mode] = (rows["preload_force"], hold["plunger_z [sigma]"].diff().abs().max(),
+                     hold["kinetic_temperature [epsilon/k_B]"].mean() / CPU.temperature,
+                     hold["plunger_force [epsilon/sigma]"].std() / params["preload"])
+    force, moved, heat, spread = got["still"]
+    assert 0.85 < force / params["preload"] < 1.05 and moved == 0.0
+    assert heat < 1.3 and spread < 0.1
+    assert got["servo"][2] > 1.5 and got["servo"][3] > 2 * spread
+    with pytest.raises(ValueError, match="choose one"):
+        adhesion_test(dict(ADHESION_SMALL, servo=True, force_hold=True), tmp_path / "bad", CPU, **QUIET)
+
+
 def test_force_hold_presses_with_the_preload_and_the_layer_carries_it(tmp_path):
-    # force control without the servo: the applied force is the preload exactly, and the layer's
+    # a dead weight instead of the still plunger: the applied force is the preload exactly, and the layer's
     # support of the top grain (contact force, compressive negative) balances it on average
     params = dict(ADHESION_SMALL, hold_time=2.0, max_pull_distance=0.5, force_hold=True)
     rows = {r["observable"]: r["value"] for r in adhesion_test(params, tmp_path, CPU, model=Model(cutoff=WCA), **QUIET)}

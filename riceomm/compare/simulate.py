@@ -24,6 +24,7 @@ from ..protocols.compression import CompressionSpec, RunConfig
 from ..protocols.sweep import load_system
 from ..sweeps.tasks import compression_task, virtual_task
 from ..virtual.adhesion import PARAMS as ADHESION_PARAMS
+from ..virtual.molding import PARAMS as MOLDING_PARAMS
 from ..virtual.params import resolve
 from .calibration import grain_curve, grain_modulus
 
@@ -175,6 +176,14 @@ def key_float(x) -> float:
 
 #: Parameters of the adhesion test that a condition and a replicate set (``test_params`` may not).
 ADHESION_CONDITION_PARAMS = ("water_ratio", "preload", "seed")
+#: The same for the moulding test (the moulding stress and tau come from the physical scale).
+MOLDING_CONDITION_PARAMS = ("water_ratio", "fill_mass_g", "speed_mm_s", "tau_s", "molding_stress", "seed")
+#: The quick scale's moulding setting (moulding test parameters; {}: the test's defaults). A cheaper one,
+#: such as its own time step ``dt`` [tau], only where ``benchmarks/faithfulness_molding_settings.py``
+#: shows it equivalent in the void fraction's levels and in every candidate's shift of it.
+QUICK_MOLDING_SETTING: dict = {}
+CONDITION_PARAMS = {"adhesion": ADHESION_CONDITION_PARAMS, "molding": MOLDING_CONDITION_PARAMS}
+TEST_PARAMS = {"adhesion": ADHESION_PARAMS, "molding": MOLDING_PARAMS}
 
 
 def setting_tag(test_params: dict | None) -> str:
@@ -182,12 +191,18 @@ def setting_tag(test_params: dict | None) -> str:
     return f"-test{zlib.crc32(json.dumps(test_params, sort_keys=True).encode()):08x}" if test_params else ""
 
 
-def check_adhesion_test_params(test_params: dict) -> None:
-    """Refuse (ValueError) an unknown name, a bad value, or one of :data:`ADHESION_CONDITION_PARAMS`."""
-    fixed = sorted(set(ADHESION_CONDITION_PARAMS) & set(test_params))
+def check_test_params(kind: str, test_params: dict) -> None:
+    """Refuse (ValueError) an unknown name, a bad value, or a parameter the conditions and seeds set
+    (:data:`CONDITION_PARAMS`) among ``test_params`` of virtual test ``kind`` ("adhesion", "molding")."""
+    fixed = sorted(set(CONDITION_PARAMS[kind]) & set(test_params))
     if fixed:
-        raise ValueError(f"simulate_adhesion: test_params {fixed} come from the conditions and seeds")
-    resolve(ADHESION_PARAMS, test_params, "adhesion")
+        raise ValueError(f"simulate_{kind}: test_params {fixed} come from the conditions and seeds")
+    resolve(TEST_PARAMS[kind], test_params, kind)
+
+
+def check_adhesion_test_params(test_params: dict) -> None:
+    """:func:`check_test_params` of the adhesion test."""
+    check_test_params("adhesion", test_params)
 
 
 def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
@@ -195,7 +210,7 @@ def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFra
     """Pull-off force [N] per water ratio and preload [mN] (Table 2), one run per seed. ``test_params``:
     further parameters of the adhesion test (``riceomm.virtual.adhesion.PARAMS``, e.g. a longer
     ``hold_time`` [tau]); not water_ratio, preload or seed, which come from the conditions."""
-    check_adhesion_test_params(test_params or {})
+    check_test_params("adhesion", test_params or {})
     keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
     tasks, conds = [], []
     for _, c in keys.iterrows():
@@ -220,22 +235,30 @@ def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFra
 
 
 def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
-                     molding_stress_kpa: float = 3.5, quick=True, runner=None):
+                     molding_stress_kpa: float = 3.5, quick=True, runner=None, test_params: dict | None = None):
     """Void fraction and coordination number after moulding per fill mass [g] and speed [mm/s] (Tables 3-6).
 
     The moulding stops at ``molding_stress_kpa`` (the middle of the paper's 2-5 kPa) through the
     calibrated stress unit; the lid speed maps to a rate through the same tau as the rest.
+    ``test_params``: further parameters of the moulding test (``riceomm.virtual.molding.PARAMS``, e.g.
+    its own time step ``dt`` [tau]); not those of :data:`MOLDING_CONDITION_PARAMS`. None: the loop's
+    setting, :data:`QUICK_MOLDING_SETTING` at the quick scale (``{}``: the test's own defaults).
     """
+    if test_params is None:
+        test_params = dict(QUICK_MOLDING_SETTING) if quick else {}
+    check_test_params("molding", test_params)
     keys = conditions[["water_ratio", "fill_mass_g", "speed_mm_s"]].dropna().drop_duplicates()
     tasks, conds = [], []
     for _, c in keys.iterrows():
         for seed in seeds:
-            params = {"fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
-                      "tau_s": scale.tau_s, "molding_stress": key_float(scale.stress_reduced(molding_stress_kpa)),
+            params = {**(test_params or {}), "fill_mass_g": float(c["fill_mass_g"]),
+                      "speed_mm_s": float(c["speed_mm_s"]), "tau_s": scale.tau_s,
+                      "molding_stress": key_float(scale.stress_reduced(molding_stress_kpa)),
                       "water_ratio": float(c["water_ratio"])}
             label = f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}"
             params["seed"] = condition_seed(seed, f"molding/{label}")
-            point = Path(out_dir) / "molding" / f"model-{model.key()}" / label / f"seed{seed}-s{params['seed']}"
+            point = (Path(out_dir) / "molding" / f"model-{model.key()}" / (label + setting_tag(test_params))
+                     / f"seed{seed}-s{params['seed']}")
             tasks.append(virtual_task("molding", params, model, engine, point, "compare:molding", label,
                                       {"system": "quick8" if quick else "paper27",
                                        "packing_cache": Path(out_dir) / "packings"}))

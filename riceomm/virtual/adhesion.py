@@ -16,10 +16,17 @@ epsilon, cutoff and extra effects):
   (harmonic, ``tether_k``): the grains are glued to the wiper, their upper parts free to deform.
 * **Plunger (preload).** A flat one-sided harmonic wall above the top grain, as the plates of
   :mod:`riceomm.virtual.single_grain`, acting on the top grain's beads at a bead radius from its
-  face. It comes down at ``approach_speed`` until the (averaged) force on it reaches ``preload``,
-  then is force-controlled at the preload for ``hold_time`` (a proportional servo on its height;
-  ``force_hold``: the preload as a constant force shared by the top grain's upper bead layer, the
-  wall withdrawn, no servo steps; the hold runs at 2-3 x the set temperature either way).
+  face. It comes down at ``approach_speed`` until the load on the contacts (the layer's push on
+  the top grain, averaged; it leads the plunger's own force while the grain is driven and equals
+  it at rest) reaches ``preload``, then stays where it is for ``hold_time`` (the paper presses to
+  the preload and pulls; the hold lets the contacts settle under the load). ``force_hold``: the
+  preload held instead as a constant force shared by the top grain's upper bead layer (the wall
+  withdrawn: a dead weight). ``servo``: the method before version 2 (approach until the
+  plunger's own averaged force reaches the preload: the contacts then carry 10-25 % more), a
+  height servo on the plunger force. It cannot hold the force: its step per sample integrates
+  the force error far faster than the top grain, an underdamped mass on its contacts (friction
+  0.5 /tau), can follow, so it runs a limit cycle at its step clip (force +-30 %, the packing
+  driven to 2-3 x the set temperature, more at a higher sampling rate); kept to reproduce those runs.
 * **Pull-off.** The plunger's face is glued to the top grain's upper bead layer (each of those
   beads tethered to where it is at the end of the hold, the tethers together of stiffness
   ``pull_k``: the load cell) and rises at ``pull_speed``. The glue starts compressed by the
@@ -74,7 +81,7 @@ from .single_grain import BEAD_RADIUS
 
 #: Version of this test's method; raise it when a change of the code changes its results, so that
 #: runs made before get other run ids and are not reused (``riceomm.sweeps.tasks.virtual_task``).
-METHOD_VERSION = 1
+METHOD_VERSION = 2  # 2: the plunger holds its position (1: the height servo, now ``servo = true``)
 
 #: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 PARAMS = {
@@ -90,11 +97,12 @@ PARAMS = {
     "gap": Parameter(2 ** (1 / 6), "sigma", "bead-centre distance between neighbouring grains at set-up", low=0.0, low_open=True),
     "wall_k": Parameter(2000.0, "epsilon/sigma^2", "plunger wall stiffness", low=0.0, low_open=True),
     "tether_k": Parameter(1000.0, "epsilon/sigma^2", "substrate tether of the bottom grains' lowest beads", low=0.0, low_open=True),
-    "servo_k": Parameter(200.0, "epsilon/sigma^2", "force-controlled plunger: height step per sample = "
-                "0.2 x (5-sample mean force - preload) / servo_k", low=0.0, low_open=True),
+    "servo": Parameter(False, "", "hold with the height servo of METHOD_VERSION 1 instead of a still plunger "
+                       "(a limit cycle at its step clip: force +-30 %, 2-3 x the set temperature)"),
+    "servo_k": Parameter(200.0, "epsilon/sigma^2", "servo only: height step per sample = "
+                "0.2 x (5-sample mean force - preload) / servo_k, at most 0.01 sigma", low=0.0, low_open=True),
     "force_hold": Parameter(False, "", "hold the preload as a constant force on the top grain's upper bead layer "
-                            "(wall withdrawn) instead of the servo on the wall's height; the hold runs at 2-3 x "
-                            "the set temperature either way (benchmarks/faithfulness_adhesion.py)"),
+                            "(wall withdrawn: a dead weight) instead of a still plunger"),
     "relax_time": Parameter(1.0, "tau", "Langevin relaxation of the set-up before the preload", low=0.0),
     "sample_interval": Parameter(20, "steps", "steps between force samples", low=0.0, low_open=True),
     "smooth_time": Parameter(0.5, "tau", "moving-average window of the force signals", low=0.0),
@@ -133,6 +141,8 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     model = model or Model()
     reach = model.max_cutoff
     p = resolve(PARAMS, params, "adhesion")
+    if p["servo"] and p["force_hold"]:
+        raise ValueError("adhesion: servo = true and force_hold = true are two ways of holding the preload; choose one")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
@@ -232,26 +242,29 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
         return x, row
 
     # 1. approach: the plunger comes down from just above the relaxed top grain until the
-    #    averaged force on it reaches the preload
+    #    averaged load on the contacts reaches the preload (servo: the averaged force on the plunger)
     z_p = float(read_state(ctx)["positions"][top, 2].max()) + rb + 0.1
     ctx.setParameter("z_plunger", z_p)
-    recent = []
+    recent, loads = [], []
     max_approach = (z_p - pos[top, 2].min()) / p["approach_speed"] * 2 + 10.0
     while True:
         z_p -= p["approach_speed"] * every * dt
         ctx.setParameter("z_plunger", z_p)
         x, row = sample("approach")
         recent = (recent + [row["plunger_force [epsilon/sigma]"]])[-5:]
+        # the load the contacts carry: the layer's push on the top grain, which leads the plunger's
+        # force while the grain is driven down (and equals it at rest, so a still plunger holds it)
+        loads = (loads + [-row["contact_force [epsilon/sigma]"]])[-5:]
         # a full 5-sample window (no impact spike), the grain pressed on the layer (not pushed
         # through the solvent)
-        if len(recent) == 5 and np.mean(recent) >= p["preload"] and \
+        if len(recent) == 5 and np.mean(recent if p["servo"] else loads) >= p["preload"] and \
                 cKDTree(x[bottom]).query(x[top], k=1, distance_upper_bound=CONTACT_DISTANCE)[0].min() < CONTACT_DISTANCE:
             break
         if t[0] > max_approach:
             raise SimulationBlewUpError(f"adhesion test: the plunger did not reach the preload {p['preload']} "
                                         f"epsilon/sigma within {max_approach:.1f} tau (force {np.mean(recent):.3g})")
-    # 2. hold at the preload: a proportional servo on the plunger height, or (force_hold) the
-    #    preload as a constant force on the top layer with the wall withdrawn
+    # 2. hold: the plunger stays where it reached the preload; or (force_hold) the preload as a
+    #    constant force on the top layer with the wall withdrawn; or (servo) version 1's height servo
     n_hold = int(round(p["hold_time"] / (every * dt)))
     hold_forces = []
     if p["force_hold"]:
@@ -260,7 +273,7 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     for _ in range(n_hold):
         _, row = sample("hold")
         recent = (recent + [row["plunger_force [epsilon/sigma]"]])[-5:]
-        if not p["force_hold"]:
+        if p["servo"]:
             err = float(np.mean(recent)) - p["preload"]
             z_p += float(np.clip(0.2 * err / p["servo_k"], -0.01, 0.01))  # short average, gentle steps
             ctx.setParameter("z_plunger", z_p)

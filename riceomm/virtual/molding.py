@@ -143,6 +143,9 @@ PARAMS = {
     "sample_interval": Parameter(50, "steps", "steps between stress samples", low=0.0, low_open=True),
     "rescale_interval": Parameter(10, "steps", "steps between box rescales", low=0.0, low_open=True),
     "seed": Parameter(1, "", "seed of the packing orientations and Langevin noise"),
+    "dt": Parameter(None, "tau", "time step of the relaxation, moulding, hold and release (default: the engine's; "
+                    "the loose fill is packed at the engine's, so both time steps start from one packing)",
+                    low=0.0, low_open=True),
 }
 
 
@@ -172,9 +175,10 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     nb, ng = asm.n_beads, asm.n_grains
     v0 = void_fraction(asm.positions, asm.box, grain_spec.bond_length)
     effects = cfg.effects()
-    sim = make_simulation(asm, effects, engine, p["seed"])
+    mould_engine = engine if p["dt"] is None else replace(engine, dt=float(p["dt"]))
+    sim = make_simulation(asm, effects, mould_engine, p["seed"])
     ctx = sim.context
-    dt = engine.dt
+    dt = mould_engine.dt
     openmm.LocalEnergyMinimizer.minimize(ctx, 1e-3, 2000)
     sim.step(int(round(p["relax_time"] / dt)))
     box0 = read_state(ctx)["box"]
