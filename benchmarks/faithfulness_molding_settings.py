@@ -27,11 +27,11 @@ in each setting, on its worker.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
 
-import argparse
 import numpy as np
 import pandas as pd
 
@@ -49,7 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from faithfulness_molding import compare_settings, numbers, parse_settings, write_json  # noqa: E402
 
 NAME = "faithfulness_molding_settings.py"
-OBSERVABLES = {"rice_ball_void_fraction": "void_fraction", "rice_ball_coordination_number": "coordination_number"}
+OBSERVABLES = ("rice_ball_void_fraction", "rice_ball_coordination_number")  # compare's moulding rows
 
 
 def check(params: dict) -> None:

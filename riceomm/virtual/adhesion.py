@@ -61,7 +61,6 @@ The mapping of the paper's mN to epsilon/sigma is done elsewhere (``riceomm.phys
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
