@@ -37,7 +37,7 @@ import numpy as np
 import pandas as pd
 
 from riceomm.compare.calibration import calibrate
-from riceomm.compare.simulate import check_adhesion_test_params, setting_tag, simulate_adhesion
+from riceomm.compare.simulate import of_setting, simulate_adhesion
 from riceomm.effects import Model, available
 from riceomm.engine import EngineSettings
 from riceomm.measurements.dataset import load_paper_measurements
@@ -54,7 +54,7 @@ NAME = "faithfulness_adhesion.py"
 
 def parse_settings(text: str) -> dict:
     """'key=value,...' -> {key: float or bool}, every key a parameter of the adhesion test, checked."""
-    return _parse_settings(text, check_adhesion_test_params, NAME)
+    return _parse_settings(text, "adhesion", NAME)
 
 
 def compare_settings(forces: dict, settings: list[str], models: list[str], measured_se: dict) -> pd.DataFrame:
@@ -66,9 +66,7 @@ def compare_settings(forces: dict, settings: list[str], models: list[str], measu
 def setting_runs(work: Path, setting: str, params: dict) -> list[Path]:
     """The run folders of one setting under ``work/setting``: those whose point folder carries the
     setting's tag (an earlier invocation's other ``--full`` shares the folder ``work/full``)."""
-    tag = setting_tag(params or None)
-    return [f.parent for f in (work / setting).rglob("result.json")
-            if f.parent.parent.name.endswith(tag) and (tag or "-test" not in f.parent.parent.name)]
+    return [f.parent for f in (work / setting).rglob("result.json") if of_setting(f.parent.parent.name, params or None)]
 
 
 def temperatures(runs: list[Path], set_temperature: float) -> dict:

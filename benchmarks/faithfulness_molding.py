@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from riceomm.compare.calibration import calibrate
-from riceomm.compare.simulate import simulate_molding
+from riceomm.compare.simulate import check_test_params, simulate_molding
 from riceomm.effects import Model
 from riceomm.engine import EngineSettings
 from riceomm.sweeps.runner import TaskRunner
@@ -65,9 +65,10 @@ def write_json(path, out: dict) -> None:
         print(f"wrote {path}")
 
 
-def parse_settings(text: str, check, script: str, option: str = "--full") -> dict:
-    """'key=value,...' -> {key: float or bool} of a virtual test's parameters, checked by ``check``
-    (a ValueError names the bad one); a bad item exits naming ``script``, ``option`` and the item."""
+def parse_settings(text: str, kind: str, script: str, option: str = "--full") -> dict:
+    """'key=value,...' -> {key: float or bool}: parameters of virtual test ``kind`` that ``simulate_KIND``
+    takes as ``test_params`` (:func:`riceomm.compare.simulate.check_test_params`); a bad item exits
+    naming ``script``, ``option`` and the item."""
     out = {}
     for item in (x.strip() for x in text.split(",") if x.strip()):
         key, sep, value = item.partition("=")
@@ -84,7 +85,7 @@ def parse_settings(text: str, check, script: str, option: str = "--full") -> dic
     if not out:
         raise SystemExit(f"{script}: {option} {text!r}: no setting given")
     try:
-        check(out)
+        check_test_params(kind, out)
     except ValueError as exc:
         raise SystemExit(f"{script}: {option}: {exc}") from None
     return out

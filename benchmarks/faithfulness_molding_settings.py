@@ -37,7 +37,7 @@ import pandas as pd
 
 from riceomm.compare.batch import Planned, PlanningRunner
 from riceomm.compare.calibration import calibrate
-from riceomm.compare.simulate import check_test_params, setting_tag, simulate_molding
+from riceomm.compare.simulate import of_setting, simulate_molding
 from riceomm.diagnose.loop import DRIFT_STEP, candidate_names
 from riceomm.effects import Model
 from riceomm.engine import EngineSettings
@@ -50,10 +50,6 @@ from faithfulness_molding import compare_settings, numbers, parse_settings, writ
 
 NAME = "faithfulness_molding_settings.py"
 OBSERVABLES = ("rice_ball_void_fraction", "rice_ball_coordination_number")  # compare's moulding rows
-
-
-def check(params: dict) -> None:
-    check_test_params("molding", params)
 
 
 def models_to_compare(effects: list[str], drift: bool) -> dict:
@@ -69,11 +65,8 @@ def models_to_compare(effects: list[str], drift: bool) -> dict:
 
 def run_seconds(runs: pd.DataFrame, params: dict) -> float:
     """Mean time [s] of one run of a setting on its worker (catalog start -> finish); its runs are those
-    whose condition folder carries the setting's tag (:func:`riceomm.compare.simulate.setting_tag`)."""
-    tag = setting_tag(params or None)
-    cond = runs["out_dir"].map(lambda d: Path(d).parent.name)
-    mine = runs[cond.str.endswith(tag) & (cond.str.contains("-test") == bool(tag))] if tag else \
-        runs[~cond.str.contains("-test")]
+    whose condition folder carries the setting's tag (:func:`riceomm.compare.simulate.of_setting`)."""
+    mine = runs[runs["out_dir"].map(lambda d: of_setting(Path(d).parent.name, params or None))]
     return float((mine["finished_at"] - mine["started_at"]).mean())
 
 
@@ -95,8 +88,8 @@ def main(argv=None) -> int:
     if a.speed <= 0:
         raise SystemExit(f"{NAME}: --speed {a.speed}: must be > 0")
     masses = numbers(a.masses, "--masses", NAME)
-    other = parse_settings(a.other, check, NAME, "--other")
-    reference = parse_settings(a.reference, check, NAME, "--reference") if a.reference.strip() else {}
+    other = parse_settings(a.other, "molding", NAME, "--other")
+    reference = parse_settings(a.reference, "molding", NAME, "--reference") if a.reference.strip() else {}
     try:
         effects = [] if a.effects == "none" else candidate_names(a.effects)
     except ValueError as exc:

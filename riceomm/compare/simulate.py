@@ -191,6 +191,12 @@ def setting_tag(test_params: dict | None) -> str:
     return f"-test{zlib.crc32(json.dumps(test_params, sort_keys=True).encode()):08x}" if test_params else ""
 
 
+def of_setting(condition_folder: str, test_params: dict | None) -> bool:
+    """Whether a condition folder's name (``label`` + :func:`setting_tag`) is one of the setting ``test_params``."""
+    tag = setting_tag(test_params)
+    return condition_folder.endswith(tag) if tag else "-test" not in condition_folder
+
+
 def check_test_params(kind: str, test_params: dict) -> None:
     """Refuse (ValueError) an unknown name, a bad value, or a parameter the conditions and seeds set
     (:data:`CONDITION_PARAMS`) among ``test_params`` of virtual test ``kind`` ("adhesion", "molding")."""
@@ -198,11 +204,6 @@ def check_test_params(kind: str, test_params: dict) -> None:
     if fixed:
         raise ValueError(f"simulate_{kind}: test_params {fixed} come from the conditions and seeds")
     resolve(TEST_PARAMS[kind], test_params, kind)
-
-
-def check_adhesion_test_params(test_params: dict) -> None:
-    """:func:`check_test_params` of the adhesion test."""
-    check_test_params("adhesion", test_params)
 
 
 def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
@@ -251,7 +252,7 @@ def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFram
     tasks, conds = [], []
     for _, c in keys.iterrows():
         for seed in seeds:
-            params = {**(test_params or {}), "fill_mass_g": float(c["fill_mass_g"]),
+            params = {**test_params, "fill_mass_g": float(c["fill_mass_g"]),
                       "speed_mm_s": float(c["speed_mm_s"]), "tau_s": scale.tau_s,
                       "molding_stress": key_float(scale.stress_reduced(molding_stress_kpa)),
                       "water_ratio": float(c["water_ratio"])}
