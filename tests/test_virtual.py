@@ -192,6 +192,34 @@ def test_molding_time_step_is_its_own_and_the_packing_stays_the_engines(tmp_path
         molding_test({**params, "dt": 0.0}, tmp_path / "bad", CPU, packing_cache=cache, **QUIET)
 
 
+def test_molding_release_has_its_own_rate_and_says_how_far_it_got(tmp_path):
+    """The release's rate is RELEASE_RATE [1/tau] whatever the moulding's (version 1 lifted the lid at the
+    moulding rate: a slow moulding stayed loaded through the release); a release cut off by its limit
+    is reported (``released`` 0, the stress left, a log line), not passed off as a load-free ball."""
+    from riceomm.virtual.molding import RELEASE_RATE, molding_test
+    params = {"n_beads": 40, "fill_mass_g": 24.0, "speed_mm_s": 1.0, "tau_s": 2.0, "molding_stress": 4.0,
+              "hold_time": 0.2, "release_time": 1.0, "final_relax_time": 0.1, "relax_time": 0.1, "seed": 3}
+    assert compression_rate(1.0, 2.0) != RELEASE_RATE
+    cache = tmp_path / "packings"
+    got, logs = {}, {}
+    for name, extra in (("default", {}), ("slow lid", {"release_rate": RELEASE_RATE / 10})):
+        lines = []
+        rows = molding_test({**params, **extra}, tmp_path / name, CPU, packing_cache=cache, log=lines.append)
+        res = json.loads((tmp_path / name / "result.json").read_text())
+        got[name], logs[name] = ({r["observable"]: (r["value"], r["unit"]) for r in rows}, res), lines
+    (a, ra), (b, rb) = got["default"], got["slow lid"]
+    assert ra["release_rate [1/tau]"] == RELEASE_RATE and rb["release_rate [1/tau]"] == RELEASE_RATE / 10
+    assert a["molding_strain"] == b["molding_strain"]  # one trajectory up to the release
+    assert a["release_duration"][1] == "tau" and a["release_end_stress"][1] == "epsilon/sigma^3"
+    # the slow lid leaves the packing loaded: more stress, less spring-back, less void
+    assert b["released"][0] == 0.0 and b["release_duration"][0] == pytest.approx(1.0, abs=0.06)
+    assert b["release_end_stress"][0] > 0.05 * 4.0
+    assert any("released = 0" in line for line in logs["slow lid"])
+    assert a["release_end_stress"][0] < b["release_end_stress"][0]
+    assert a["spring_back"][0] > b["spring_back"][0] and a["void_fraction"][0] > b["void_fraction"][0]
+    assert (a["released"][0] == 1.0) == (a["release_duration"][0] < 1.0)
+
+
 # ---- protocol files and registry ------------------------------------------------------------
 
 @pytest.mark.parametrize("name,kind", [("virtual_single_grain", "single_grain"), ("virtual_adhesion", "adhesion"),

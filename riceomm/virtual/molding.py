@@ -22,10 +22,17 @@ The model (reduced units; Langevin NVT at the engine's temperature):
    the model's counterpart of the paper's finding that fast moulding leaves more void.
 3. **Hold.** The cell is kept for ``hold_time`` (stress relaxation; the paper: 5 minutes).
 4. **Release.** The lid is lifted: while the packing still pushes (averaged stress_zz > 0) the
-   cell height grows at up to ``release_rate`` (default: the moulding rate), in proportion to
-   stress / moulding stress; it never shrinks (the lid does not pull). The release ends when the
-   stress has fallen below ``release_tolerance`` x the moulding stress, or after
-   ``release_time``; then ``final_relax_time`` at the final cell.
+   cell height grows at up to ``release_rate`` (default :data:`RELEASE_RATE`, whatever the
+   moulding speed and tau_s), in proportion to stress / moulding stress; it never shrinks (the lid does not pull). The release ends when the stress has fallen
+   below ``release_tolerance`` x the moulding stress, or after ``release_time``; then
+   ``final_relax_time`` at the final cell. The paper takes the ball out of the ring 5 minutes
+   after moulding and measures it free, so the release is a means to a load-free ball, not a
+   condition; ``released``, ``release_duration`` and ``release_end_stress`` say how far it got.
+   (Method version 1 lifted the lid at the moulding rate: at 1 mm/s its 10 tau release left
+   60 % of the moulding stress on the packing.) The packing creeps while it is released, so the
+   void fraction depends on how fast the lid goes, and a lid faster than the packing follows tears
+   it apart (``benchmarks/molding_release.py``): the release's rate is a model time scale, part of
+   the test's definition, not a physical speed.
 
 Observables (dimensionless unless stated): ``void_fraction`` (Eq. 1 analogue:
 1 - grain body volume / cell volume, :func:`riceomm.analysis.freevolume.void_fraction`),
@@ -35,9 +42,10 @@ definition of :func:`riceomm.analysis.contacts.contact_areas`, sigma in mm from 
 length, :func:`riceomm.physical.sigma_mm_for`), all after the release; ``void_fraction_molded`` at the end
 of the hold; ``initial_free_volume``, ``initial_void_fraction`` of the fill;
 ``molding_strain`` (largest engineering strain), ``final_strain`` (after release),
-``spring_back`` (their difference); ``molding_stress_reached`` and ``hold_end_stress``
-[epsilon/sigma^3]; ``stress_reached`` (1 if the moulding stress was reached before
-``max_strain``); ``compression_rate`` [1/tau]; ``molding_time`` [tau].
+``spring_back`` (their difference); ``molding_stress_reached``, ``hold_end_stress`` and
+``release_end_stress`` [epsilon/sigma^3]; ``stress_reached`` (1 if the moulding stress was
+reached before ``max_strain``); ``released`` (1 if the release met its tolerance before
+``release_time``); ``compression_rate`` [1/tau]; ``molding_time`` and ``release_duration`` [tau].
 
 Mapping from the paper's moulding conditions (all in this block; ``riceomm.physical`` uses the
 same mould and grain density):
@@ -115,7 +123,13 @@ def compression_rate(speed_mm_s: float, tau_s: float = DEFAULT_TAU_S) -> float:
 
 #: Version of this test's method; raise it when a change of the code changes its results, so that
 #: runs made before get other run ids and are not reused (``riceomm.sweeps.tasks.virtual_task``).
-METHOD_VERSION = 1
+METHOD_VERSION = 2  # 2: the release's rate is RELEASE_RATE (1: the moulding rate)
+
+#: The release's largest cell growth rate [1/tau] (``release_rate``'s default) whatever the moulding
+#: speed: at the default tau_s = 0.1 s the lid of the paper's fastest moulding, 10 mm/s. Measured
+#: (quick, 20 g, 10 mm/s): 4 x faster leaves +0.02-0.03 void (creep has less time), 16 x +0.08,
+#: 64 x tears the packing apart (void 0.51, coordination 3).
+RELEASE_RATE = 0.05
 
 #: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 PARAMS = {
@@ -125,7 +139,8 @@ PARAMS = {
     "tau_s": Parameter(DEFAULT_TAU_S, "s", "mapping: duration of one tau", low=0.0, low_open=True),
     "molding_stress": Parameter(2.0, "epsilon/sigma^3", "stress_zz at which the lid stops (paper: 2-5 kPa)", low=0.0, low_open=True),
     "hold_time": Parameter(2.0, "tau", "time at the moulded height (paper: 5 min)", low=0.0),
-    "release_rate": Parameter(None, "1/tau", "largest cell growth rate during the release (default: the moulding rate)",
+    "release_rate": Parameter(None, "1/tau", "largest cell growth rate during the release (default: "
+                              "RELEASE_RATE = 0.05 /tau, whatever the moulding speed and tau_s)",
                               low=0.0, low_open=True),
     "release_time": Parameter(10.0, "tau", "longest release", low=0.0, low_open=True),
     "release_tolerance": Parameter(0.05, "", "release ends when stress_zz < this x molding_stress", low=0.0, high=1.0),
@@ -164,7 +179,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         grain_spec = replace(grain_spec, water_ratio=float(p["water_ratio"]))
     phi0 = initial_free_volume(p["fill_mass_g"], p["fill_height_mm"])
     rate = compression_rate(p["speed_mm_s"], p["tau_s"])
-    release_rate = rate if p["release_rate"] is None else float(p["release_rate"])
+    release_rate = RELEASE_RATE if p["release_rate"] is None else float(p["release_rate"])
     cfg = RunConfig(name=out.name, model=model, seed=p["seed"],
                     grain=grain_spec, packing=replace(packing, free_volume=round(phi0, 6), seed=p["seed"]),
                     engine=engine, packing_K=p["packing_K"], packing_epsilon=p["packing_epsilon"])
@@ -246,7 +261,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     x = read_state(ctx)["positions"]
     void_molded = void_fraction(x, box_now[0], grain_spec.bond_length)
     # 4. release: the cell grows while the packing pushes, never shrinks
-    t_rel = t[0]
+    t_rel, released = t[0], False
     while t[0] - t_rel < p["release_time"]:
         growth = release_rate * every * dt * float(np.clip(avg / p["molding_stress"], 0.0, 1.0))
         if growth > 0:
@@ -254,7 +269,13 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         advance(every)
         x, avg = measure("release", box_now[0])
         if avg < p["release_tolerance"] * p["molding_stress"] and len(recent) == n_avg:
+            released = True
             break
+    release_duration, release_end_stress = t[0] - t_rel, avg
+    if not released:
+        log(f"molding: the release ended at its limit release_time={p['release_time']} tau with "
+            f"{release_end_stress / p['molding_stress']:.0%} of the moulding stress on the packing "
+            f"(tolerance {p['release_tolerance']:.0%}); reported as released = 0")
     for _ in range(int(round(p["final_relax_time"] / (every * dt)))):
         advance(every)
         x, avg = measure("relax", box_now[0])
@@ -282,9 +303,12 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         {"observable": "spring_back", "value": molding_strain - final_strain, "unit": "1"},
         {"observable": "molding_stress_reached", "value": stress_stop, "unit": "epsilon/sigma^3"},
         {"observable": "hold_end_stress", "value": hold_end_stress, "unit": "epsilon/sigma^3"},
+        {"observable": "release_end_stress", "value": release_end_stress, "unit": "epsilon/sigma^3"},
         {"observable": "stress_reached", "value": float(reached), "unit": "1"},
+        {"observable": "released", "value": float(released), "unit": "1"},
         {"observable": "compression_rate", "value": rate, "unit": "1/tau"},
         {"observable": "molding_time", "value": molding_time, "unit": "tau"},
+        {"observable": "release_duration", "value": release_duration, "unit": "tau"},
     ]
     atomic_write_json(out / "result.json", {
         "test": "molding", "params": p, "model": model.to_dict(), "effects": model.names(), "system": system, "grain": grain_spec.to_dict(),
