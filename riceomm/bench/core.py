@@ -460,7 +460,8 @@ def measured_paper_run(rep: str, out_dir, platform: str = "CPU", threads: int | 
     info = json.loads((out / "run.json").read_text())
     last = df.iloc[-1]
     return {"representation": rep, "engine": REPRESENTATIONS[rep], "steps": int(last["step"]),
-            "stacked_at_step": info.get("replicated_at_step"), "n_grains": info["n_grains"],
+            "stacked_at_step": info.get("replicated_at_step"), "n_grains": info["n_grains"],  # as the frames report
+            "n_grains_simulated": info.get("simulated_grains", info["n_grains"]),  # 27 where image shifts kept one cell
             "wall_s": wall, "wall_min": wall / 60, "final_strain": float(last["strain"]),
             "pair_list_builds": builds,
             "final_stress_zz [epsilon/sigma^3]": float(last["stress_zz [epsilon/sigma^3]"]),
@@ -621,7 +622,8 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
                 continue
             log(f"paper run for real: Simulation 1, K = 100, representation {r} -> {root}")
             result["paper_run_measured"][r] = m = measured_paper_run(r, root, platform, threads, cache_dir, log)
-            log(f"  {r}: {m['wall_min']:.1f} min, {m['steps']} steps, stacked at step {m['stacked_at_step']}")
+            log(f"  {r}: {m['wall_min']:.1f} min, {m['steps']} steps, {m['n_grains_simulated']} grains simulated, "
+                + ("never stacked" if m["stacked_at_step"] is None else f"stacked at step {m['stacked_at_step']}"))
         if result.get("lammps", {}).get("available"):
             result["lammps_ratio"] = compare_lammps(result)
     result["targets"] = targets(result)
