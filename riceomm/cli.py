@@ -12,7 +12,22 @@ import sys
 from pathlib import Path
 
 from . import __version__
+from .analysis.contacts import run_contact_areas
+from .analysis.sections import run_sections
+from .bench.cli import register as register_bench
+from .compare.cli import register as register_compare
+from .diagnose.cli import register as register_diagnose, register_blind, register_calibrate, register_synth
+from .effects import Model, load_plugins
+from .effects.cli import register as register_effects
+from .engine import EngineSettings, SimulationBlewUpError
+from .measurements import MeasurementFileError
+from .measurements.cli import register as register_measurements
+from .model.grain import GrainSpec
+from .physical import sigma_mm_for
 from .platforms import PLATFORM_CHOICES, PLATFORM_HELP
+from .protocols.runner import run_protocol
+from .protocols.sweep import available
+from .sweeps.cli import register as register_sweep
 
 
 def _add_protocol(sub):
@@ -71,13 +86,6 @@ def _add_protocol(sub):
 
 
 def _run_protocol(args) -> int:
-    import json
-
-    from .effects import Model, load_plugins
-    from .engine import EngineSettings
-    from .protocols.runner import run_protocol
-    from .protocols.sweep import available
-
     if args.list or not args.name:
         print("protocols:", ", ".join(available("protocols")))
         print("systems:  ", ", ".join(available("systems")))
@@ -130,8 +138,6 @@ def _add_sections(sub):
 
 
 def _run_sections(args) -> int:
-    from .analysis.sections import run_sections
-
     def floats(text, what, lo, hi):
         try:
             vals = [float(x) for x in text.split(",") if x.strip()]
@@ -162,10 +168,6 @@ def _add_contacts(sub):
 
 
 def _run_contacts(args) -> int:
-    from .analysis.contacts import run_contact_areas
-    from .model.grain import GrainSpec
-    from .physical import sigma_mm_for
-
     info = Path(args.run) / "run.json"
     try:
         grain = GrainSpec.from_dict(json.loads(info.read_text())["config"]["grain"])
@@ -192,28 +194,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_protocol(sub)
     _add_sections(sub)
     _add_contacts(sub)
-    from .measurements.cli import register as register_measurements
     register_measurements(sub)
-    from .compare.cli import register as register_compare
     register_compare(sub)
-    from .effects.cli import register as register_effects
     register_effects(sub)
-    from .diagnose.cli import register as register_diagnose, register_blind, register_calibrate, register_synth
     register_diagnose(sub)
     register_calibrate(sub)
     register_synth(sub)
     register_blind(sub)
-    from .sweeps.cli import register as register_sweep
     register_sweep(sub)
-    from .bench.cli import register as register_bench
     register_bench(sub)
     return parser
 
 
 def main(argv=None) -> int:
-    from .engine import SimulationBlewUpError
-    from .measurements import MeasurementFileError
-
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

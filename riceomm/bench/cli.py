@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..platforms import PLATFORM_CHOICES, PLATFORM_HELP
+from .core import DEFAULT_CACHE, REPRESENTATIONS, run_bench
 
 
 def register(subparsers) -> None:
@@ -45,8 +46,6 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from .core import DEFAULT_CACHE, REPRESENTATIONS, run_bench
-
     sizes = None
     if args.sizes:
         try:

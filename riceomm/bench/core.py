@@ -56,6 +56,8 @@ from ..protocols.compression import RunConfig, get_packing, replication_step, ru
 from ..protocols.schedule import Periodic, UniaxialTrueStrain
 from ..protocols.sweep import Protocol, load_system
 from ..protocols.updaters import BoxResize
+from .lammps import lammps_bench, lammps_paper_run
+from .paper_run import PAPER_RUN, paper_run_steps
 
 DEFAULT_CACHE = Path(os.environ.get("RICEOMM_BENCH_CACHE", Path(tempfile.gettempdir()) / "bench-packings"))
 
@@ -74,11 +76,6 @@ REPRESENTATIONS = {
 #: default is the engine's default (EngineSettings()); fast is the default at dt = 0.004, the
 #: largest time step benchmarks/equivalence.py shows within seed noise of the constrained reference
 #: at K = 100 (at K = 1000 only dt = 0.001 passed).
-
-#: The paper's Simulation 1 at K = 100: true strain rate, steps cap, output interval, rescale interval.
-PAPER_RUN = dict(K=100.0, epsilon=1.0, cutoff=2.5, compression_rate=0.005, total_time=400.0,
-                 max_strain=0.8, output_interval_tau=1.0, rescale_interval=10)
-
 
 def engine_settings(rep: str, platform: str = "CPU", threads: int | None = None) -> EngineSettings:
     if rep not in REPRESENTATIONS:
@@ -415,15 +412,6 @@ def profile_run_overheads(asm: GrainAssembly, settings: EngineSettings, n_steps=
 
 # --------------------------------------------------------------------------- time to solution
 
-def paper_run_steps(dt: float) -> int:
-    """Steps of Simulation 1 (K = 100) at time step dt: to strain 0.8 at true rate 0.005/tau,
-    rounded up to whole output frames (1 tau), capped at 400 tau."""
-    p = PAPER_RUN
-    t_end = min(p["total_time"], -math.log(1 - p["max_strain"]) / p["compression_rate"])
-    frame = p["output_interval_tau"]
-    return int(round(math.ceil(t_end / frame - 1e-9) * frame / dt))
-
-
 def time_to_solution(steps_per_s_27: float, steps_per_s_54: float, dt: float, setup_s: float,
                      overhead_ms_per_step: float = 0.0, box_z: float = None, stacks: bool = True) -> dict:
     """Wall time [s] of the paper run: steps on the 27-grain packing until run_compression stacks
@@ -480,6 +468,28 @@ def cpu_model() -> str:
     except OSError:
         pass
     return _platform.processor() or "unknown"
+
+
+def cpu_ticks() -> dict | None:
+    """The machine's CPU time counters since boot [clock ticks], all CPUs together (/proc/stat's
+    ``cpu`` line: user, nice, system, idle, iowait, irq, softirq, steal), or None where there is none."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()
+    except (OSError, IndexError):
+        return None
+    if fields[0] != "cpu" or len(fields) < 9:
+        return None
+    return dict(zip(("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal"), map(int, fields[1:9])))
+
+
+def steal_fraction(before: dict | None, after: dict | None) -> float | None:
+    """The share [1] of the CPUs' time between two :func:`cpu_ticks` readings that the hypervisor gave
+    to other guests (steal): a timing on a virtual machine is an idle-machine timing only where this
+    is near 0. None where the counters are missing or did not move."""
+    if not before or not after:
+        return None
+    total = sum(after[k] - before[k] for k in before)
+    return round((after["steal"] - before["steal"]) / total, 4) if total > 0 else None
 
 
 def environment(platform: str, threads: int | None) -> dict:
@@ -597,7 +607,6 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
     del timed
 
     if lammps:
-        from .lammps import lammps_bench
         log("LAMMPS, same configuration (27 grains, harmonic bonds)")
         result["lammps"] = lammps_bench(main, n_steps=max(n_steps, 500), repeats=repeats, log=log,
                                         paper_asm=run_asm, small_asm=packings[8])
@@ -610,7 +619,6 @@ def run_bench(quick: bool = False, sizes=None, platform: str = "CPU", threads: i
         root = Path(paper_run_out or tempfile.mkdtemp(prefix="riceomm-paper-run-"))
         for r in paper_run_reps:
             if r == "lammps":
-                from .lammps import lammps_paper_run
                 lcfg = (result.get("lammps", {}).get("best") or {}).get("config")
                 if not lcfg:
                     log("paper run in LAMMPS skipped: LAMMPS did not run (install with pip install -e '.[bench]')")

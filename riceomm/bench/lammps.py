@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import units
+from .paper_run import paper_run_steps
 
 LAMMPS_PIP = "pip install 'lammps[mpi]'"
 
@@ -257,8 +258,6 @@ def lammps_bench(asm, n_steps=500, repeats=2, configs=("serial", "omp2", "mpi2")
         return st
     if st.get("executable") is None:
         return {**st, "available": False, "reason": "lammps module found but no lmp executable"}
-    from .core import paper_run_steps
-
     tmp = tempfile.TemporaryDirectory() if workdir is None else None
     root = Path(workdir or tmp.name)
     try:

@@ -11,7 +11,7 @@ from ..engine import EngineSettings
 from ..virtual.registry import run_virtual_protocol
 from .compression import run_compression
 from .integrity import check_writable_folder
-from .sweep import Protocol
+from .sweep import UNITS, Protocol
 
 
 def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: EngineSettings | None = None,
@@ -58,8 +58,6 @@ def run_protocol(name: str, scale: str = "full", out_root=Path("runs"), engine: 
 
 def _point_label(proto, configs, seed=None):
     """Legend text of a run: its swept values with units (``K = 10 epsilon/rad^2``), not its folder name."""
-    from .sweep import UNITS
-
     labels = {}
     for cfg, (point, rep) in zip(configs, proto.run_points(seed)):
         parts = [f"{k} = {v:g}" + (f" {UNITS[k]}" if UNITS.get(k) else "") for k, v in point.items()
