@@ -6,7 +6,9 @@ candidates, then a calibration with the effect it names (issue 11's targets: 30 
         [--effects auto] [--commands diagnose,calibrate] [--work runs/loop-speed] [--results benchmarks/results/loop-speed-DATE.json]
 
 Prints and writes, per command: wall time [min], simulations run (the catalog's rows), their summed
-run time [core-min] and per kind, the CPU model and core count. ``--effects auto``: calibrate the
+run time [core-min] and per kind, the share of CPU time the hypervisor stole meanwhile
+(``steal_fraction`` [1], /proc/stat: a virtual machine's timing is an idle one only near 0), the
+CPU model and core count. The results file is written after each command. ``--effects auto``: calibrate the
 effect the diagnosis ranked first; ``--effects none``: skip the calibration.
 """
 
@@ -23,7 +25,7 @@ import time
 from datetime import date
 from pathlib import Path
 
-from riceomm.bench.core import cpu_model
+from riceomm.bench.core import cpu_model, cpu_ticks, steal_fraction
 from riceomm.compare.cli import parse_targets
 from riceomm.effects import available
 
@@ -47,14 +49,22 @@ def catalog_stats(folder: Path) -> dict:
 def timed(cmd: list[str], folder: Path, log: Path) -> dict:
     if folder.exists():
         shutil.rmtree(folder)
-    t0 = time.time()
+    t0, ticks0 = time.time(), cpu_ticks()
     with open(log, "w") as f:
         rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT)
     wall = (time.time() - t0) / 60
-    out = {"command": " ".join(cmd), "exit": rc, "wall_min": round(wall, 2), **catalog_stats(folder)}
+    steal = steal_fraction(ticks0, cpu_ticks())
+    out = {"command": " ".join(cmd), "exit": rc, "wall_min": round(wall, 2), "steal_fraction": steal,
+           **catalog_stats(folder)}
     print(f"{out['wall_min']:.1f} min, {out['simulations']} simulations ({out['core_min']:.1f} core-min), "
-          f"exit {rc}: {out['command']}", flush=True)
+          f"CPU time stolen by the hypervisor {steal if steal is not None else 'unknown'}, exit {rc}: "
+          f"{out['command']}", flush=True)
     return out
+
+
+def write_results(path, result: dict) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(result, indent=1) + "\n")
 
 
 def main(argv=None) -> int:
@@ -101,6 +111,8 @@ def main(argv=None) -> int:
         j = json.loads(diag.read_text())
         d["verdict"] = j["verdict"]
         d["first"] = j["ranking"][0]["candidate"] if j["ranking"] else None
+    if "diagnose" in commands:
+        write_results(a.results, result)
     effects = a.effects
     if effects == "auto":
         effects = d.get("first") or "none"
@@ -111,8 +123,7 @@ def main(argv=None) -> int:
         if hist.exists():
             c["history"] = hist.read_text()
         result["calibrate"] = c
-    Path(a.results).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.results).write_text(json.dumps(result, indent=1) + "\n")
+    write_results(a.results, result)
     print("written", a.results)
     return 0 if d["exit"] == 0 and result.get("calibrate", {"exit": 0})["exit"] == 0 else 1
 

@@ -256,3 +256,14 @@ def test_paper_run_estimate_stacks_when_the_box_needs_it():
     bad = parser.parse_args(["bench", "--paper-run", "nope"])
     with pytest.raises(ValueError, match="--paper-run"):
         bad.func(bad)
+
+
+def test_steal_fraction_is_the_stolen_share_of_the_cpu_time_between_two_readings():
+    from riceomm.bench.core import cpu_ticks, steal_fraction
+
+    before = dict(user=100, nice=0, system=10, idle=50, iowait=0, irq=0, softirq=0, steal=40)
+    after = dict(user=160, nice=0, system=20, idle=50, iowait=0, irq=0, softirq=0, steal=70)  # 100 ticks, 30 stolen
+    assert steal_fraction(before, after) == 0.3
+    assert steal_fraction(before, before) is None and steal_fraction(None, after) is None
+    now = cpu_ticks()
+    assert now is None or (set(now) >= {"user", "idle", "steal"} and all(v >= 0 for v in now.values()))

@@ -34,3 +34,13 @@ def test_equivalence_builds_its_runs_at_the_asked_corner():
             eq.main([*bad, "--out", "/nonexistent/never-written"])
         assert e.value.code == 2
     assert not Path("/nonexistent").exists()
+
+
+def test_adhesion_history_refuses_bad_arguments_before_any_run(tmp_path):
+    ah = _script("adhesion_history")
+    for bad in (["--preloads", "40,x"], ["--preloads", "-40"], ["--strength", "0"]):
+        with pytest.raises(SystemExit) as e:
+            ah.main([*bad, "--json", str(tmp_path / "never.json")])
+        assert e.value.code != 0
+    assert not (tmp_path / "never.json").exists()
+    assert ah.LoadHistoryAdhesion.update is ah._update  # the wrapper is not left on the class
