@@ -305,3 +305,22 @@ def test_a_raised_method_version_gives_a_virtual_test_other_run_ids(tmp_path, mo
     assert v2 != v1
     monkeypatch.setitem(T.METHOD_VERSIONS, "adhesion", 3)
     assert made() not in (v1, v2)
+
+
+def test_a_sweep_runs_the_constrained_reference_as_its_own_runs(tmp_path, packings):
+    """``sweep --bonds constraints``: the runs hold rigid bonds (OpenMM constraints, lengths kept to the
+    solver's tolerance) and are other runs than the stiff-bond ones (another run id, another folder)."""
+    proto = write_protocol(tmp_path, "K = [100.0]")
+    runs = {}
+    for bonds in ("harmonic", "constraints"):
+        out = sweep_folder(tmp_path / bonds, packings)
+        assert main(["sweep", str(proto), "--out", str(out), "--workers", "1", "--bonds", bonds,
+                     "--platform", "CPU", "--no-progress"]) == 0
+        table = Catalog(out).table()
+        assert list(table["status"]) == ["done"]
+        run_json = json.loads((Path(table["out_dir"][0]) / "run.json").read_text())
+        assert run_json["config"]["engine"]["bonds"] == bonds
+        runs[bonds] = (table["run_id"][0], pd.read_csv(Path(table["out_dir"][0]) / "frames.csv"))
+    assert runs["harmonic"][0] != runs["constraints"][0]
+    stress = "stress_zz [epsilon/sigma^3]"
+    assert not np.allclose(runs["harmonic"][1][stress], runs["constraints"][1][stress])

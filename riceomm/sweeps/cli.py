@@ -30,6 +30,9 @@ def register(sub) -> None:
     p.add_argument("--retries", type=int, default=2, help="retries of a run whose worker died (default 2)")
     p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--dt", type=float, default=0.001, help="time step [tau]")
+    p.add_argument("--bonds", default="harmonic", choices=["harmonic", "constraints"],
+                   help="grain bonds: stiff harmonic (default) or rigid OpenMM constraints (the design card's "
+                        "reference); part of every run's identity")
     p.add_argument("--seed", type=int, default=None, help="one seed for every point instead of the file's seeds")
     p.add_argument("--replicates", type=int, default=None,
                    help="run every point with seeds 1..N (instead of the file's seeds)")
@@ -58,7 +61,7 @@ def _main(args) -> int:
     name = verb
     out = Path(args.out) if args.out else Path("sweeps") / (Path(name).stem + ("" if args.scale == "full"
                                                                                 else f"-{args.scale}"))
-    engine = EngineSettings(dt=args.dt, platform=args.platform, threads=args.threads_per_run)
+    engine = EngineSettings(dt=args.dt, platform=args.platform, threads=args.threads_per_run, bonds=args.bonds)
     run_sweep(name, out, scale=args.scale, engine=engine, workers=args.workers, threads_per_run=args.threads_per_run,
               scheduler=args.scheduler, retries=args.retries, seed=args.seed, overrides=overrides,
               plugins=args.plugin, progress=not args.no_progress, replicates=args.replicates)

@@ -26,10 +26,13 @@ got = set(pd.read_csv(arch)["value"].round(9))
 sys.exit(0 if all(round(float(v), 9) in got for v in values) else 1)
 PYEOF
 }
-sweep() {  # sweep TOML NAME DT SEED PARAM [sweep_figure options]
+sweep() {  # sweep TOML NAME DT SEED PARAM [sweep_figure options]; SEED may carry a letter (1b: seed 1,
+  # its own folder and archive, for the points a partial archive lacks); BONDS=constraints in the
+  # environment runs the rigid-bond reference
   local toml=$1 name=$2 dt=$3 s=$4 param=$5; shift 5
+  local seed=${s%%[a-z]*}
   if archived $toml $name-s$s; then echo "$name-s$s: archived, skipped" >> $R/$name.log; return; fi
-  $PY -m riceomm sweep $HERE/$toml --out $R/$name-s$s --dt $dt --workers 2 --threads-per-run 1 --seed $s --no-progress >> $R/$name.log 2>&1
+  $PY -m riceomm sweep $HERE/$toml --out $R/$name-s$s --dt $dt --workers 2 --threads-per-run 1 --seed $seed --bonds ${BONDS:-harmonic} --no-progress >> $R/$name.log 2>&1
   $PY /work/main/analysis/sweep_figure.py $R/$name-s$s --param $param "$@" --out /tmp/$name-s$s \
       --archive $HERE/runs/$name-s$s.csv.gz >> $R/$name.log 2>&1
 }
@@ -46,7 +49,12 @@ for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.002 0.002 $s K; done
 # Simulations 2 and 3 (Figs. 9, 10) again, seed by seed: their per-run frames of 2026-12-16 were
 # never committed (the figures, curves and summaries were)
 for s in 1 2 3; do sweep ../../../protocols/sim2.toml sim2-dt0.004 0.004 $s epsilon; done
-for s in 1 2 3; do sweep ../../../protocols/sim3.toml sim3-dt0.004 0.004 $s free_volume; done
+# (seed 1's machine ended with 0.20, 0.30, 0.40 archived as s1; the other three as s1b)
+sweep sim3-s1-rest.toml sim3-dt0.004 0.004 1b free_volume
+# Simulation 1 with the design card's rigid bonds (constraints) at dt 0.001, every K, one packing:
+# the reference the stiff-bond default is checked against over the whole K range (issue 13)
+BONDS=constraints sweep sim1-constrained.toml sim1-constrained-dt0.001 0.001 1 K
+for s in 2 3; do sweep ../../../protocols/sim3.toml sim3-dt0.004 0.004 $s free_volume; done
 # Simulation 4 at 0.0005/tau: one run per seed, two seeds side by side
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 1 compression_rate --log-x &
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 2 compression_rate --log-x
