@@ -28,6 +28,7 @@ from riceomm.compare.calibration import calibrate
 from riceomm.effects import Model
 from riceomm.effects.history_adhesion import LoadHistoryAdhesion
 from riceomm.engine import EngineSettings
+from riceomm.model.grain import GrainSpec
 from riceomm.virtual.adhesion import PARAMS, adhesion_test
 
 RECORDS: list[tuple[float, np.ndarray]] = []
@@ -86,10 +87,13 @@ def main(argv=None) -> int:
         sys.exit(f"adhesion_history.py: --preloads {a.preloads!r}: comma-separated numbers [mN] expected")
     if not preloads or min(preloads) <= 0 or not a.strength > 0:
         sys.exit("adhesion_history.py: --preloads must be positive and --strength > 0")
+    try:
+        GrainSpec(water_ratio=a.water_ratio)
+    except ValueError as exc:
+        sys.exit(f"adhesion_history.py: --water-ratio: {exc}")
     engine = EngineSettings(threads=1)
     scale = calibrate(Model(), engine=engine)
     lha = Model(effects=[{"type": "LoadHistoryAdhesion", "strength": a.strength}])
-    rows = []
     LoadHistoryAdhesion.update = _recording_update
     try:
         rows = [one_row(mN, scale, lha, a, engine) for mN in preloads]

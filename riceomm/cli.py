@@ -22,6 +22,7 @@ from .effects.cli import register as register_effects
 from .engine import EngineSettings, SimulationBlewUpError
 from .measurements import MeasurementFileError
 from .measurements.cli import register as register_measurements
+from .model.assembly import BOND_KINDS
 from .model.grain import GrainSpec
 from .physical import sigma_mm_for
 from .platforms import PLATFORM_CHOICES, PLATFORM_HELP
@@ -56,7 +57,7 @@ def _add_protocol(sub):
     p.add_argument("--temperature", type=float, default=None,
                    help="kT/epsilon (default 0.02568: 298 K with epsilon = 1 eV)")
     p.add_argument("--friction", type=float, default=0.5, help="Langevin friction [1/tau] (default 0.5)")
-    p.add_argument("--bonds", default="harmonic", choices=["harmonic", "constraints"],
+    p.add_argument("--bonds", default="harmonic", choices=BOND_KINDS,
                    help="grain bonds: stiff harmonic (default, k = 5000 epsilon/sigma^2) or rigid OpenMM "
                         "constraints (the design card's reference; its solver rebuilt as soft grains bend, see README)")
     p.add_argument("--lj", default="auto", choices=["auto", "plugin", "nonbonded", "custom"],

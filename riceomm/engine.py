@@ -13,7 +13,7 @@ from . import units
 from .effects.base import check_number
 from .effects.fast_lj import ENERGY_ONLY_GROUP, INTEGRATION_GROUPS
 from .kernels import plugin
-from .model.assembly import CONSTRAINT_COUPLING, GrainAssembly, bond_angles, build_system, build_topology
+from .model.assembly import BOND_KINDS, CONSTRAINT_COUPLING, GrainAssembly, bond_angles, build_system, build_topology
 from .platforms import check_platform_name, get_platform, kernel_platform
 
 
@@ -91,7 +91,7 @@ class EngineSettings:
                                          or self.threads < 1):
             raise ValueError(f"threads={self.threads!r} must be a positive integer (or unset: all cores)")
         check_platform_name(self.platform)
-        if self.bonds not in ("harmonic", "constraints"):
+        if self.bonds not in BOND_KINDS:
             raise ValueError(f"bonds={self.bonds!r} must be 'harmonic' or 'constraints'")
         check_number("bond_k", self.bond_k, low=0.0, low_open=True)
         check_number("constraint_tolerance", self.constraint_tolerance, low=0.0, low_open=True)

@@ -38,7 +38,7 @@ def test_equivalence_builds_its_runs_at_the_asked_corner():
 
 def test_adhesion_history_refuses_bad_arguments_before_any_run(tmp_path):
     ah = _script("adhesion_history")
-    for bad in (["--preloads", "40,x"], ["--preloads", "-40"], ["--strength", "0"]):
+    for bad in (["--preloads", "40,x"], ["--preloads", "-40"], ["--strength", "0"], ["--water-ratio", "2.0"]):
         with pytest.raises(SystemExit) as e:
             ah.main([*bad, "--json", str(tmp_path / "never.json")])
         assert e.value.code != 0

@@ -114,6 +114,10 @@ class GrainAssembly:
         return GrainAssembly(self.grain, np.concatenate(blocks), self.box * np.array([nx, ny, nz]))
 
 
+#: The grains' bond representations: stiff harmonic springs, or rigid OpenMM constraints (the reference).
+BOND_KINDS = ("harmonic", "constraints")
+
+
 def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
                  bonds: str = "constraints", bond_k: float = 5000.0, lj: str = "custom",
                  bonded: str = "native") -> openmm.System:
@@ -145,7 +149,7 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
         HarmonicAngleForce ``ConstraintCoupling`` (:func:`constraint_coupling_force`) from which
         OpenMM's constraint solver takes its coupling matrix.
     """
-    if bonds not in ("constraints", "harmonic"):
+    if bonds not in BOND_KINDS:
         raise ValueError(f"bonds={bonds!r} must be 'constraints' or 'harmonic'")
     if lj not in ("custom", "nonbonded", "plugin"):
         raise ValueError(f"lj={lj!r} must be 'custom', 'nonbonded' or 'plugin'")

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..engine import EngineSettings
+from ..model.assembly import BOND_KINDS
 from ..platforms import PLATFORM_CHOICES, PLATFORM_HELP
 from .catalog import Catalog
 from .runner import run_sweep
@@ -30,7 +31,7 @@ def register(sub) -> None:
     p.add_argument("--retries", type=int, default=2, help="retries of a run whose worker died (default 2)")
     p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--dt", type=float, default=0.001, help="time step [tau]")
-    p.add_argument("--bonds", default="harmonic", choices=["harmonic", "constraints"],
+    p.add_argument("--bonds", default="harmonic", choices=BOND_KINDS,
                    help="grain bonds: stiff harmonic (default) or rigid OpenMM constraints (the design card's "
                         "reference); part of every run's identity")
     p.add_argument("--seed", type=int, default=None, help="one seed for every point instead of the file's seeds")
