@@ -44,3 +44,15 @@ def test_adhesion_history_refuses_bad_arguments_before_any_run(tmp_path):
         assert e.value.code != 0
     assert not (tmp_path / "never.json").exists()
     assert ah.LoadHistoryAdhesion.update is ah._update  # the wrapper is not left on the class
+
+
+def test_state_pair_cost_refuses_bad_arguments_before_any_run(tmp_path):
+    sp = _script("state_pair_cost")
+    for bad in (["--effects", "NoSuch=1"], ["--effects", "MoistureHardness=1"], ["--effects", "CapillaryBridge=x"],
+                ["--preloads", "40,-1"], ["--preloads", "forty"], ["--seeds", "0"]):
+        with pytest.raises(SystemExit) as e:
+            sp.main([*bad, "--json", str(tmp_path / "never.json")])
+        assert e.value.code not in (0, None), bad
+    assert not (tmp_path / "never.json").exists()
+    assert sp.parse_effects("LoadHistoryAdhesion=3.75,CapillaryBridge") == [("LoadHistoryAdhesion", 3.75),
+                                                                            ("CapillaryBridge", 1.0)]

@@ -52,12 +52,14 @@ def _system(asm, *extra, engine=None):
 
 @plugin_only
 def test_auto_picks_reference_unless_a_force_has_a_cpu_kernel_or_bonds_are_constrained(small_packing):
-    from riceomm.effects import CapillaryBridge, MoistureHardness, PlasticCreep
+    from riceomm.effects import CapillaryBridge, LoadHistoryAdhesion, MoistureHardness, PlasticCreep, SoftSurfaceLayer
     from riceomm.engine import EngineSettings
     asm, _ = small_packing
     assert choose_platform("auto", _system(asm)) == "Reference"
     assert choose_platform("auto", _system(asm, MoistureHardness(strength=0.5))) == "Reference"  # its C++ angles
-    assert choose_platform("auto", _system(asm, CapillaryBridge(strength=1.0))) == "CPU"  # a CustomNonbondedForce
+    assert choose_platform("auto", _system(asm, CapillaryBridge(strength=1.0))) == "Reference"  # its C++ pair kind
+    assert choose_platform("auto", _system(asm, LoadHistoryAdhesion(strength=1.0))) == "Reference"
+    assert choose_platform("auto", _system(asm, SoftSurfaceLayer(strength=1.0))) == "CPU"  # a CustomNonbondedForce
     assert choose_platform("auto", _system(asm, PlasticCreep(strength=1.0))) == "Reference"  # a CustomAngleForce
     with_plate = _system(asm)
     with_plate.addForce(openmm.CustomExternalForce("z^2"))  # a test's apparatus

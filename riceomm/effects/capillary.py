@@ -43,6 +43,7 @@ class CapillaryBridge(BeadStateEffect):
     prefix = "bridge"
     plausible_strength = LIBRARY_PLAUSIBLE_STRENGTH
     state_key = "wet"
+    pair_kind = "bridge"
     physics = "liquid bridges: Willett's capillary force, formed at contact, broken at a rupture distance"
     moves = {"grain_adhesion_force": "+", "rice_ball_void_fraction": "-", "pull_off_displacement": "+"}
 
@@ -56,6 +57,9 @@ class CapillaryBridge(BeadStateEffect):
         return (f"-{self.strength_name}*{self['F0']:.17g}*wet1*wet2*({L:.17g}*({gc:.17g} - g) + max(0, {r0:.17g} - r));"
                 f"g = 2/{Q_WILLETT:.17g}*atan((2*{B_WILLETT}*S + {A_WILLETT})/{Q_WILLETT:.17g});"
                 f"S = max(0, r - {r0:.17g})/{L:.17g}")
+
+    def pair_kernel_params(self) -> dict:
+        return {"k": self["F0"], "r0": WCA_CUTOFF, "lb": self["L"]}
 
     def next_state(self, positions, box, n_beads, old) -> np.ndarray:
         i, j, rij = inter_grain_pairs(positions, box, self.cutoff, n_beads)

@@ -35,6 +35,7 @@ class LoadHistoryAdhesion(BeadStateEffect):
     prefix = "history"
     plausible_strength = LIBRARY_PLAUSIBLE_STRENGTH
     state_key = "h"
+    pair_kind = "history"
     physics = "contacts get stickier with the largest overlap they carried (load-history cohesion)"
     moves = {"grain_adhesion_force": "+", "grain_adhesion_force slope in preload": "+", "spring_back": "-",
              "rice_ball_void_fraction": "-"}
@@ -47,6 +48,9 @@ class LoadHistoryAdhesion(BeadStateEffect):
         r0, rc = WCA_CUTOFF, self["range"]
         return (f"-{self.strength_name}*{self['k_c']:.17g}*0.5*(h1 + h2)*w;"
                 f"w = select(step(r - {r0:.17g}), (1 - x^2)^2, 1); x = (r - {r0:.17g})/{rc - r0:.17g}")
+
+    def pair_kernel_params(self) -> dict:
+        return {"k": self["k_c"], "r0": WCA_CUTOFF}
 
     def next_state(self, positions, box, n_beads, old) -> np.ndarray:
         i, j, rij = inter_grain_pairs(positions, box, WCA_CUTOFF, n_beads)

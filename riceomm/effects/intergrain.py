@@ -4,11 +4,14 @@ the base of pair effects that carry one state value per bead."""
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import openmm
 
 from ..analysis.pairs import interacting_pairs
 from .. import units
+from ..kernels import plugin
 from .base import Effect
 
 
@@ -76,10 +79,33 @@ class EveryNSteps:
 class BeadStateEffect(Effect, register=False):
     """An inter-grain pair force whose expression reads one per-bead state value (``<state_key>1``,
     ``<state_key>2``), updated every ``interval`` steps by :meth:`next_state`; only changed beads are
-    written to the Context. Subclasses give ``state_key``, ``cutoff``, :meth:`expression` and :meth:`next_state`."""
+    written to the Context. Subclasses give ``state_key``, ``cutoff``, :meth:`expression` and :meth:`next_state`.
+
+    A subclass whose pair term riceomm's C++ GrainPairForce computes exactly names its ``pair_kind``
+    ("history", "bridge") and :meth:`pair_kernel_params`; ``build_system(lj="plugin")`` then builds it
+    there (no CustomNonbondedForce: the run may stay on the Reference platform). A further subclass
+    that gives its own ``expression`` or ``cutoff`` falls back to the CustomNonbondedForce."""
 
     state_key = "h"
     stress_role = "general"
+    #: The GrainPairForce kind of this pair term (``riceomm.kernels.plugin.STATE_PAIR_KINDS``), or None.
+    pair_kind: ClassVar[str | None] = None
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if "pair_kind" not in cls.__dict__ and ("expression" in cls.__dict__ or "cutoff" in cls.__dict__):
+            cls.pair_kind = None  # its own pair term: the kernel's would not be it
+
+    def pair_kernel_params(self) -> dict:
+        """The kernel's k [epsilon/sigma], r0 [sigma] and (bridge) lb [sigma] for :attr:`pair_kind`."""
+        raise NotImplementedError  # pragma: no cover - with pair_kind
+
+    def initial_state(self, n: int) -> np.ndarray:
+        """The per-bead state (n,) a new System starts from: the saved one where it fits, else zeros."""
+        key = self.state_key
+        if key not in self.state or len(self.state[key]) != n:
+            self.state = {key: np.zeros(n)}
+        return self.state[key]
 
     def expression(self) -> str:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -89,11 +115,8 @@ class BeadStateEffect(Effect, register=False):
         raise NotImplementedError
 
     def add_to(self, system, assembly) -> None:
-        n, key = assembly.n_particles, self.state_key
-        if key not in self.state or len(self.state[key]) != n:
-            self.state = {key: np.zeros(n)}
-        f = inter_grain_force(self, self.expression(), self.cutoff, assembly, per_particle=[key],
-                              values=self.state[key].reshape(-1, 1))
+        f = inter_grain_force(self, self.expression(), self.cutoff, assembly, per_particle=[self.state_key],
+                              values=self.initial_state(assembly.n_particles).reshape(-1, 1))
         self._grain = assembly.grain_index
         system.addForce(f)
         self._forces = [f]
@@ -111,4 +134,7 @@ class BeadStateEffect(Effect, register=False):
             self.push_state(context, changed)
 
     def push_state(self, context, indices=None) -> None:
+        if getattr(self, "_plugin", False):  # the GrainPairForce reads it at its next evaluation
+            plugin.set_pair_state(self._forces[0], self.state[self.state_key])
+            return
         set_per_particle(self._forces[0], context, self._grain, self.state[self.state_key].reshape(-1, 1), indices)

@@ -20,6 +20,14 @@
 // grain: an exclusion removes only the image its grain's bonds span, S = 0 in raw positions, as
 // when the cell is stacked into copies). Above that the list is the minimum-image one.
 //
+// Two more kinds of the same force carry the inter-grain cohesion of riceomm's bead-state effects
+// (riceomm.effects: LoadHistoryAdhesion, CapillaryBridge), exactly their CustomNonbondedForce's energy
+// and forces between beads of different grains (any image), with a per-bead state that Python sets
+// live (riceomm_pair_force_set_state; the kernel reads it from the force at every evaluation):
+//   history: E = -s k 1/2 (h_i + h_j) w(r), w = 1 for r <= r0, (1 - x^2)^2, x = (r - r0)/(rc - r0) below rc;
+//   bridge:  E = -s k wet_i wet_j [lb (G(S_c) - G(S)) + (r0 - r)_+], S = (r - r0)_+ / lb, rc = r0 + lb S_c,
+//            G(S) = 2/q atan((2 b S + a)/q), a = 1.05, b = 2.5, q = sqrt(4 b - a^2) (Willett's law).
+//
 // One kernel serves the Reference and CPU platforms (ReferencePlatform::PlatformData); rows are
 // split in SLICES fixed slices spread over the platform's threads, a force buffer per slice, summed
 // in slice order (bit for bit the same on any thread count). Built and loaded by
@@ -58,9 +66,18 @@ static const char* PAIR_KERNEL_NAME = "CalcRiceommGrainPairForce";
 static long long totalBuilds = 0;  // Verlet-list builds in this process (riceomm_pair_list_builds)
 static long long lastListSize = 0;  // pairs in the latest list built (riceomm_pair_list_size)
 
+//: The force's pair term (its serialised "kind").
+enum PairKind { KIND_LJ = 0, KIND_HISTORY = 1, KIND_BRIDGE = 2 };
+static const double WILLETT_A = 1.05, WILLETT_B = 2.5;
+
 class GrainPairForce : public Force {
 public:
-    int numParticles = 0;
+    int numParticles = 0, kind = KIND_LJ;
+    // history / bridge: each bead's grain (pairs within one grain never interact), its state (h or wet),
+    // the pair term's k [epsilon/sigma], contact distance r0 [sigma] and the bridge's length lb [sigma]
+    std::vector<int> grain;
+    std::vector<double> state;
+    double k = 0.0, r0 = 0.0, lb = 1.0;
     std::vector<std::pair<int, int>> exclusions;
     double epsilon = 1.0, sigma = 1.0, cutoff = 2.5, strength = 1.0, skin = 0.1;
     std::string strengthName = "adhesion_strength", epsilonName = "adhesion_epsilon";
@@ -75,6 +92,21 @@ public:
 
     void initialize(const GrainPairForce& force) {
         n = force.numParticles;
+        owner = &force;
+        kind = force.kind;
+        interOnly = kind != KIND_LJ;
+        if (kind < KIND_LJ || kind > KIND_BRIDGE)
+            throw OpenMMException("GrainPairForce: unknown kind " + std::to_string(kind));
+        if (interOnly && ((int) force.grain.size() != n || (int) force.state.size() != n))
+            throw OpenMMException("GrainPairForce: a history or bridge force needs a grain and a state per particle");
+        if (interOnly && !(force.r0 > 0.0 && force.r0 < force.cutoff && force.lb > 0.0))
+            throw OpenMMException("GrainPairForce: need 0 < r0 < cutoff and lb > 0");
+        grainKey.resize(n);
+        for (int i = 0; i < n; i++)
+            grainKey[i] = interOnly ? force.grain[i] : i;
+        k = force.k;
+        r0 = force.r0;
+        lb = force.lb;
         sigma = force.sigma;
         cutoff = force.cutoff;
         skin = force.skin;
@@ -123,19 +155,90 @@ public:
                     << cutoff << " sigma";
                 throw OpenMMException(msg.str());
             }
-        const double s = context.getParameter(strengthName), eps = context.getParameter(epsilonName);
+        const double s = context.getParameter(strengthName);
         ThreadPool& pool = data->threads;
         const int nt = threadCount(pool);
         wrapAndMeasure(x, L, pool, nt);
         if (needsRebuild(L))
             rebuild(x, L, pool, nt);
-        const double fscale = 24.0 * eps * s;
-        const double e = runBuffered(pool, buffers, energies, ranges, f, includeForces, [&](std::vector<Vec3>& out, int t) {
-            return imaged ? computeSliceImaged(out, x, L, slices[t], slices[t + 1], fscale)
-                          : computeSlice(out, L, slices[t], slices[t + 1], fscale);
-        });
-        return includeEnergy ? 4.0 * eps * s * e : 0.0;
+        auto run = [&](const auto& pair) {
+            return runBuffered(pool, buffers, energies, ranges, f, includeForces, [&](std::vector<Vec3>& out, int t) {
+                return imaged ? computeSliceImaged(out, x, L, slices[t], slices[t + 1], pair)
+                              : computeSlice(out, L, slices[t], slices[t + 1], pair);
+            });
+        };
+        const double rc2 = cutoff * cutoff;
+        if (kind == KIND_LJ) {
+            const double eps = context.getParameter(epsilonName);
+            const double e = run(LJPair{rc2, sigma * sigma, shift, 24.0 * eps * s});
+            return includeEnergy ? 4.0 * eps * s * e : 0.0;
+        }
+        if ((int) owner->state.size() != n)
+            throw OpenMMException("GrainPairForce: the state has " + std::to_string(owner->state.size()) +
+                                  " values, the force " + std::to_string(n) + " particles");
+        const double* h = owner->state.data();
+        const double e = kind == KIND_HISTORY ? run(HistoryPair{h, rc2, r0, cutoff - r0, s * k})
+                                              : run(BridgePair{h, rc2, r0, lb, bridgeG((cutoff - r0) / lb), s * k});
+        return includeEnergy ? e : 0.0;
     }
+
+    // Willett's G(S) (the antiderivative of 1/(1 + a S + b S^2)).
+    static double bridgeG(double S) {
+        const double q = std::sqrt(4.0 * WILLETT_B - WILLETT_A * WILLETT_A);
+        return 2.0 / q * std::atan((2.0 * WILLETT_B * S + WILLETT_A) / q);
+    }
+
+    // Pair terms: add the pair's energy to e and set ff (the force on j is ff (x_j - x_i)); false
+    // beyond the cut-off or where the pair term vanishes. LJ's energy is in units of 4 eps s.
+    struct LJPair {
+        double rc2, sig2, shift, fscale;
+        bool operator()(double r2, int, int, double& e, double& ff) const {
+            if (r2 >= rc2)
+                return false;
+            const double inv = 1.0 / r2, ir2 = sig2 * inv, sr6 = ir2 * ir2 * ir2;  // one division per pair
+            e += sr6 * sr6 - sr6 - shift;
+            ff = fscale * (2.0 * sr6 * sr6 - sr6) * inv;
+            return true;
+        }
+    };
+    struct HistoryPair {
+        const double* h;
+        double rc2, r0, width, scale;  // scale = s k
+        bool operator()(double r2, int i, int j, double& e, double& ff) const {
+            const double c = 0.5 * (h[i] + h[j]);
+            if (r2 >= rc2 || c == 0.0)
+                return false;
+            const double r = std::sqrt(r2);
+            if (r <= r0) {
+                e -= scale * c;
+                ff = 0.0;
+                return true;
+            }
+            const double x = (r - r0) / width, q = 1.0 - x * x;
+            e -= scale * c * q * q;
+            ff = -4.0 * scale * c * x * q / (width * r);
+            return true;
+        }
+    };
+    struct BridgePair {
+        const double* wet;
+        double rc2, r0, lb, gc, scale;  // gc = G(S_c), scale = s k
+        bool operator()(double r2, int i, int j, double& e, double& ff) const {
+            const double c = wet[i] * wet[j];
+            if (r2 >= rc2 || c == 0.0)
+                return false;
+            const double r = std::sqrt(r2);
+            if (r <= r0) {
+                e -= scale * c * (lb * (gc - bridgeG(0.0)) + (r0 - r));
+                ff = -scale * c / r;
+                return true;
+            }
+            const double S = (r - r0) / lb;
+            e -= scale * c * lb * (gc - bridgeG(S));
+            ff = -scale * c / ((1.0 + WILLETT_A * S + WILLETT_B * S * S) * r);
+            return true;
+        }
+    };
 
 
 private:
@@ -238,6 +341,7 @@ private:
                 for (int e = exStart[i]; e < exStart[i + 1]; e++)
                     stamp[exList[e]] = i;
                 const Vec3 wi = w[i];
+                const int gi = grainKey[i];  // LJ: the bead's own index (never a partner's)
                 for (int k = 0; k < 3; k++) {
                     const int c = cellIdx[3 * i + k];
                     if (nc[k] >= 5) {  // offsets -2..2, each a distinct cell
@@ -280,7 +384,7 @@ private:
                                     r2 += d * d;
                                 }
                                 dst[used] = j;
-                                used += (size_t) ((j > i) & (r2 < rl2) & (stamp[j] != i));
+                                used += (size_t) ((j > i) & (r2 < rl2) & (stamp[j] != i) & (grainKey[j] != gi));
                             }
                         }
                     }
@@ -379,6 +483,7 @@ private:
                     stamp[exList[e]] = i;
                 const Vec3 wi = w[i];
                 const int ii[3] = {(int) image[i][0], (int) image[i][1], (int) image[i][2]};
+                const int gi = grainKey[i];
                 for (int k = 0; k < 3; k++) {
                     cells[k].clear();
                     shifts[k].clear();
@@ -425,7 +530,8 @@ private:
                                 }
                                 const int s0 = base[0] - cellImg[3 * q], s1 = base[1] - cellImg[3 * q + 1],
                                           s2 = base[2] - cellImg[3 * q + 2];
-                                const int excluded = (stamp[j] == i) & ((s0 | s1 | s2) == 0);  // its grain's image
+                                // its grain's image; history / bridge: any image of its own grain
+                                const int excluded = ((stamp[j] == i) & ((s0 | s1 | s2) == 0)) | (interOnly & (grainKey[j] == gi));
                                 const int ok = ((j > i) | ((j == i) & sPositive)) & (r2 < rl2) & !excluded;
                                 bad |= ok & (((unsigned) (s0 + SHIFT_OFF) | (unsigned) (s1 + SHIFT_OFF) |
                                               (unsigned) (s2 + SHIFT_OFF)) > (unsigned) SHIFT_MASK);
@@ -482,8 +588,8 @@ private:
         }
     }
 
-    double computeSlice(std::vector<Vec3>& out, const double L[3], int i0, int i1, double fscale) const {
-        const double rc2 = cutoff * cutoff, sig2 = sigma * sigma;
+    template <class Pair>
+    double computeSlice(std::vector<Vec3>& out, const double L[3], int i0, int i1, const Pair& pair) const {
         double e = 0.0;
         for (int i = i0; i < i1; i++) {
             const Vec3 wi = w[i];
@@ -494,11 +600,9 @@ private:
                 const double dy = minImage(w[j][1] - wi[1], L[1]);
                 const double dz = minImage(w[j][2] - wi[2], L[2]);
                 const double r2 = dx * dx + dy * dy + dz * dz;
-                if (r2 >= rc2)
+                double ff;
+                if (!pair(r2, i, j, e, ff))
                     continue;
-                const double inv = 1.0 / r2, ir2 = sig2 * inv, sr6 = ir2 * ir2 * ir2;  // one division per pair
-                e += sr6 * sr6 - sr6 - shift;
-                const double ff = fscale * (2.0 * sr6 * sr6 - sr6) * inv;
                 out[j][0] += dx * ff;
                 out[j][1] += dy * ff;
                 out[j][2] += dz * ff;
@@ -514,9 +618,9 @@ private:
     }
 
     // The forces of the list with image shifts: r_ij = x_j - x_i + S L from the raw positions.
+    template <class Pair>
     double computeSliceImaged(std::vector<Vec3>& out, const std::vector<Vec3>& x, const double L[3], int i0, int i1,
-                              double fscale) const {
-        const double rc2 = cutoff * cutoff, sig2 = sigma * sigma;
+                              const Pair& pair) const {
         double e = 0.0;
         for (int i = i0; i < i1; i++) {
             const Vec3 xi = x[i];
@@ -528,11 +632,9 @@ private:
                 const double dy = x[j][1] - xi[1] + (double) ((int) ((code >> SHIFT_BITS) & SHIFT_MASK) - SHIFT_OFF) * L[1];
                 const double dz = x[j][2] - xi[2] + (double) ((int) ((code >> (2 * SHIFT_BITS)) & SHIFT_MASK) - SHIFT_OFF) * L[2];
                 const double r2 = dx * dx + dy * dy + dz * dz;
-                if (r2 >= rc2)
+                double ff;
+                if (!pair(r2, i, j, e, ff))
                     continue;
-                const double inv = 1.0 / r2, ir2 = sig2 * inv, sr6 = ir2 * ir2 * ir2;  // one division per pair
-                e += sr6 * sr6 - sr6 - shift;
-                const double ff = fscale * (2.0 * sr6 * sr6 - sr6) * inv;
                 out[j][0] += dx * ff;
                 out[j][1] += dy * ff;
                 out[j][2] += dz * ff;
@@ -547,8 +649,11 @@ private:
         return e;
     }
 
-    int n = 0, numBuilds = 0;  // numBuilds: of this kernel
-    bool built = false, imaged = false;  // imaged: the list holds image shifts (shiftCode)
+    int n = 0, numBuilds = 0, kind = KIND_LJ;  // numBuilds: of this kernel
+    bool built = false, imaged = false, interOnly = false;  // imaged: the list holds image shifts (shiftCode)
+    const GrainPairForce* owner = nullptr;  // history / bridge: the state is read from it
+    std::vector<int> grainKey;  // interOnly: each bead's grain; LJ: its index
+    double k = 0.0, r0 = 0.0, lb = 1.0;
     std::vector<uint32_t> shiftCode;
     std::vector<std::vector<uint64_t>> keyRows;
     double sigma = 1.0, cutoff = 2.5, skin = 0.1, shift = 0.0;
@@ -582,6 +687,8 @@ public:
         return kernel.getAs<CalcGrainPairKernel>().execute(context, includeForces, includeEnergy);
     }
     std::map<std::string, double> getDefaultParameters() override {
+        if (owner.kind != KIND_LJ)
+            return {{owner.strengthName, owner.strength}};
         return {{owner.strengthName, owner.strength}, {owner.epsilonName, owner.epsilon}};
     }
     std::vector<std::string> getKernelNames() override { return {PAIR_KERNEL_NAME}; }
@@ -602,13 +709,41 @@ public:
 };
 
 // Serialised form: <Force type="RiceommGrainPairForce" version="1" forceGroup name numParticles
-//   epsilon sigma cutoff strength skin strengthName epsilonName exclusions="i j i j ..."/>
+//   epsilon sigma cutoff strength skin strengthName epsilonName exclusions="i j i j ..."/>;
+// version 2 (the history and bridge kinds) adds kind k r0 lb grain="g g ..." state="v v ...".
+static std::vector<double> parseNumbers(const std::string& text, const char* what) {
+    std::vector<double> out;
+    const char* p = text.c_str();
+    char* end = nullptr;
+    while (true) {
+        const double v = std::strtod(p, &end);
+        if (end == p)
+            break;
+        out.push_back(v);
+        p = end;
+    }
+    while (*p == ' ')
+        p++;
+    if (*p != '\0')
+        throw OpenMMException(std::string("RiceommGrainPairForce: unreadable ") + what);
+    return out;
+}
+
+template <class T>
+static std::string joinNumbers(const std::vector<T>& v) {
+    std::ostringstream out;
+    out.precision(17);
+    for (const T& x : v)
+        out << x << ' ';
+    return out.str();
+}
+
 class GrainPairForceProxy : public SerializationProxy {
 public:
     GrainPairForceProxy() : SerializationProxy("RiceommGrainPairForce") {}
     void serialize(const void* object, SerializationNode& node) const override {
         const auto& f = *reinterpret_cast<const GrainPairForce*>(object);
-        node.setIntProperty("version", 1);
+        node.setIntProperty("version", f.kind == KIND_LJ ? 1 : 2);
         node.setIntProperty("forceGroup", f.getForceGroup());
         node.setStringProperty("name", f.getName());
         node.setIntProperty("numParticles", f.numParticles);
@@ -628,9 +763,18 @@ public:
             ex += ' ';
         }
         node.setStringProperty("exclusions", ex);
+        if (f.kind != KIND_LJ) {
+            node.setIntProperty("kind", f.kind);
+            node.setDoubleProperty("k", f.k);
+            node.setDoubleProperty("r0", f.r0);
+            node.setDoubleProperty("lb", f.lb);
+            node.setStringProperty("grain", joinNumbers(f.grain));
+            node.setStringProperty("state", joinNumbers(f.state));
+        }
     }
     void* deserialize(const SerializationNode& node) const override {
-        if (node.getIntProperty("version") != 1)
+        const int version = node.getIntProperty("version");
+        if (version != 1 && version != 2)
             throw OpenMMException("RiceommGrainPairForce: unsupported version");
         auto* f = new GrainPairForce();
         try {
@@ -660,6 +804,19 @@ public:
                 p = end;
                 f->exclusions.emplace_back((int) i, (int) j);
             }
+            if (version == 2) {
+                f->kind = node.getIntProperty("kind");
+                f->k = node.getDoubleProperty("k");
+                f->r0 = node.getDoubleProperty("r0");
+                f->lb = node.getDoubleProperty("lb", 1.0);
+                for (double g : parseNumbers(node.getStringProperty("grain", ""), "grain"))
+                    f->grain.push_back((int) g);
+                f->state = parseNumbers(node.getStringProperty("state", ""), "state");
+                if (f->kind != KIND_HISTORY && f->kind != KIND_BRIDGE)
+                    throw OpenMMException("RiceommGrainPairForce: version 2 needs kind 1 (history) or 2 (bridge)");
+                if ((int) f->grain.size() != f->numParticles || (int) f->state.size() != f->numParticles)
+                    throw OpenMMException("RiceommGrainPairForce: grain and state need one value per particle");
+            }
         } catch (...) {
             delete f;
             throw;
@@ -678,6 +835,15 @@ int registerGrainPairForce() {
 
 extern "C" long long riceomm_pair_list_builds() { return riceomm::totalBuilds; }
 extern "C" long long riceomm_pair_list_size() { return riceomm::lastListSize; }
+// Set the per-bead state (n values) of a history or bridge GrainPairForce at `force` (a SWIG
+// wrapper's pointer); its Contexts read it at their next evaluation. 0, or -1 for another force or size.
+extern "C" int riceomm_pair_force_set_state(void* force, const double* values, int n) {
+    auto* f = dynamic_cast<riceomm::GrainPairForce*>(reinterpret_cast<OpenMM::Force*>(force));
+    if (f == nullptr || f->kind == riceomm::KIND_LJ || n != f->numParticles)
+        return -1;
+    f->state.assign(values, values + n);
+    return 0;
+}
 // 1 when the OpenMM Force at `force` (a SWIG wrapper's pointer) is a GrainPairForce (image shifts).
 extern "C" int riceomm_is_grain_pair_force(void* force) {
     return dynamic_cast<riceomm::GrainPairForce*>(reinterpret_cast<OpenMM::Force*>(force)) != nullptr;

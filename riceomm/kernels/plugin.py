@@ -2,7 +2,8 @@
 
 Two forces and an integrator: ``GrainBondedForce`` (``grain_bonded.cpp``: stiff bonds, angles,
 GrainCore), ``GrainPairForce`` (``grain_pairs.cpp``: the LJ adhesion over a Verlet list without the
-excluded intra-grain pairs) and ``GrainLangevinIntegrator`` (``grain_langevin.cpp``: OpenMM's
+excluded intra-grain pairs; its "history" and "bridge" kinds the inter-grain pair terms of
+LoadHistoryAdhesion and CapillaryBridge with a per-bead state set live, :func:`set_pair_state`) and ``GrainLangevinIntegrator`` (``grain_langevin.cpp``: OpenMM's
 LangevinMiddle step, threaded, counter-based random numbers). The plugin is compiled against the headers and ``libOpenMM.so`` of the
 installed ``openmm`` wheel with the system C++ compiler (``$CXX``, else ``c++``/``g++``) on first use
 (about 3 s), and cached under ``$RICEOMM_KERNEL_CACHE`` (default ``~/.cache/riceomm/kernels``) by a
@@ -217,6 +218,55 @@ def grain_pair_force(n_particles: int, exclusions, *, epsilon: float, sigma: flo
            f'exclusions="{" ".join(map(str, ex.ravel().tolist()))}"/>')
     return openmm.XmlSerializer._deserializeForce(xml)
 
+
+#: The state-pair kinds of GrainPairForce (``grain_pairs.cpp``): the pair term of a bead-state effect.
+STATE_PAIR_KINDS = {"history": 1, "bridge": 2}
+
+
+def grain_state_pair_force(kind: str, n_particles: int, exclusions, grain, state, *, k: float, r0: float,
+                           cutoff: float, lb: float = 1.0, strength: float = 1.0, strength_name: str,
+                           skin: float = DEFAULT_SKIN, group: int = 2, name: str = "GrainStatePairs") -> openmm.Force:
+    """A ``RiceommGrainPairForce`` of kind ``history`` or ``bridge``: a bead-state cohesion between beads
+    of different grains (``grain``: (n,) grain index; any image of a bead's own grain is left out),
+    ``state`` (n,) per bead, set live with :func:`set_pair_state`, ``strength`` the Context parameter
+    ``strength_name``; ``exclusions`` (n, 2) as :func:`grain_pair_force`'s.
+
+    history: E = -strength k (h_i + h_j)/2 w(r) [epsilon], w = 1 for r <= r0 [sigma],
+        (1 - x^2)^2 with x = (r - r0)/(cutoff - r0) below ``cutoff`` [sigma]; k [epsilon/sigma].
+    bridge: E = -strength k wet_i wet_j [lb (G(S_c) - G(S)) + (r0 - r)_+], S = (r - r0)_+/lb,
+        S_c = (cutoff - r0)/lb, G Willett's antiderivative (``riceomm.effects.capillary``); k [epsilon/sigma],
+        lb [sigma].
+    """
+    load()
+    if kind not in STATE_PAIR_KINDS:
+        raise ValueError(f"kind={kind!r}; choose one of {', '.join(STATE_PAIR_KINDS)}")
+    grain = np.asarray(grain, dtype=np.int64).ravel()
+    state = np.asarray(state, dtype=float).ravel()
+    if len(grain) != n_particles or len(state) != n_particles:
+        raise ValueError(f"grain ({len(grain)}) and state ({len(state)}) need one value per particle ({n_particles})")
+    if not 0 < r0 < cutoff or not lb > 0:
+        raise ValueError(f"need 0 < r0 ({r0!r}) < cutoff ({cutoff!r}) [sigma] and lb ({lb!r}) > 0 [sigma]")
+    ex = np.asarray(exclusions, dtype=np.int64).reshape(-1, 2) if len(exclusions) else np.zeros((0, 2), np.int64)
+    if len(ex) and (ex.min() < 0 or ex.max() >= n_particles):
+        raise ValueError(f"exclusions index beads outside 0..{n_particles - 1}")
+    xml = (f'<Force type="{PAIR_TYPE_NAME}" version="2" kind="{STATE_PAIR_KINDS[kind]}" forceGroup="{int(group)}" '
+           f'name="{name}" numParticles="{int(n_particles)}" epsilon="0" sigma="1" cutoff="{float(cutoff)!r}" '
+           f'strength="{float(strength)!r}" skin="{float(skin)!r}" strengthName="{strength_name}" epsilonName="" '
+           f'k="{float(k)!r}" r0="{float(r0)!r}" lb="{float(lb)!r}" '
+           f'grain="{" ".join(map(str, grain.tolist()))}" state="{" ".join(map(repr, state.tolist()))}" '
+           f'exclusions="{" ".join(map(str, ex.ravel().tolist()))}"/>')
+    return openmm.XmlSerializer._deserializeForce(xml)
+
+
+def set_pair_state(force: openmm.Force, values) -> None:
+    """Give a history or bridge ``RiceommGrainPairForce`` its per-bead state ``values`` (n,); the
+    Contexts of its System read it at their next force evaluation."""
+    load()
+    v = np.ascontiguousarray(values, dtype=np.float64).ravel()
+    fn = _state["lib"].riceomm_pair_force_set_state
+    fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+    if fn(int(force.this), v.ctypes.data, len(v)) != 0:
+        raise ValueError(f"set_pair_state: {force.getName()!r} is no history or bridge GrainPairForce of {len(v)} particles")
 
 def handles_small_boxes(system: openmm.System) -> bool:
     """True when every periodic force of ``system`` is a ``RiceommGrainPairForce``, whose Verlet list

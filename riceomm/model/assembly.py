@@ -137,7 +137,9 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
         "nonbonded" (every plain ``LJAdhesion`` is built as its ``FastLJAdhesion`` twin on OpenMM's
         NonbondedForce: identical forces and energies, cheaper; see ``riceomm.effects.fast_lj``) or
         "plugin" (every plain ``LJAdhesion`` as riceomm's C++ ``GrainPairForce``, a Verlet list
-        without the excluded pairs: identical energies and forces, Reference and CPU platforms).
+        without the excluded pairs: identical energies and forces, Reference and CPU platforms; so is
+        every bead-state effect with a ``pair_kind``, LoadHistoryAdhesion and CapillaryBridge, in a
+        GrainPairForce of that kind of its own).
     bonded : {"native", "plugin"}
         Kernel of the grain's bonded terms: "native" (OpenMM's HarmonicBondForce, the hardness'
         HarmonicAngleForce, GrainCore's CustomBondForce; reference) or "plugin" (the stiff bonds and
@@ -191,6 +193,8 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
     for effect in effects:
         if lj == "plugin" and effect is base_lj:
             _add_grain_pairs(system, assembly, effect)
+        elif lj == "plugin" and getattr(effect, "pair_kind", None):
+            _add_state_pairs(system, assembly, effect)
         elif bonded == "plugin" and bonds == "harmonic" and getattr(effect, "plugin_kind", None) == "own_angles":
             _add_own_angles(system, assembly, effect)
         elif effect not in plugged:
@@ -290,6 +294,20 @@ def _add_own_angles(system, assembly, effect) -> None:
                                       hardness_strength=effect.strength)
     system.addForce(force)
     effect._forces, effect._plugin = [force], True
+
+
+def _add_state_pairs(system, assembly, effect) -> None:
+    """A bead-state effect with a ``pair_kind`` (LoadHistoryAdhesion, CapillaryBridge) as a C++
+    GrainPairForce of that kind in its force group, its live strength the Context parameter
+    ``effect.strength_name``, its state pushed by ``effect.push_state``."""
+    n = assembly.n_particles
+    grain = assembly.grain_index if hasattr(assembly, "grain_index") else np.arange(n)
+    force = plugin.grain_state_pair_force(effect.pair_kind, n, assembly.excluded_pairs(), grain,
+                                          effect.initial_state(n), cutoff=effect.cutoff, strength=effect.strength,
+                                          strength_name=effect.strength_name, group=effect.group,
+                                          name=type(effect).__name__, **effect.pair_kernel_params())
+    system.addForce(force)
+    effect._forces, effect._plugin, effect._grain = [force], True, grain
 
 
 def _add_grain_pairs(system, assembly, lj) -> None:
