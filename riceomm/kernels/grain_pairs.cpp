@@ -66,7 +66,7 @@ static const char* PAIR_KERNEL_NAME = "CalcRiceommGrainPairForce";
 static long long totalBuilds = 0;  // Verlet-list builds in this process (riceomm_pair_list_builds)
 static long long lastListSize = 0;  // pairs in the latest list built (riceomm_pair_list_size)
 
-//: The force's pair term (its serialised "kind").
+// The force's pair term (its serialised "kind").
 enum PairKind { KIND_LJ = 0, KIND_HISTORY = 1, KIND_BRIDGE = 2 };
 static const double WILLETT_A = 1.05, WILLETT_B = 2.5;
 
