@@ -15,6 +15,11 @@ from ..kernels import plugin
 from .base import Effect
 
 
+def grain_index_of(assembly) -> np.ndarray:
+    """Each bead's grain (n,): the assembly's ``grain_index``, or every bead its own grain where it has none."""
+    return assembly.grain_index if hasattr(assembly, "grain_index") else np.arange(assembly.n_particles)
+
+
 def inter_grain_force(effect, expression: str, cutoff: float, assembly, per_particle=(), values=None, **globals_):
     """A periodic CustomNonbondedForce (cut-off [sigma]) of ``expression`` between beads of different
     grains (``grain1 != grain2``); the exclusions are the model's (all non-bonded forces share them).
@@ -28,7 +33,7 @@ def inter_grain_force(effect, expression: str, cutoff: float, assembly, per_part
     force.addPerParticleParameter("grain")
     for name in per_particle:
         force.addPerParticleParameter(name)
-    grain = assembly.grain_index if hasattr(assembly, "grain_index") else np.arange(assembly.n_particles)
+    grain = grain_index_of(assembly)
     vals = np.zeros((assembly.n_particles, len(per_particle))) if values is None else np.asarray(values, float)
     for i in range(assembly.n_particles):
         force.addParticle([float(grain[i]), *map(float, vals[i])])
@@ -117,7 +122,7 @@ class BeadStateEffect(Effect, register=False):
     def add_to(self, system, assembly) -> None:
         f = inter_grain_force(self, self.expression(), self.cutoff, assembly, per_particle=[self.state_key],
                               values=self.initial_state(assembly.n_particles).reshape(-1, 1))
-        self._grain = assembly.grain_index
+        self._grain = grain_index_of(assembly)
         system.addForce(f)
         self._forces = [f]
 

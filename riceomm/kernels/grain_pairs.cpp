@@ -107,6 +107,8 @@ public:
         k = force.k;
         r0 = force.r0;
         lb = force.lb;
+        gc = bridgeG((force.cutoff - r0) / lb);
+        e0 = lb * (gc - bridgeG(0.0));
         sigma = force.sigma;
         cutoff = force.cutoff;
         skin = force.skin;
@@ -178,7 +180,7 @@ public:
                                   " values, the force " + std::to_string(n) + " particles");
         const double* h = owner->state.data();
         const double e = kind == KIND_HISTORY ? run(HistoryPair{h, rc2, r0, cutoff - r0, s * k})
-                                              : run(BridgePair{h, rc2, r0, lb, bridgeG((cutoff - r0) / lb), s * k});
+                                              : run(BridgePair{h, rc2, r0, lb, gc, e0, s * k});
         return includeEnergy ? e : 0.0;
     }
 
@@ -222,14 +224,14 @@ public:
     };
     struct BridgePair {
         const double* wet;
-        double rc2, r0, lb, gc, scale;  // gc = G(S_c), scale = s k
+        double rc2, r0, lb, gc, e0, scale;  // gc = G(S_c), e0 = lb (G(S_c) - G(0)), scale = s k
         bool operator()(double r2, int i, int j, double& e, double& ff) const {
             const double c = wet[i] * wet[j];
             if (r2 >= rc2 || c == 0.0)
                 return false;
             const double r = std::sqrt(r2);
             if (r <= r0) {
-                e -= scale * c * (lb * (gc - bridgeG(0.0)) + (r0 - r));
+                e -= scale * c * (e0 + (r0 - r));
                 ff = -scale * c / r;
                 return true;
             }
@@ -653,7 +655,7 @@ private:
     bool built = false, imaged = false, interOnly = false;  // imaged: the list holds image shifts (shiftCode)
     const GrainPairForce* owner = nullptr;  // history / bridge: the state is read from it
     std::vector<int> grainKey;  // interOnly: each bead's grain; LJ: its index
-    double k = 0.0, r0 = 0.0, lb = 1.0;
+    double k = 0.0, r0 = 0.0, lb = 1.0, gc = 0.0, e0 = 0.0;  // bridge: G(S_c), lb (G(S_c) - G(0))
     std::vector<uint32_t> shiftCode;
     std::vector<std::vector<uint64_t>> keyRows;
     double sigma = 1.0, cutoff = 2.5, skin = 0.1, shift = 0.0;

@@ -206,17 +206,23 @@ def grain_pair_force(n_particles: int, exclusions, *, epsilon: float, sigma: flo
     indices. skin [sigma]: Verlet-list margin (cost only; forces do not depend on it).
     """
     load()
-    ex = np.asarray(exclusions, dtype=np.int64).reshape(-1, 2) if len(exclusions) else np.zeros((0, 2), np.int64)
-    if len(ex) and (ex.min() < 0 or ex.max() >= n_particles):
-        raise ValueError(f"exclusions index beads outside 0..{n_particles - 1}")
+    ex = _exclusions_text(exclusions, n_particles)
     if not skin >= 0:
         raise ValueError(f"skin={skin!r} must be >= 0 [sigma]")
     xml = (f'<Force type="{PAIR_TYPE_NAME}" version="1" forceGroup="{int(group)}" name="{name}" '
            f'numParticles="{int(n_particles)}" epsilon="{float(epsilon)!r}" sigma="{float(sigma)!r}" '
            f'cutoff="{float(cutoff)!r}" strength="{float(strength)!r}" skin="{float(skin)!r}" '
            f'strengthName="{strength_name}" epsilonName="{epsilon_name}" '
-           f'exclusions="{" ".join(map(str, ex.ravel().tolist()))}"/>')
+           f'exclusions="{ex}"/>')
     return openmm.XmlSerializer._deserializeForce(xml)
+
+
+def _exclusions_text(exclusions, n_particles: int) -> str:
+    """``exclusions`` (n, 2) bead indices as the force's XML attribute, checked against ``n_particles``."""
+    ex = np.asarray(exclusions, dtype=np.int64).reshape(-1, 2) if len(exclusions) else np.zeros((0, 2), np.int64)
+    if len(ex) and (ex.min() < 0 or ex.max() >= n_particles):
+        raise ValueError(f"exclusions index beads outside 0..{n_particles - 1}")
+    return " ".join(map(str, ex.ravel().tolist()))
 
 
 #: The state-pair kinds of GrainPairForce (``grain_pairs.cpp``): the pair term of a bead-state effect.
@@ -246,15 +252,13 @@ def grain_state_pair_force(kind: str, n_particles: int, exclusions, grain, state
         raise ValueError(f"grain ({len(grain)}) and state ({len(state)}) need one value per particle ({n_particles})")
     if not 0 < r0 < cutoff or not lb > 0:
         raise ValueError(f"need 0 < r0 ({r0!r}) < cutoff ({cutoff!r}) [sigma] and lb ({lb!r}) > 0 [sigma]")
-    ex = np.asarray(exclusions, dtype=np.int64).reshape(-1, 2) if len(exclusions) else np.zeros((0, 2), np.int64)
-    if len(ex) and (ex.min() < 0 or ex.max() >= n_particles):
-        raise ValueError(f"exclusions index beads outside 0..{n_particles - 1}")
+    ex = _exclusions_text(exclusions, n_particles)
     xml = (f'<Force type="{PAIR_TYPE_NAME}" version="2" kind="{STATE_PAIR_KINDS[kind]}" forceGroup="{int(group)}" '
            f'name="{name}" numParticles="{int(n_particles)}" epsilon="0" sigma="1" cutoff="{float(cutoff)!r}" '
            f'strength="{float(strength)!r}" skin="{float(skin)!r}" strengthName="{strength_name}" epsilonName="" '
            f'k="{float(k)!r}" r0="{float(r0)!r}" lb="{float(lb)!r}" '
            f'grain="{" ".join(map(str, grain.tolist()))}" state="{" ".join(map(repr, state.tolist()))}" '
-           f'exclusions="{" ".join(map(str, ex.ravel().tolist()))}"/>')
+           f'exclusions="{ex}"/>')
     return openmm.XmlSerializer._deserializeForce(xml)
 
 

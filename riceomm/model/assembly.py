@@ -11,6 +11,7 @@ from openmm import app
 from .. import units
 from ..effects import FastLJAdhesion, LJAdhesion
 from ..effects.fast_lj import ENERGY_ONLY_GROUP
+from ..effects.intergrain import grain_index_of
 from ..kernels import plugin
 from .grain import Grain
 
@@ -301,7 +302,7 @@ def _add_state_pairs(system, assembly, effect) -> None:
     GrainPairForce of that kind in its force group, its live strength the Context parameter
     ``effect.strength_name``, its state pushed by ``effect.push_state``."""
     n = assembly.n_particles
-    grain = assembly.grain_index if hasattr(assembly, "grain_index") else np.arange(n)
+    grain = grain_index_of(assembly)
     force = plugin.grain_state_pair_force(effect.pair_kind, n, assembly.excluded_pairs(), grain,
                                           effect.initial_state(n), cutoff=effect.cutoff, strength=effect.strength,
                                           strength_name=effect.strength_name, group=effect.group,
