@@ -1,9 +1,10 @@
 """Bare steps/s of the default model (no reporters):
-``python benchmarks/step_rate.py THREADS [quick|full] [CPU|Reference]``.
+``python benchmarks/step_rate.py THREADS [quick|full] [CPU|Reference|auto] [COPIES]``.
 
 The packing of Simulation 1 (seed 1; quick: 8 grains, full: 27 grains x 125 beads) is built once
 into /tmp/riceomm-packcache; the Simulation steps 200 steps to warm up, then 3 x 2000 steps; the
-best rate is printed. Use it side by side (same machine, same minute) to compare kernel changes.
+best rate is printed, with the time per bead-step [ns]; COPIES (default 1) stacks that many copies of
+the packing along z (the quick moulding's 16 grains: quick auto 2). Use it side by side (same machine, same minute) to compare kernel changes.
 ``sim1_packing`` and ``best_steps_per_s`` also serve ``effect_step_cost.py``.
 """
 
@@ -37,7 +38,11 @@ if __name__ == "__main__":
     threads = int(sys.argv[1]) if len(sys.argv) > 1 else 1
     scale = sys.argv[2] if len(sys.argv) > 2 else "full"
     platform = sys.argv[3] if len(sys.argv) > 3 else "CPU"
+    copies = int(sys.argv[4]) if len(sys.argv) > 4 else 1
     cfg, single = sim1_packing(scale, threads, platform)
-    best = best_steps_per_s(make_simulation(single, cfg.effects(), cfg.engine, 1), 2000)
-    print(f"{scale} ({single.n_grains} grains), {platform}, {threads} thread(s): {best:.0f} steps/s "
-          f"({1e3 / best:.3f} ms/step)")
+    asm = single.replicated(1, 1, copies)
+    sim = make_simulation(asm, cfg.effects(), cfg.engine, 1)
+    best = best_steps_per_s(sim, 2000)
+    print(f"{scale} ({asm.n_grains} grains, {asm.n_particles} beads), {platform} "
+          f"({sim.context.getPlatform().getName()}), {threads} thread(s): {best:.0f} steps/s "
+          f"({1e3 / best:.3f} ms/step, {1e9 / best / asm.n_particles:.0f} ns per bead-step)")

@@ -220,6 +220,39 @@ def test_molding_release_has_its_own_rate_and_says_how_far_it_got(tmp_path):
     assert (a["released"][0] == 1.0) == (a["release_duration"][0] < 1.0)
 
 
+def test_molding_on_image_shifts_is_the_stacked_copies_and_measures_the_images(tmp_path):
+    """A cell that falls below twice the cut-off before max_strain runs as one cell on the pair kernel's
+    image shifts (``image_shifts``) instead of copies stacked from the start (the default): without
+    noise (kT = 0, velocities zero) the stacked copies stay exact periodic images, so both give the
+    same moulding to round-off, measured on the stacked images (a grain touching its own image is a
+    contact). An effect on an OpenMM pair force (no image shifts) falls back to the copies, saying so."""
+    from riceomm.virtual.molding import molding_test
+    cold = EngineSettings(platform="Reference", temperature=0.0)
+    params = {"n_beads": 40, "fill_mass_g": 24.0, "speed_mm_s": 2.0, "tau_s": 2.0, "molding_stress": 5.0,
+              "hold_time": 0.1, "release_time": 0.2, "final_relax_time": 0.1, "relax_time": 0.1, "seed": 3}
+    cache = tmp_path / "packings"
+    got = {}
+    for name, extra in (("images", {"image_shifts": True}), ("stacked", {})):
+        rows = molding_test({**params, **extra}, tmp_path / name, cold, packing_cache=cache, **QUIET)
+        got[name] = ({r["observable"]: r["value"] for r in rows},
+                     json.loads((tmp_path / name / "result.json").read_text()))
+    (a, ra), (b, rb) = got["images"], got["stacked"]
+    nz = ra["replicate_z"]
+    assert nz >= 2 and ra["image_shifts"] and not rb["image_shifts"]
+    assert ra["simulated_grains"] == 8 and rb["simulated_grains"] == ra["n_grains"] == rb["n_grains"] == 8 * nz
+    assert ra["final_box [sigma]"][2] < 2 * 2.5 * nz  # the cell went below twice the cut-off
+    assert a["molding_strain"] > 0.3 and a["coordination_number"] > 0
+    for obs in ("initial_void_fraction", "molding_strain", "final_strain", "void_fraction", "void_fraction_molded",
+                "free_volume_fraction", "coordination_number", "contact_area_per_grain", "molding_stress_reached"):
+        assert a[obs] == pytest.approx(b[obs], rel=1e-6, abs=1e-9), obs
+    lines = []
+    molding_test({**params, "image_shifts": True, "molding_stress": 1.0}, tmp_path / "layer", cold, packing_cache=cache,
+                 model=Model(effects=[{"type": "SoftSurfaceLayer", "strength": 0.5}]), log=lines.append)
+    rl = json.loads((tmp_path / "layer" / "result.json").read_text())
+    assert not rl["image_shifts"] and rl["simulated_grains"] == rl["n_grains"]
+    assert rl["replicate_z"] == nz and any("not riceomm's pair kernel" in line for line in lines)
+
+
 # ---- protocol files and registry ------------------------------------------------------------
 
 @pytest.mark.parametrize("name,kind", [("virtual_single_grain", "single_grain"), ("virtual_adhesion", "adhesion"),

@@ -9,7 +9,15 @@ The model (reduced units; Langevin NVT at the engine's temperature):
 
 1. **Loose fill.** The system file's grains (``quick8``: 8, ``paper27``: 27) packed with
    :func:`riceomm.model.packing.pack` to the initial free-volume fraction that the fill mass
-   gives (mapping below); packings are cached and shared by all speeds of one mass.
+   gives (mapping below); packings are cached and shared by all speeds of one mass. A cell whose
+   height falls below twice the largest cut-off before ``max_strain`` is simulated as copies
+   stacked along z from the start, each with its own noise (16 grains for ``quick8``), or, with
+   ``image_shifts`` true, as one cell on the pair kernel's image shifts (the compression run's way,
+   where every periodic force is riceomm's pair kernel and the cell stays above one cut-off; 1.6 x
+   cheaper, but not the same test: at 20 g the single 8-grain cell, whose grains end up touching
+   their own images, leaves +0.07 more void, ``benchmarks/faithfulness_molding_settings.py
+   --other image_shifts=false``). The observables after moulding are measured on the stacked
+   periodic images in both cases, so a grain touching its own image counts as a contact.
 2. **Moulding.** The periodic cell is compressed along z at a constant lid speed, i.e. a constant
    engineering strain rate ``Lz(t) = Lz0 (1 - rate t)``, with the lateral edges fixed (a confined
    mould: Poisson ratio 0; the lateral periodic images stand in for the ring wall), grain centres
@@ -90,7 +98,8 @@ from ..model.assembly import check_box
 # Mould (40 mm x 20 mm) and grain density (0.845 g/cm^3 bulk / (1 - 0.30) void) are the
 # physical-unit module's, so both use the same numbers.
 from ..physical import GRAIN_DENSITY_G_CM3, MOULD_DIAMETER_MM, MOULD_HEIGHT_MM, sigma_mm_for
-from ..protocols.compression import RunConfig, get_packing, replication_needed
+from ..kernels import plugin
+from ..protocols.compression import RunConfig, get_packing, replication_needed, stack_z
 from ..protocols.sweep import load_system
 from ..protocols.updaters import rescale_grains
 from .params import resolve
@@ -145,6 +154,9 @@ PARAMS = {
     "release_time": Parameter(10.0, "tau", "longest release", low=0.0, low_open=True),
     "release_tolerance": Parameter(0.05, "", "release ends when stress_zz < this x molding_stress", low=0.0, high=1.0),
     "final_relax_time": Parameter(1.0, "tau", "relaxation at the released cell before measuring", low=0.0),
+    "image_shifts": Parameter(False, "", "a cell below twice the cut-off as one cell on the pair kernel's image "
+                              "shifts where it can (1.6 x cheaper, another test: see above); false: copies "
+                              "stacked along z from the start"),
     "max_strain": Parameter(0.7, "", "largest engineering strain of the moulding", low=0.0, high=1.0,
                             low_open=True, high_open=True),
     "n_beads": Parameter(None, "", "beads per grain (default: the system file's, 125)", low=2),
@@ -185,13 +197,31 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
                     engine=engine, packing_K=p["packing_K"], packing_epsilon=p["packing_epsilon"])
     asm, pack_info = get_packing(cfg, packing_cache or out / "packings", log=log)
     cutoff = model.max_cutoff
-    nz = replication_needed(asm.box[2], cutoff, p["max_strain"])
-    asm = asm.replicated(1, 1, nz)
-    nb, ng = asm.n_beads, asm.n_grains
-    v0 = void_fraction(asm.positions, asm.box, grain_spec.bond_length)
-    effects = cfg.effects()
+    nz = replication_needed(asm.box[2], cutoff, p["max_strain"])  # copies that keep twice the cut-off
     mould_engine = engine if p["dt"] is None else replace(engine, dt=float(p["dt"]))
-    sim = make_simulation(asm, effects, mould_engine, p["seed"])
+    images, why = False, None
+    if nz > 1 and p["image_shifts"]:
+        why = f"the cell falls below one cut-off too (Lz {asm.box[2]:.4g} sigma)"
+        if asm.box[2] * (1 - p["max_strain"]) >= cutoff:
+            effects = cfg.effects()
+            sim = make_simulation(asm, effects, mould_engine, p["seed"])
+            images = plugin.handles_small_boxes(sim.system)
+            why = "a periodic force is not riceomm's pair kernel"
+    if not images:
+        if why:
+            log(f"molding: {nz} copies stacked along z from the start: the cell falls below twice the cut-off "
+                f"({cutoff:g} sigma) before max_strain {p['max_strain']:g} and {why}")
+        effects = cfg.effects()  # fresh effect objects for the stacked System
+        asm = asm.replicated(1, 1, nz)
+        sim = make_simulation(asm, effects, mould_engine, p["seed"])
+    copies = nz if images else 1  # periodic images stacked for the analysis
+
+    def stacked(x, box):
+        """(positions [sigma], box [sigma]) of the ``copies`` periodic images stacked along z."""
+        return stack_z(x, box[2], copies), np.asarray(box) * np.array([1.0, 1.0, copies])
+
+    nb, ng = asm.n_beads, asm.n_grains * copies
+    v0 = void_fraction(*stacked(asm.positions, asm.box), grain_spec.bond_length)
     ctx = sim.context
     dt = mould_engine.dt
     openmm.LocalEnergyMinimizer.minimize(ctx, 1e-3, 2000)
@@ -216,7 +246,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         recent.append(s)
         del recent[:-n_avg]
         avg = float(np.mean(recent))
-        trace.append({"time [tau]": t[0], "phase": phase, "strain": 1 - box[2] / box0[2], "box_z [sigma]": box[2],
+        trace.append({"time [tau]": t[0], "phase": phase, "strain": 1 - box[2] / box0[2], "box_z [sigma]": box[2] * copies,
                       "stress_zz [epsilon/sigma^3]": s, "stress_zz_avg [epsilon/sigma^3]": avg})
         return x, avg
 
@@ -228,7 +258,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         t[0] += n * dt
 
     def set_box(new_box):
-        check_box(new_box, cutoff, what="molding cell")
+        check_box(new_box, cutoff, what="molding cell", factor=1.0 if images else 2.0)
         x = read_state(ctx)["positions"]
         rescale_grains(ctx, x, box_now[0], new_box, nb)
         box_now[0] = np.asarray(new_box, dtype=float)
@@ -259,7 +289,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
         x, avg = measure("hold", box_now[0])
     hold_end_stress = avg
     x = read_state(ctx)["positions"]
-    void_molded = void_fraction(x, box_now[0], grain_spec.bond_length)
+    void_molded = void_fraction(*stacked(x, box_now[0]), grain_spec.bond_length)
     # 4. release: the cell grows while the packing pushes, never shrinks
     t_rel, released = t[0], False
     while t[0] - t_rel < p["release_time"]:
@@ -279,8 +309,8 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     for _ in range(int(round(p["final_relax_time"] / (every * dt)))):
         advance(every)
         x, avg = measure("relax", box_now[0])
-    box = box_now[0]
-    final_strain = 1 - box[2] / box0[2]
+    final_strain = 1 - box_now[0][2] / box0[2]
+    x, box = stacked(x, box_now[0])
     vf = void_fraction(x, box, grain_spec.bond_length)
     fv = free_volume_fraction(x, box)
     touching = contact_areas(x, box, nb, bond_length=grain_spec.bond_length)  # one row per grain contact
@@ -313,7 +343,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     atomic_write_json(out / "result.json", {
         "test": "molding", "params": p, "model": model.to_dict(), "effects": model.names(), "system": system, "grain": grain_spec.to_dict(),
         "initial_free_volume_target": phi0, "compression_rate [1/tau]": rate, "release_rate [1/tau]": release_rate,
-        "replicate_z": nz, "n_grains": ng, "box0 [sigma]": box0.tolist(), "final_box [sigma]": box.tolist(),
+        "replicate_z": nz, "image_shifts": images, "simulated_grains": asm.n_grains, "n_grains": ng, "box0 [sigma]": stacked(x, box0)[1].tolist(), "final_box [sigma]": box.tolist(),
         "packing": pack_info, "rows": rows})
     log(f"molding: {p['fill_mass_g']} g, {p['speed_mm_s']} mm/s (rate {rate:.4g}/tau), stress {p['molding_stress']}: "
         f"strain {molding_strain:.3f} -> {final_strain:.3f} after release; void fraction {vf:.3f}, "
