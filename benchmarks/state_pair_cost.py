@@ -2,7 +2,9 @@
 commonest run, 625 beads) with LoadHistoryAdhesion or CapillaryBridge computed by riceomm's C++
 GrainPairForce (the default; the run stays on the Reference platform) against the same effect as its
 CustomNonbondedForce (which takes the run to the CPU platform), and the base model, side by side in
-one process, one thread, alternating order.
+one process, one thread, alternating order. An effect of its own C++ angles (``plugin_kind``
+"own_angles": PlasticCreep, MoistureHardness) is timed the same way against its OpenMM angle force
+(PlasticCreep: a CustomAngleForce).
 
 ``python benchmarks/state_pair_cost.py [--effects LoadHistoryAdhesion=3.75,CapillaryBridge=1]
 [--preloads 40,120] [--seeds 1] [--json benchmarks/results/state-pair-cost-DATE.json]``
@@ -39,15 +41,25 @@ def timed_test(model: Model, preload: float, seed: int, engine) -> dict:
     return {"wall [s]": round(wall, 2), "platform": platforms.CHOSEN[-1], "pull_off [epsilon/sigma]": force}
 
 
+def kernel_switch(name: str):
+    """(class, attribute, value) whose attribute set to None gives effect ``name`` its OpenMM force instead
+    of riceomm's kernel: pair_kind (bead-state pair kernel) or plugin_kind "own_angles"; None: neither."""
+    cls = type(effect_from_dict({"type": name}))
+    if getattr(cls, "pair_kind", None):
+        return cls, "pair_kind", cls.pair_kind
+    if getattr(cls, "plugin_kind", None) == "own_angles":
+        return cls, "plugin_kind", "own_angles"
+    return None
+
+
 def parse_effects(text: str) -> list[tuple[str, float]]:
     out = []
     for item in text.split(","):
         name, _, s = item.strip().partition("=")
         if name not in available():
             sys.exit(f"state_pair_cost.py: --effects: unknown effect {name!r}")
-        cls = type(effect_from_dict({"type": name}))
-        if getattr(cls, "pair_kind", None) is None:
-            sys.exit(f"state_pair_cost.py: --effects: {name} has no pair kernel (pair_kind)")
+        if kernel_switch(name) is None:
+            sys.exit(f"state_pair_cost.py: --effects: {name} has no pair kernel (pair_kind) nor angles of its own")
         try:
             out.append((name, float(s or 1.0)))
         except ValueError:
@@ -73,8 +85,7 @@ def main(argv=None) -> int:
     scale = calibrate(Model(), engine=engine)
     rows = []
     for name, strength in effects:
-        cls = type(effect_from_dict({"type": name}))
-        kind = cls.pair_kind
+        cls, attr, kind = kernel_switch(name)
         model = Model(effects=[{"type": name, "strength": strength}])
         for mN in preloads:
             pre = float(scale.force_reduced(mN * 1e-3))
@@ -83,11 +94,11 @@ def main(argv=None) -> int:
                        "base": timed_test(Model(), pre, seed, engine)}
                 order = ("kernel", "custom") if seed % 2 else ("custom", "kernel")
                 for which in order:
-                    cls.pair_kind = kind if which == "kernel" else None
+                    setattr(cls, attr, kind if which == "kernel" else None)
                     try:
                         row[which] = timed_test(model, pre, seed, engine)
                     finally:
-                        cls.pair_kind = kind
+                        setattr(cls, attr, kind)
                 row["custom / kernel"] = round(row["custom"]["wall [s]"] / row["kernel"]["wall [s]"], 2)
                 row["kernel / base"] = round(row["kernel"]["wall [s]"] / row["base"]["wall [s]"], 2)
                 print(json.dumps(row), flush=True)

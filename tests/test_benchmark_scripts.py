@@ -48,7 +48,7 @@ def test_adhesion_history_refuses_bad_arguments_before_any_run(tmp_path):
 
 def test_state_pair_cost_refuses_bad_arguments_before_any_run(tmp_path):
     sp = _script("state_pair_cost")
-    for bad in (["--effects", "NoSuch=1"], ["--effects", "MoistureHardness=1"], ["--effects", "CapillaryBridge=x"],
+    for bad in (["--effects", "NoSuch=1"], ["--effects", "ContactDamping=1"], ["--effects", "CapillaryBridge=x"],
                 ["--preloads", "40,-1"], ["--preloads", "forty"], ["--seeds", "0"]):
         with pytest.raises(SystemExit) as e:
             sp.main([*bad, "--json", str(tmp_path / "never.json")])
@@ -56,3 +56,4 @@ def test_state_pair_cost_refuses_bad_arguments_before_any_run(tmp_path):
     assert not (tmp_path / "never.json").exists()
     assert sp.parse_effects("LoadHistoryAdhesion=3.75,CapillaryBridge") == [("LoadHistoryAdhesion", 3.75),
                                                                             ("CapillaryBridge", 1.0)]
+    assert sp.parse_effects("PlasticCreep=2") == [("PlasticCreep", 2.0)]  # its own C++ angles

@@ -235,3 +235,85 @@ def test_moisture_hardness_runs_as_its_own_cpp_angle_force(small_packing, platfo
         s2 = openmm.XmlSerializer.deserialize(openmm.XmlSerializer.serialize(out["plugin"][1]))
         ctx2 = make_context(s2, openmm.VerletIntegrator(0.001), platform)
         assert _ef(ctx2, x)[0] == pytest.approx(out["plugin"][0][0][0], rel=1e-12)
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+def test_plastic_creep_runs_as_its_own_cpp_angle_force(small_packing, platform):
+    """PlasticCreep's term s k_p/2 [(theta - theta0 - p)^2 - (theta - theta0)^2] as the linear angle terms
+    of a C++ GrainBondedForce of angles alone gives its CustomAngleForce's energies and forces for
+    random plastic shifts p, live strength included; shifts pushed live (set_angle_linear) are the
+    kernel's at the next evaluation, exactly those of a System built with them; XML round trip; a
+    force without linear terms refuses them."""
+    from riceomm.effects import PlasticCreep
+
+    asm, _ = small_packing
+    rng = np.random.default_rng(12)
+    x = asm.positions + rng.normal(0, 0.04, asm.positions.shape)
+    n = len(asm.angle_table()[1])
+    p1, p2 = rng.normal(0, 0.1, n), rng.normal(0, 0.1, n)
+    some = np.sort(rng.choice(n, n // 3, replace=False))
+    out = {}
+    for kind in ("native", "plugin"):
+        pc = PlasticCreep(k_p=80.0, strength=1.3)
+        pc.group = 7
+        pc.state = {"p": p1.copy()}
+        s = build_system(asm, [GrainHardness(K=100.0), GrainCore(), pc], bonds="harmonic", bonded=kind)
+        ctx = make_context(s, openmm.VerletIntegrator(0.001), platform)
+        rows = [_ef(ctx, x, {7})]
+        pc.set_strength(ctx, 0.6)
+        rows.append(_ef(ctx, x, {7}))
+        pc.state["p"][some] = p2[some]
+        pc.push_state(ctx, some)
+        rows.append(_ef(ctx, x, {7}))
+        out[kind] = (rows, s, pc, ctx)
+    for (e_n, f_n), (e_p, f_p) in zip(out["native"][0], out["plugin"][0]):
+        assert e_p == pytest.approx(e_n, rel=1e-10)
+        assert np.abs(f_p - f_n).max() <= 1e-10 * np.abs(f_n).max()
+    rows, s, pc, ctx = out["plugin"]
+    assert pc._plugin and type(pc._forces[0]).__name__ != "CustomAngleForce"
+    assert rows[1][0] == pytest.approx(rows[0][0] * 0.6 / 1.3, rel=1e-12)
+    # the analytic form: s k_p (p^2/2 - p (theta - theta0)) summed over the angles
+    from riceomm.effects.plastic import bond_angles
+    idx, th = asm.angle_table()
+    d = bond_angles(x, np.asarray(idx)) - np.asarray(th)
+    p = pc.state["p"]
+    assert rows[2][0] == pytest.approx(0.6 * 80.0 * np.sum(0.5 * p ** 2 - p * d), rel=1e-9)
+    # a System built with the pushed shifts, and its XML round trip
+    fresh = PlasticCreep(k_p=80.0, strength=0.6)
+    fresh.group = 7
+    fresh.state = {"p": p.copy()}
+    s2 = build_system(asm, [GrainHardness(K=100.0), GrainCore(), fresh], bonds="harmonic", bonded="plugin")
+    for system in (s2, openmm.XmlSerializer.deserialize(openmm.XmlSerializer.serialize(s))):
+        c = make_context(system, openmm.VerletIntegrator(0.001), platform)
+        c.setParameter(fresh.strength_name, 0.6)
+        e, f = _ef(c, x, {7})
+        assert e == pytest.approx(rows[2][0], rel=1e-12) and np.abs(f - rows[2][1]).max() <= 1e-12 * np.abs(f).max()
+    with pytest.raises(ValueError, match="no GrainBondedForce"):
+        plugin.set_angle_linear(pc._forces[0], [n], [1.0], [0.0])  # a row out of range
+    plain = plugin.grain_bonded_force(angles=[[0, 1, 2, 2.0, 80.0]])
+    with pytest.raises(ValueError, match="no GrainBondedForce with linear"):
+        plugin.set_angle_linear(plain, [0], [1.0], [0.0])
+
+
+def test_linear_angle_term_three_beads_and_finite_differences():
+    """E = K/2 d^2 + L d + C (d = theta - theta0) on three beads against the formula, forces against
+    finite differences, L and C set live; without linear terms the XML is the 5-column form."""
+    K, t0, L, C = 30.0, 2.0, -4.0, 0.7
+    force = plugin.grain_bonded_force(angles=[[0, 1, 2, t0, K, L, C]], hardness_strength=1.5)
+    assert 'linear="1"' in openmm.XmlSerializer.serialize(force)
+    assert "linear" not in openmm.XmlSerializer.serialize(plugin.grain_bonded_force(angles=[[0, 1, 2, t0, K]]))
+    ctx = _ctx(force, 3)
+    for theta, (l, c) in zip((0.8, 1.9, 2.7), ((L, C), (L, C), (2.5, -0.3))):
+        if (l, c) != (L, C):
+            plugin.set_angle_linear(force, [0], [l], [c])
+        x = np.array([[1.1 * np.cos(theta), 1.1 * np.sin(theta), 0.2], [0.0, 0.0, 0.2], [0.9, 0.0, 0.2]])
+        e, f = _ef(ctx, x)
+        d = theta - t0
+        assert e == pytest.approx(1.5 * (0.5 * K * d * d + l * d + c), rel=1e-11)
+        h = 1e-6
+        for p in range(3):
+            for k in range(3):
+                xp, xm = x.copy(), x.copy()
+                xp[p, k] += h
+                xm[p, k] -= h
+                assert f[p, k] == pytest.approx(-(_ef(ctx, xp)[0] - _ef(ctx, xm)[0]) / (2 * h), rel=1e-6, abs=1e-6)

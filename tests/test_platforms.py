@@ -60,7 +60,7 @@ def test_auto_picks_reference_unless_a_force_has_a_cpu_kernel_or_bonds_are_const
     assert choose_platform("auto", _system(asm, CapillaryBridge(strength=1.0))) == "Reference"  # its C++ pair kind
     assert choose_platform("auto", _system(asm, LoadHistoryAdhesion(strength=1.0))) == "Reference"
     assert choose_platform("auto", _system(asm, SoftSurfaceLayer(strength=1.0))) == "CPU"  # a CustomNonbondedForce
-    assert choose_platform("auto", _system(asm, PlasticCreep(strength=1.0))) == "Reference"  # a CustomAngleForce
+    assert choose_platform("auto", _system(asm, PlasticCreep(strength=1.0))) == "Reference"  # its C++ angles
     with_plate = _system(asm)
     with_plate.addForce(openmm.CustomExternalForce("z^2"))  # a test's apparatus
     assert choose_platform("auto", with_plate) == "Reference"
@@ -153,7 +153,7 @@ def test_a_checkpoint_naming_an_unknown_platform_is_moved_aside_not_loaded(tmp_p
 @plugin_only
 @pytest.mark.skipif("CPU" not in PLATFORMS, reason="CPU platform not in this OpenMM build")
 def test_a_test_with_apparatus_and_an_angle_effect_runs_on_reference_as_on_cpu_bit_for_bit(tmp_path):
-    """The pull-off test (three CustomExternalForces) with PlasticCreep (a CustomAngleForce and its
+    """The pull-off test (three CustomExternalForces) with PlasticCreep (riceomm's angle kernel and its
     updater): "auto" runs it on Reference, every observable the CPU platform's to the last bit."""
     from riceomm import platforms
     from riceomm.effects import Model

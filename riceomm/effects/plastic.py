@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import openmm
 
+from ..kernels import plugin
 from .base import LIBRARY_PLAUSIBLE_STRENGTH, Effect, Parameter
 from .intergrain import EveryNSteps, state_arrays
 
@@ -29,6 +30,11 @@ class PlasticCreep(Effect):
     With the base term :math:`\tfrac12 K(\theta - \theta^0)^2` and k_p = K the sum at s = 1 is the
     hardness about the shifted rest angle: the grain keeps a permanent flattening after a press
     (Walton-Braun's residual overlap inside the grain). p is updated every ``interval`` steps.
+
+    U is linear in the angle, :math:`s\,k_p\,[p^2/2 - p\,(\theta - \theta^0)]`: with bonded="plugin"
+    (harmonic bonds) one row per angle of a C++ GrainBondedForce of angles alone with that linear
+    term (``plugin_rows``), set live by the updater (:func:`riceomm.kernels.plugin.set_angle_linear`);
+    else one CustomAngleForce.
     """
 
     parameters = {
@@ -43,18 +49,32 @@ class PlasticCreep(Effect):
     physics = "grains flow plastically: rest angles yield and creep toward the deformed shape"
     moves = {"spring_back": "-", "rice_ball_void_fraction": "-", "rice_ball_stress at large strain": "-"}
 
-    def add_to(self, system, assembly) -> None:
+    plugin_kind = "own_angles"
+
+    def _angles(self, assembly) -> None:
         idx, th = assembly.angle_table()
         self._idx, self._theta0 = np.asarray(idx), np.asarray(th, float)
         if "p" not in self.state or len(self.state["p"]) != len(th):
             self.state = {"p": np.zeros(len(th))}
+        self._dt = None
+
+    def plugin_rows(self, assembly) -> np.ndarray:
+        """(n_angles, 7) rows i, j, k, theta0 [rad], K = 0, L = -k_p p [epsilon/rad], C = k_p p^2/2 [epsilon]."""
+        self._angles(assembly)
+        n, p = len(self._theta0), self.state["p"]
+        return np.column_stack([self._idx, self._theta0, np.zeros(n), *self._linear(p)]).astype(float)
+
+    def _linear(self, p):
+        return -self["k_p"] * p, 0.5 * self["k_p"] * p * p
+
+    def add_to(self, system, assembly) -> None:
+        self._angles(assembly)
         f = self._own(openmm.CustomAngleForce(
             f"{self.strength_name}*0.5*{self['k_p']:.17g}*((theta - theta0 - p)^2 - (theta - theta0)^2)"))
         f.addPerAngleParameter("theta0")
         f.addPerAngleParameter("p")
         for (i, j, k), t, p in zip(self._idx.tolist(), self._theta0.tolist(), self.state["p"].tolist()):
             f.addAngle(i, j, k, [t, p])
-        self._dt = None
         system.addForce(f)
         self._forces = [f]
 
@@ -75,6 +95,10 @@ class PlasticCreep(Effect):
 
     def push_state(self, context, indices=None) -> None:
         (f,) = self._forces
+        if getattr(self, "_plugin", False):  # the kernel reads L, C at its next evaluation
+            rows = np.arange(len(self._idx)) if indices is None else np.asarray(indices)
+            plugin.set_angle_linear(f, rows, *self._linear(self.state["p"][rows]))
+            return
         for n in (range(len(self._idx)) if indices is None else indices.tolist()):
             i, j, k = self._idx[n].tolist()
             f.setAngleParameters(n, i, j, k, [float(self._theta0[n]), float(self.state["p"][n])])

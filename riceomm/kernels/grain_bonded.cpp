@@ -49,7 +49,8 @@ static const char* HARDNESS = "hardness_strength";
 static const char* CORE = "core_strength";
 
 struct Bond { int i, j; double b, k; };
-struct Angle { int i, j, k; double t0, K; };
+// E = K/2 d^2 + L d + C, d = theta - theta0 (L, C: a term linear in the angle, PlasticCreep's; 0 else)
+struct Angle { int i, j, k; double t0, K, L = 0.0, C = 0.0; };
 struct Core { int i, j; double s, e; };
 
 class GrainBondedForce : public Force {
@@ -61,6 +62,19 @@ public:
     // Context parameters of the angles' and the cores' live strengths (declared only where the force
     // has such terms): a second force of angles alone, under another name, is another effect's.
     std::string hardnessName = HARDNESS, coreName = CORE;
+    // cos and sin of every angle's theta0, kept with it. The kernels read the angles from the force at
+    // every evaluation, so linear terms set live (riceomm_bonded_force_set_angle_linear) are theirs at
+    // the next one.
+    std::vector<double> cos0, sin0;
+    bool linear = false;  // its angles have linear terms (L, C; set live): kernels skip them otherwise
+    void refreshTrig() {
+        cos0.resize(angles.size());
+        sin0.resize(angles.size());
+        for (size_t m = 0; m < angles.size(); m++) {
+            cos0[m] = std::cos(angles[m].t0);
+            sin0[m] = std::sin(angles[m].t0);
+        }
+    }
     bool usesPeriodicBoundaryConditions() const override { return false; }
 protected:
     ForceImpl* createImpl() const override;
@@ -71,16 +85,13 @@ public:
     CalcGrainBondedKernel(std::string name, const Platform& platform) : KernelImpl(name, platform) {}
     void initialize(const GrainBondedForce& force) {
         bonds = force.bonds;
-        angles = force.angles;
+        owner = &force;  // the angles stay the force's (their linear terms may be set live)
+        if (force.cos0.size() != force.angles.size())
+            throw OpenMMException("riceomm GrainBondedForce: rest angles without their cos/sin (refreshTrig)");
         hardnessName = force.hardnessName;
         coreName = force.coreName;
         cores = force.cores;
-        cos0.resize(angles.size());
-        sin0.resize(angles.size());
-        for (size_t m = 0; m < angles.size(); m++) {
-            cos0[m] = std::cos(angles[m].t0);
-            sin0[m] = std::sin(angles[m].t0);
-        }
+        const std::vector<Angle>& angles = owner->angles;
         ranges.assign(SLICES, {0, 0});
         for (int t = 0; t < SLICES; t++) {  // the beads slice t writes
             int lo = INT_MAX, hi = 0;
@@ -99,7 +110,7 @@ public:
         auto* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
         const std::vector<Vec3>& x = *data->positions;
         std::vector<Vec3>& f = *data->forces;
-        const double hs = angles.empty() ? 0.0 : context.getParameter(hardnessName);
+        const double hs = owner->angles.empty() ? 0.0 : context.getParameter(hardnessName);
         const double cs = cores.empty() ? 0.0 : context.getParameter(coreName);
         ThreadPool& pool = data->threads;
         const double e = runBuffered(pool, buffers, energies, ranges, f, includeForces,
@@ -124,27 +135,31 @@ private:
     // the addition theorem gives |a||c| (sin d, cos d); for |tan d| <= 0.66 (all but strongly bent
     // angles) d = atanSmall(sin d / cos d), else std::atan2. 30 % cheaper per angle than atan2 alone.
     double deviation(double rn, double dot, size_t m) const {
-        const double sd = rn * cos0[m] - dot * sin0[m], cd = dot * cos0[m] + rn * sin0[m];
+        const double c0 = owner->cos0[m], s0 = owner->sin0[m];
+        const double sd = rn * c0 - dot * s0, cd = dot * c0 + rn * s0;
         if (cd > 0.0 && std::fabs(sd) <= 0.66 * cd)
             return atanSmall(sd / cd);
-        return std::atan2(rn, dot) - angles[m].t0;
+        return std::atan2(rn, dot) - owner->angles[m].t0;
     }
-    // One angle, scalar: E = K/2 d^2, d = theta - theta0.
+    // One angle, scalar: E = K/2 d^2 + L d + C, d = theta - theta0 (all scaled by hs).
     double angleOne(const std::vector<Vec3>& x, std::vector<Vec3>& out, size_t m, double hs) const {
-        const Angle& q = angles[m];
+        const Angle& q = owner->angles[m];
         const Vec3 a = x[q.i] - x[q.j], c = x[q.k] - x[q.j];
         const Vec3 nrm = a.cross(c);
         const double rn = std::sqrt(nrm.dot(nrm));
         const double kk = hs * q.K, d = deviation(rn, a.dot(c), m);
+        const double e = 0.5 * kk * d * d + hs * (q.L * d + q.C);
         if (rn < 1e-12)  // collinear: no defined bending direction
-            return 0.5 * kk * d * d;
+            return e;
+        // dE/dd = hs (K d + L) (= hs K d exactly where L = 0);
         // d theta / d x_i = (a x n) / (|a|^2 |n|),  d theta / d x_k = -(c x n) / (|c|^2 |n|)
-        const Vec3 fi = a.cross(nrm) * (-kk * d / (a.dot(a) * rn));
-        const Vec3 fk = c.cross(nrm) * (kk * d / (c.dot(c) * rn));
+        const double g = kk * d + hs * q.L;
+        const Vec3 fi = a.cross(nrm) * (-g / (a.dot(a) * rn));
+        const Vec3 fk = c.cross(nrm) * (g / (c.dot(c) * rn));
         out[q.i] += fi;
         out[q.k] += fk;
         out[q.j] -= fi + fk;
-        return 0.5 * kk * d * d;
+        return e;
     }
 
     // Angles a0..a1. With AVX2 + FMA four angles at a time: the same formulas lane by lane, forces
@@ -159,9 +174,10 @@ private:
         const __m256d zero = _mm256_setzero_pd(), hsv = _mm256_set1_pd(hs), lim = _mm256_set1_pd(0.66);
         const __m256d tiny = _mm256_set1_pd(1e-12), half = _mm256_set1_pd(0.5);
         const __m256d absMask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+        const bool linear = owner->linear;  // the base model's angles have none
         __m256d ev = zero;
         for (; m + 4 <= a1; m += 4) {
-            const Angle* q = &angles[m];
+            const Angle* q = &owner->angles[m];
             auto get = [&](int c, int which) {  // coordinate c of bead i (0), j (1) or k (2) of the 4 angles
                 auto idx = [&](const Angle& g) { return which == 0 ? g.i : (which == 1 ? g.j : g.k); };
                 return _mm256_set_pd(X[3 * idx(q[3]) + c], X[3 * idx(q[2]) + c], X[3 * idx(q[1]) + c], X[3 * idx(q[0]) + c]);
@@ -174,7 +190,7 @@ private:
             const __m256d nz = _mm256_fmsub_pd(ax, cy, _mm256_mul_pd(ay, cx));
             const __m256d rn = _mm256_sqrt_pd(_mm256_fmadd_pd(nx, nx, _mm256_fmadd_pd(ny, ny, _mm256_mul_pd(nz, nz))));
             const __m256d dot = _mm256_fmadd_pd(ax, cx, _mm256_fmadd_pd(ay, cy, _mm256_mul_pd(az, cz)));
-            const __m256d c0 = _mm256_loadu_pd(&cos0[m]), s0 = _mm256_loadu_pd(&sin0[m]);
+            const __m256d c0 = _mm256_loadu_pd(&owner->cos0[m]), s0 = _mm256_loadu_pd(&owner->sin0[m]);
             const __m256d sd = _mm256_fmsub_pd(rn, c0, _mm256_mul_pd(dot, s0));
             const __m256d cd = _mm256_fmadd_pd(dot, c0, _mm256_mul_pd(rn, s0));
             const __m256d ok = _mm256_and_pd(_mm256_and_pd(_mm256_cmp_pd(cd, zero, _CMP_GT_OQ),
@@ -187,8 +203,15 @@ private:
             }
             const __m256d d = atanSmall4(_mm256_div_pd(sd, cd));
             const __m256d kk = _mm256_mul_pd(hsv, _mm256_set_pd(q[3].K, q[2].K, q[1].K, q[0].K));
-            const __m256d kd = _mm256_mul_pd(kk, d);
-            ev = _mm256_fmadd_pd(_mm256_mul_pd(half, kd), d, ev);
+            const __m256d kd0 = _mm256_mul_pd(kk, d);
+            ev = _mm256_fmadd_pd(_mm256_mul_pd(half, kd0), d, ev);
+            __m256d kd = kd0;
+            if (linear) {  // + hs (L d + C); dE/dd + hs L
+                const __m256d L = _mm256_mul_pd(hsv, _mm256_set_pd(q[3].L, q[2].L, q[1].L, q[0].L));
+                const __m256d C = _mm256_mul_pd(hsv, _mm256_set_pd(q[3].C, q[2].C, q[1].C, q[0].C));
+                ev = _mm256_add_pd(ev, _mm256_fmadd_pd(L, d, C));
+                kd = _mm256_add_pd(kd0, L);
+            }
             const __m256d aa = _mm256_fmadd_pd(ax, ax, _mm256_fmadd_pd(ay, ay, _mm256_mul_pd(az, az)));
             const __m256d cc = _mm256_fmadd_pd(cx, cx, _mm256_fmadd_pd(cy, cy, _mm256_mul_pd(cz, cz)));
             const __m256d gi = _mm256_div_pd(_mm256_sub_pd(zero, kd), _mm256_mul_pd(aa, rn));
@@ -251,7 +274,7 @@ private:
             out[q.i] -= fj;
         }
         if (hs != 0.0) {
-            auto [a0, a1] = slice(angles, t, nt);
+            auto [a0, a1] = slice(owner->angles, t, nt);
             e += angleRange(x, out, a0, a1, hs);
         }
         if (cs != 0.0) {
@@ -273,9 +296,8 @@ private:
         return e;
     }
     std::vector<Bond> bonds;
-    std::vector<Angle> angles;
+    const GrainBondedForce* owner = nullptr;  // its angles (L and C live) and their cos0, sin0
     std::vector<Core> cores;
-    std::vector<double> cos0, sin0;  // of each angle's theta0
     std::string hardnessName, coreName;
     std::vector<std::vector<Vec3>> buffers;
     std::vector<double> energies;
@@ -328,8 +350,9 @@ public:
 };
 
 // Serialised form: <Force type="RiceommGrainBondedForce" version="1" forceGroup=.. name=..
-//   hardness_strength=.. core_strength=.. hardness_name=.. core_name=..> <Bonds><Bond i j b k/>..</Bonds>
-//   <Angles><Angle i j k t0 K/>..</Angles> <Cores><Core i j s e/>..</Cores> </Force>
+//   hardness_strength=.. core_strength=.. hardness_name=.. core_name=.. [linear="1"]> <Bonds><Bond i j b k/>..
+//   </Bonds> <Angles><Angle i j k t0 K [L C]/>..</Angles> (L, C where linear) <Cores><Core i j s e/>..</Cores>
+//   </Force>
 class GrainBondedForceProxy : public SerializationProxy {
 public:
     GrainBondedForceProxy() : SerializationProxy("RiceommGrainBondedForce") {}
@@ -342,14 +365,19 @@ public:
         node.setDoubleProperty(CORE, f.coreStrength);
         node.setStringProperty("hardness_name", f.hardnessName);
         node.setStringProperty("core_name", f.coreName);
+        if (f.linear)  // absent: the XML of a force without linear terms is version 1's as before
+            node.setIntProperty("linear", 1);
         SerializationNode& bonds = node.createChildNode("Bonds");
         for (const Bond& b : f.bonds)
             bonds.createChildNode("Bond").setIntProperty("i", b.i).setIntProperty("j", b.j)
                 .setDoubleProperty("b", b.b).setDoubleProperty("k", b.k);
         SerializationNode& angles = node.createChildNode("Angles");
-        for (const Angle& a : f.angles)
-            angles.createChildNode("Angle").setIntProperty("i", a.i).setIntProperty("j", a.j)
+        for (const Angle& a : f.angles) {
+            SerializationNode& n = angles.createChildNode("Angle").setIntProperty("i", a.i).setIntProperty("j", a.j)
                 .setIntProperty("k", a.k).setDoubleProperty("t0", a.t0).setDoubleProperty("K", a.K);
+            if (f.linear)
+                n.setDoubleProperty("L", a.L).setDoubleProperty("C", a.C);
+        }
         SerializationNode& cores = node.createChildNode("Cores");
         for (const Core& c : f.cores)
             cores.createChildNode("Core").setIntProperty("i", c.i).setIntProperty("j", c.j)
@@ -366,6 +394,7 @@ public:
             f->coreStrength = node.getDoubleProperty(CORE, 1.0);
             f->hardnessName = node.getStringProperty("hardness_name", HARDNESS);
             f->coreName = node.getStringProperty("core_name", CORE);
+            f->linear = node.getIntProperty("linear", 0) != 0;
             if (f->hardnessName.empty() || f->coreName.empty() || f->hardnessName == f->coreName)
                 throw OpenMMException("RiceommGrainBondedForce: hardness_name and core_name must be two names");
             for (const SerializationNode& b : node.getChildNode("Bonds").getChildren())
@@ -373,7 +402,9 @@ public:
                                     b.getDoubleProperty("k")});
             for (const SerializationNode& a : node.getChildNode("Angles").getChildren())
                 f->angles.push_back({a.getIntProperty("i"), a.getIntProperty("j"), a.getIntProperty("k"),
-                                     a.getDoubleProperty("t0"), a.getDoubleProperty("K")});
+                                     a.getDoubleProperty("t0"), a.getDoubleProperty("K"),
+                                     a.getDoubleProperty("L", 0.0), a.getDoubleProperty("C", 0.0)});
+            f->refreshTrig();
             for (const SerializationNode& c : node.getChildNode("Cores").getChildren())
                 f->cores.push_back({c.getIntProperty("i"), c.getIntProperty("j"), c.getDoubleProperty("s"),
                                     c.getDoubleProperty("e")});
@@ -389,6 +420,24 @@ int registerGrainPairForce();  // grain_pairs.cpp
 void registerGrainLangevinIntegrator();  // grain_langevin.cpp
 
 }  // namespace riceomm
+
+// Set the linear terms L [epsilon/rad] and C [epsilon] of angle rows `rows` (n) of the GrainBondedForce at
+// `force` (a SWIG wrapper's pointer); its Contexts use them at their next evaluation. 0, or -1 for another
+// force, a row out of range, or a force built without linear terms (its kernels skip them).
+extern "C" int riceomm_bonded_force_set_angle_linear(void* force, const int* rows, const double* L, const double* C,
+                                                     int n) {
+    auto* f = dynamic_cast<riceomm::GrainBondedForce*>(reinterpret_cast<OpenMM::Force*>(force));
+    if (f == nullptr || n < 0 || !f->linear)
+        return -1;
+    for (int m = 0; m < n; m++)
+        if (rows[m] < 0 || rows[m] >= (int) f->angles.size())
+            return -1;
+    for (int m = 0; m < n; m++) {
+        f->angles[rows[m]].L = L[m];
+        f->angles[rows[m]].C = C[m];
+    }
+    return 0;
+}
 
 extern "C" void riceomm_set_threads(int n) { riceomm::threadOverride().store(n > 0 ? n : 0); }
 

@@ -159,7 +159,9 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
 
     bonds : (nb, 4) rows (i, j, b [sigma], k [epsilon/sigma^2]), E = k/2 (r - b)^2
     angles : (na, 5) rows (i, j, k, theta0 [rad], K [epsilon/rad^2]), j the vertex,
-        E = hardness_strength K/2 (theta - theta0)^2
+        E = hardness_strength K/2 (theta - theta0)^2; or (na, 7) rows with L [epsilon/rad] and C
+        [epsilon] too, E = hardness_strength [K/2 d^2 + L d + C], d = theta - theta0, whose L and C
+        :func:`set_angle_linear` sets live
     cores : (nc, 4) rows (i, j, sigma_c [sigma], eps_c [epsilon]),
         E = core_strength 4 eps_c [(s/r)^12 - (s/r)^6 + 1/4] for r < 2^(1/6) s
     hardness_name, core_name : the Context parameters of the two strengths (each declared only where
@@ -182,7 +184,10 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
         parts.append(f"</{tag}>")
 
     rows("Bonds", "Bond", bonds, 2, ("i", "j", "b", "k"))
-    rows("Angles", "Angle", angles, 3, ("i", "j", "k", "t0", "K"))
+    linear = angles is not None and len(angles) and np.shape(angles)[1] == 7
+    if linear:
+        parts[0] = parts[0][:-1] + ' linear="1">'
+    rows("Angles", "Angle", angles, 3, ("i", "j", "k", "t0", "K", "L", "C") if linear else ("i", "j", "k", "t0", "K"))
     rows("Cores", "Core", cores, 2, ("i", "j", "s", "e"))
     parts.append("</Force>")
     return openmm.XmlSerializer._deserializeForce("\n".join(parts))
@@ -271,6 +276,24 @@ def set_pair_state(force: openmm.Force, values) -> None:
     fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
     if fn(int(force.this), v.ctypes.data, len(v)) != 0:
         raise ValueError(f"set_pair_state: {force.getName()!r} is no history or bridge GrainPairForce of {len(v)} particles")
+
+def set_angle_linear(force: openmm.Force, rows, L, C) -> None:
+    """Set the linear terms ``L`` [epsilon/rad] and ``C`` [epsilon] (n,) of angle rows ``rows`` (n,) of a
+    ``RiceommGrainBondedForce`` built with them (7-column angle rows); the Contexts of its System use
+    them at their next force evaluation."""
+    load()
+    r = np.ascontiguousarray(rows, dtype=np.int32).ravel()
+    a = np.ascontiguousarray(L, dtype=np.float64).ravel()
+    c = np.ascontiguousarray(C, dtype=np.float64).ravel()
+    if not len(r) == len(a) == len(c):
+        raise ValueError(f"set_angle_linear: {len(r)} rows but {len(a)} L and {len(c)} C")
+    fn = _state["lib"].riceomm_bonded_force_set_angle_linear
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+    if fn(int(force.this), r.ctypes.data, a.ctypes.data, c.ctypes.data, len(r)) != 0:
+        raise ValueError(f"set_angle_linear: {force.getName()!r} is no GrainBondedForce with linear angle terms "
+                         f"and rows {r.min()}..{r.max()}")
+
 
 def handles_small_boxes(system: openmm.System) -> bool:
     """True when every periodic force of ``system`` is a ``RiceommGrainPairForce``, whose Verlet list
