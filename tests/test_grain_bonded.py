@@ -293,6 +293,13 @@ def test_plastic_creep_runs_as_its_own_cpp_angle_force(small_packing, platform):
     plain = plugin.grain_bonded_force(angles=[[0, 1, 2, 2.0, 80.0]])
     with pytest.raises(ValueError, match="no GrainBondedForce with linear"):
         plugin.set_angle_linear(plain, [0], [1.0], [0.0])
+    bad = openmm.XmlSerializer.serialize(plain).replace('K="80', 'L="1.0" K="80')  # L without linear="1"
+    with pytest.raises(Exception, match="without linear"):
+        openmm.XmlSerializer.deserialize(bad)
+    empty = plugin.grain_bonded_force(angles=np.zeros((0, 7)), hardness_name="plastic_strength")  # no angles
+    c = _ctx(empty, 3)
+    c.setParameter("plastic_strength", 0.5)  # its strength is declared all the same
+    plugin.set_angle_linear(empty, [], [], [])
 
 
 def test_linear_angle_term_three_beads_and_finite_differences():

@@ -219,3 +219,52 @@ def test_a_subclass_with_its_own_pair_term_keeps_the_custom_force(small_packing)
     names = [type(f).__name__ for f in _state_system(asm, eff, "plugin").getForces()]
     assert "CustomNonbondedForce" in names and eff._plugin is False
     assert math.isclose(R0, 1.122462048309373)
+
+
+def test_image_pairs_find_every_image_and_the_updaters_work_in_a_squeezed_cell(small_packing):
+    """The effects' Python pair search (``inter_grain_pairs``) in a cell down to one cut-off, as the pair
+    kernel's image shifts let a run go: every pair at every image within the cut-off exactly once
+    (brute force over the images), the minimum image where the cell is twice the cut-off; the
+    bead-state updaters and ContactDamping's forces in the squeezed cell equal those of its two
+    stacked copies (exact periodic images)."""
+    from riceomm.analysis.pairs import image_pairs, interacting_pairs
+    from riceomm.effects import ContactDamping
+    from riceomm.protocols.compression import stack_z
+
+    rng = np.random.default_rng(8)
+    box, rc = np.array([6.0, 5.5, 3.1]), 2.5
+    x = rng.uniform(0, 1, (40, 3)) * box + rng.integers(-1, 2, (40, 3)) * box  # any image
+    ii, jj = np.triu_indices(40, k=1)
+    k = np.array(np.meshgrid(*[range(-4, 5)] * 3)).reshape(3, -1).T * box  # every image within reach
+    d = (x[ii] - x[jj])[:, None, :] - k[None]
+    near = np.linalg.norm(d, axis=2) < rc
+    p_, k_ = np.nonzero(near)
+    want = {(int(ii[a]), int(jj[a]), *np.round(d[a, b], 9)) for a, b in zip(p_, k_)}
+    i, j, rij = image_pairs(x, box, rc)
+    got = [(a, b, *np.round(d, 9)) for a, b, d in zip(i.tolist(), j.tolist(), rij)]
+    assert len(got) == len(set(got)) and set(got) == want and len(want) > 40
+    big = np.array([6.0, 5.5, 5.2])
+    i1, j1, _ = image_pairs(x, big, rc)
+    i2, j2, _ = interacting_pairs(x, big, rc)
+    assert sorted(zip(i1, j1)) == sorted(zip(np.minimum(i2, j2), np.maximum(i2, j2)))
+    with pytest.raises(ValueError, match="below the cutoff"):
+        image_pairs(x, np.array([6.0, 5.5, 2.4]), rc)
+
+    asm, _ = small_packing
+    n = asm.n_particles
+    z = 1.05 * 2.5  # below twice every effect's range (CapillaryBridge 1.62, ContactDamping 1.3)
+    xs = (asm.positions + rng.normal(0, 0.05, asm.positions.shape)) * np.array([1, 1, z / asm.box[2]])
+    cell = asm.box * np.array([1, 1, z / asm.box[2]])
+    two, two_box = stack_z(xs, z, 2), cell * np.array([1, 1, 2])
+    nb = asm.n_beads
+    for eff in (CapillaryBridge(), LoadHistoryAdhesion()):
+        old = rng.uniform(0, 0.2, n) if isinstance(eff, LoadHistoryAdhesion) else (rng.uniform(size=n) < 0.5) * 1.0
+        one = eff.next_state(xs, cell, nb, old)
+        both = eff.next_state(two, two_box, nb, np.concatenate([old, old]))
+        assert np.allclose(one, both[:n], rtol=0, atol=1e-12) and np.allclose(one, both[n:], rtol=0, atol=1e-12)
+        assert one.any()
+    v = rng.normal(0, 0.2, xs.shape)
+    damping = ContactDamping()
+    f1 = damping.bead_forces(xs, v, cell, nb)
+    f2 = damping.bead_forces(two, np.concatenate([v, v]), two_box, nb)
+    assert np.abs(f1).max() > 0 and np.allclose(f1, f2[:n], rtol=1e-12, atol=1e-12)

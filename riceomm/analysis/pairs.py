@@ -66,3 +66,34 @@ def _triclinic_pairs(x, vectors, cutoff):
     r = np.linalg.norm(d, axis=1)
     keep = r < cutoff
     return i[keep], j[keep], d[keep]
+
+
+def image_pairs(positions, box, cutoff: float):
+    """Pairs of beads closer than ``cutoff`` [sigma] at any periodic image, in an orthorhombic box down
+    to one cutoff per edge (riceomm's pair kernel's floor).
+
+    Where every edge is at least twice the cutoff this is :func:`interacting_pairs` (the minimum
+    image). Below, a pair of beads may interact through two images: it is listed once per image,
+    each with its own separation; a bead and its own image are not paired. positions (n, 3) [sigma],
+    box (3,) [sigma]. Returns i < j (n_pairs,) and rij = x_i - x_j at that image (n_pairs, 3) [sigma].
+    """
+    x = np.asarray(positions, dtype=float)
+    box = np.asarray(box, dtype=float)
+    if box.shape != (3,):
+        raise ValueError(f"image_pairs: an orthorhombic box (3 edges) expected, got shape {box.shape}")
+    if np.all(box >= 2 * cutoff):
+        i, j, rij = interacting_pairs(x, box, cutoff)
+        flip = i > j
+        return np.where(flip, j, i), np.where(flip, i, j), np.where(flip[:, None], -rij, rij)
+    if np.any(box < cutoff):
+        raise ValueError(f"image_pairs: box {np.round(box, 4).tolist()} sigma has an edge below the cutoff {cutoff} sigma")
+    reps = np.where(box < 2 * cutoff, np.ceil(2 * cutoff / box), 1).astype(int)
+    offsets = np.indices(reps).reshape(3, -1).T * box  # copy 0 first: the cell itself
+    n = len(x)
+    a, b, rab = interacting_pairs((x[None] + offsets[:, None]).reshape(-1, 3), box * reps, cutoff)
+    ia, ib, ca, cb = a % n, b % n, a // n, b // n
+    # one stacked pair per image: the one whose lower-index bead sits in the cell itself
+    keep = ((ia < ib) & (ca == 0)) | ((ib < ia) & (cb == 0))
+    ia, ib, rab = ia[keep], ib[keep], rab[keep]
+    flip = ia > ib
+    return np.where(flip, ib, ia), np.where(flip, ia, ib), np.where(flip[:, None], -rab, rab)

@@ -9,7 +9,7 @@ from typing import ClassVar
 import numpy as np
 import openmm
 
-from ..analysis.pairs import interacting_pairs
+from ..analysis.pairs import image_pairs
 from .. import units
 from ..kernels import plugin
 from .base import Effect
@@ -52,8 +52,10 @@ def set_per_particle(force, context, grain, values, indices=None) -> None:
 
 
 def inter_grain_pairs(positions, box, cutoff: float, n_beads: int):
-    """Bead pairs of different grains closer than ``cutoff`` [sigma]: i, j (n_pairs,), rij (n_pairs, 3) [sigma]."""
-    i, j, rij = interacting_pairs(positions, box, cutoff)
+    """Bead pairs of different grains closer than ``cutoff`` [sigma] at any image (a box down to one cutoff,
+    as the pair kernel's image shifts; a pair that interacts through two images is listed once per image):
+    i, j (n_pairs,), rij (n_pairs, 3) [sigma]."""
+    i, j, rij = image_pairs(positions, box, cutoff)
     keep = (i // n_beads) != (j // n_beads)
     return i[keep], j[keep], rij[keep]
 

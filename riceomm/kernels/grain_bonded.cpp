@@ -320,7 +320,7 @@ public:
     }
     std::map<std::string, double> getDefaultParameters() override {
         std::map<std::string, double> out;
-        if (!owner.angles.empty())
+        if (!owner.angles.empty() || owner.linear)  // a linear force declares its strength even with no angles
             out[owner.hardnessName] = owner.hardnessStrength;
         if (!owner.cores.empty())
             out[owner.coreName] = owner.coreStrength;
@@ -400,10 +400,13 @@ public:
             for (const SerializationNode& b : node.getChildNode("Bonds").getChildren())
                 f->bonds.push_back({b.getIntProperty("i"), b.getIntProperty("j"), b.getDoubleProperty("b"),
                                     b.getDoubleProperty("k")});
-            for (const SerializationNode& a : node.getChildNode("Angles").getChildren())
+            for (const SerializationNode& a : node.getChildNode("Angles").getChildren()) {
+                if (!f->linear && (a.hasProperty("L") || a.hasProperty("C")))
+                    throw OpenMMException("RiceommGrainBondedForce: an Angle with L or C in a force without linear=\"1\"");
                 f->angles.push_back({a.getIntProperty("i"), a.getIntProperty("j"), a.getIntProperty("k"),
                                      a.getDoubleProperty("t0"), a.getDoubleProperty("K"),
-                                     a.getDoubleProperty("L", 0.0), a.getDoubleProperty("C", 0.0)});
+                                     f->linear ? a.getDoubleProperty("L") : 0.0, f->linear ? a.getDoubleProperty("C") : 0.0});
+            }
             f->refreshTrig();
             for (const SerializationNode& c : node.getChildNode("Cores").getChildren())
                 f->cores.push_back({c.getIntProperty("i"), c.getIntProperty("j"), c.getDoubleProperty("s"),

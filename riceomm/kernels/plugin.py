@@ -184,7 +184,7 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
         parts.append(f"</{tag}>")
 
     rows("Bonds", "Bond", bonds, 2, ("i", "j", "b", "k"))
-    linear = angles is not None and len(angles) and np.shape(angles)[1] == 7
+    linear = angles is not None and np.ndim(angles) == 2 and np.shape(angles)[1] == 7  # even with no rows
     if linear:
         parts[0] = parts[0][:-1] + ' linear="1">'
     rows("Angles", "Angle", angles, 3, ("i", "j", "k", "t0", "K", "L", "C") if linear else ("i", "j", "k", "t0", "K"))
@@ -287,6 +287,8 @@ def set_angle_linear(force: openmm.Force, rows, L, C) -> None:
     c = np.ascontiguousarray(C, dtype=np.float64).ravel()
     if not len(r) == len(a) == len(c):
         raise ValueError(f"set_angle_linear: {len(r)} rows but {len(a)} L and {len(c)} C")
+    if not len(r):
+        return
     fn = _state["lib"].riceomm_bonded_force_set_angle_linear
     fn.restype = ctypes.c_int
     fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]

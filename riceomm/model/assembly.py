@@ -146,7 +146,7 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
         HarmonicAngleForce, GrainCore's CustomBondForce; reference) or "plugin" (the stiff bonds and
         every effect with ``plugin_rows`` - GrainHardness, GrainCore - in one C++
         ``GrainBondedForce``, ``riceomm.kernels``: identical energies and forces, Reference and CPU
-        platforms only); an effect of ``plugin_kind`` "own_angles" (MoistureHardness) gets a
+        platforms only); an effect of ``plugin_kind`` "own_angles" (MoistureHardness, PlasticCreep) gets a
         GrainBondedForce of its angles alone, in its own force group. With constraints the angles
         stay a HarmonicAngleForce, and the System gets, before every effect, the zero-stiffness
         HarmonicAngleForce ``ConstraintCoupling`` (:func:`constraint_coupling_force`) from which
@@ -287,9 +287,10 @@ def _add_grain_bonded(system, assembly, effects, bond_k) -> None:
 
 
 def _add_own_angles(system, assembly, effect) -> None:
-    """``effect``'s angle terms (``plugin_rows``: (n, 5) rows i, j, k, theta0 [rad], K [epsilon/rad^2]) as a
-    C++ GrainBondedForce of angles alone, in the effect's force group, its live strength the Context
-    parameter ``effect.strength_name``."""
+    """``effect``'s angle terms (``plugin_rows``: (n, 5) rows i, j, k, theta0 [rad], K [epsilon/rad^2], or
+    (n, 7) with the linear terms L [epsilon/rad], C [epsilon]: PlasticCreep) as a C++ GrainBondedForce of
+    angles alone, in the effect's force group, its live strength the Context parameter
+    ``effect.strength_name``."""
     force = plugin.grain_bonded_force(None, effect.plugin_rows(assembly), None, group=effect.group,
                                       name=type(effect).__name__, hardness_name=effect.strength_name,
                                       hardness_strength=effect.strength)

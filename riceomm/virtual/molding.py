@@ -16,7 +16,7 @@ The model (reduced units; Langevin NVT at the engine's temperature):
    where every periodic force is riceomm's pair kernel and the cell stays above one cut-off; 1.6 x
    cheaper, but not the same test: at 20 g the single 8-grain cell, whose grains end up touching
    their own images, leaves +0.07 more void, ``benchmarks/faithfulness_molding_settings.py
-   --other image_shifts=false``). The observables after moulding are measured on the stacked
+   --reference image_shifts=true --other image_shifts=false``). The observables after moulding are measured on the stacked
    periodic images in both cases, so a grain touching its own image counts as a contact.
 2. **Moulding.** The periodic cell is compressed along z at a constant lid speed, i.e. a constant
    engineering strain rate ``Lz(t) = Lz0 (1 - rate t)``, with the lateral edges fixed (a confined
@@ -94,7 +94,7 @@ from ..analysis.stress import context_stress_zz
 from ..effects import Model, Parameter
 from ..engine import SimulationBlewUpError, make_simulation, read_state
 from ..io import atomic_write_json
-from ..model.assembly import check_box
+from ..model.assembly import BoxTooSmallError, build_system, check_box
 # Mould (40 mm x 20 mm) and grain density (0.845 g/cm^3 bulk / (1 - 0.30) void) are the
 # physical-unit module's, so both use the same numbers.
 from ..physical import GRAIN_DENSITY_G_CM3, MOULD_DIAMETER_MM, MOULD_HEIGHT_MM, sigma_mm_for
@@ -201,19 +201,23 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     mould_engine = engine if p["dt"] is None else replace(engine, dt=float(p["dt"]))
     images, why = False, None
     if nz > 1 and p["image_shifts"]:
-        why = f"the cell falls below one cut-off too (Lz {asm.box[2]:.4g} sigma)"
-        if asm.box[2] * (1 - p["max_strain"]) >= cutoff:
-            effects = cfg.effects()
-            sim = make_simulation(asm, effects, mould_engine, p["seed"])
-            images = plugin.handles_small_boxes(sim.system)
+        lz_end = asm.box[2] * (1 - p["max_strain"])
+        why = f"below one cut-off too (Lz {lz_end:.4g} sigma at max_strain)"
+        if lz_end >= cutoff:
             why = "a periodic force is not riceomm's pair kernel"
+            try:  # the System alone tells (no Context)
+                images = plugin.handles_small_boxes(build_system(
+                    asm, cfg.effects(), bonds=mould_engine.bonds, bond_k=mould_engine.bond_k,
+                    lj=mould_engine.lj_kernel(), bonded=mould_engine.bonded_kernel()))
+            except BoxTooSmallError:  # an OpenMM periodic force and a cell below twice its cut-off already
+                images = False
+    if why and not images:
+        log(f"molding: {nz} copies stacked along z from the start: the cell falls below twice the cut-off "
+            f"({cutoff:g} sigma) before max_strain {p['max_strain']:g} and {why}")
     if not images:
-        if why:
-            log(f"molding: {nz} copies stacked along z from the start: the cell falls below twice the cut-off "
-                f"({cutoff:g} sigma) before max_strain {p['max_strain']:g} and {why}")
-        effects = cfg.effects()  # fresh effect objects for the stacked System
         asm = asm.replicated(1, 1, nz)
-        sim = make_simulation(asm, effects, mould_engine, p["seed"])
+    effects = cfg.effects()
+    sim = make_simulation(asm, effects, mould_engine, p["seed"])
     copies = nz if images else 1  # periodic images stacked for the analysis
 
     def stacked(x, box):
@@ -343,7 +347,7 @@ def molding_test(params: dict, out_dir, engine, log=print, packing_cache=None, s
     atomic_write_json(out / "result.json", {
         "test": "molding", "params": p, "model": model.to_dict(), "effects": model.names(), "system": system, "grain": grain_spec.to_dict(),
         "initial_free_volume_target": phi0, "compression_rate [1/tau]": rate, "release_rate [1/tau]": release_rate,
-        "replicate_z": nz, "image_shifts": images, "simulated_grains": asm.n_grains, "n_grains": ng, "box0 [sigma]": stacked(x, box0)[1].tolist(), "final_box [sigma]": box.tolist(),
+        "replicate_z": nz, "image_shifts": images, "simulated_grains": asm.n_grains, "n_grains": ng, "box0 [sigma]": (box0 * np.array([1.0, 1.0, copies])).tolist(), "final_box [sigma]": box.tolist(),
         "packing": pack_info, "rows": rows})
     log(f"molding: {p['fill_mass_g']} g, {p['speed_mm_s']} mm/s (rate {rate:.4g}/tau), stress {p['molding_stress']}: "
         f"strain {molding_strain:.3f} -> {final_strain:.3f} after release; void fraction {vf:.3f}, "
