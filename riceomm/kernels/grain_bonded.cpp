@@ -62,19 +62,9 @@ public:
     // Context parameters of the angles' and the cores' live strengths (declared only where the force
     // has such terms): a second force of angles alone, under another name, is another effect's.
     std::string hardnessName = HARDNESS, coreName = CORE;
-    // cos and sin of every angle's theta0, kept with it. The kernels read the angles from the force at
-    // every evaluation, so linear terms set live (riceomm_bonded_force_set_angle_linear) are theirs at
-    // the next one.
-    std::vector<double> cos0, sin0;
-    bool linear = false;  // its angles have linear terms (L, C; set live): kernels skip them otherwise
-    void refreshTrig() {
-        cos0.resize(angles.size());
-        sin0.resize(angles.size());
-        for (size_t m = 0; m < angles.size(); m++) {
-            cos0[m] = std::cos(angles[m].t0);
-            sin0[m] = std::sin(angles[m].t0);
-        }
-    }
+    // The kernels read the angles from the force at every evaluation, so linear terms set live
+    // (riceomm_bonded_force_set_angle_linear) are theirs at the next one; kernels skip them otherwise.
+    bool linear = false;
     bool usesPeriodicBoundaryConditions() const override { return false; }
 protected:
     ForceImpl* createImpl() const override;
@@ -86,12 +76,16 @@ public:
     void initialize(const GrainBondedForce& force) {
         bonds = force.bonds;
         owner = &force;  // the angles stay the force's (their linear terms may be set live)
-        if (force.cos0.size() != force.angles.size())
-            throw OpenMMException("riceomm GrainBondedForce: rest angles without their cos/sin (refreshTrig)");
         hardnessName = force.hardnessName;
         coreName = force.coreName;
         cores = force.cores;
         const std::vector<Angle>& angles = owner->angles;
+        cos0.resize(angles.size());
+        sin0.resize(angles.size());
+        for (size_t m = 0; m < angles.size(); m++) {
+            cos0[m] = std::cos(angles[m].t0);
+            sin0[m] = std::sin(angles[m].t0);
+        }
         ranges.assign(SLICES, {0, 0});
         for (int t = 0; t < SLICES; t++) {  // the beads slice t writes
             int lo = INT_MAX, hi = 0;
@@ -135,8 +129,7 @@ private:
     // the addition theorem gives |a||c| (sin d, cos d); for |tan d| <= 0.66 (all but strongly bent
     // angles) d = atanSmall(sin d / cos d), else std::atan2. 30 % cheaper per angle than atan2 alone.
     double deviation(double rn, double dot, size_t m) const {
-        const double c0 = owner->cos0[m], s0 = owner->sin0[m];
-        const double sd = rn * c0 - dot * s0, cd = dot * c0 + rn * s0;
+        const double sd = rn * cos0[m] - dot * sin0[m], cd = dot * cos0[m] + rn * sin0[m];
         if (cd > 0.0 && std::fabs(sd) <= 0.66 * cd)
             return atanSmall(sd / cd);
         return std::atan2(rn, dot) - owner->angles[m].t0;
@@ -190,7 +183,7 @@ private:
             const __m256d nz = _mm256_fmsub_pd(ax, cy, _mm256_mul_pd(ay, cx));
             const __m256d rn = _mm256_sqrt_pd(_mm256_fmadd_pd(nx, nx, _mm256_fmadd_pd(ny, ny, _mm256_mul_pd(nz, nz))));
             const __m256d dot = _mm256_fmadd_pd(ax, cx, _mm256_fmadd_pd(ay, cy, _mm256_mul_pd(az, cz)));
-            const __m256d c0 = _mm256_loadu_pd(&owner->cos0[m]), s0 = _mm256_loadu_pd(&owner->sin0[m]);
+            const __m256d c0 = _mm256_loadu_pd(&cos0[m]), s0 = _mm256_loadu_pd(&sin0[m]);
             const __m256d sd = _mm256_fmsub_pd(rn, c0, _mm256_mul_pd(dot, s0));
             const __m256d cd = _mm256_fmadd_pd(dot, c0, _mm256_mul_pd(rn, s0));
             const __m256d ok = _mm256_and_pd(_mm256_and_pd(_mm256_cmp_pd(cd, zero, _CMP_GT_OQ),
@@ -296,8 +289,9 @@ private:
         return e;
     }
     std::vector<Bond> bonds;
-    const GrainBondedForce* owner = nullptr;  // its angles (L and C live) and their cos0, sin0
+    const GrainBondedForce* owner = nullptr;  // its angles (L and C live)
     std::vector<Core> cores;
+    std::vector<double> cos0, sin0;  // of each angle's theta0 (fixed)
     std::string hardnessName, coreName;
     std::vector<std::vector<Vec3>> buffers;
     std::vector<double> energies;
@@ -407,7 +401,6 @@ public:
                                      a.getDoubleProperty("t0"), a.getDoubleProperty("K"),
                                      f->linear ? a.getDoubleProperty("L") : 0.0, f->linear ? a.getDoubleProperty("C") : 0.0});
             }
-            f->refreshTrig();
             for (const SerializationNode& c : node.getChildNode("Cores").getChildren())
                 f->cores.push_back({c.getIntProperty("i"), c.getIntProperty("j"), c.getDoubleProperty("s"),
                                     c.getDoubleProperty("e")});

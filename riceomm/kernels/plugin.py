@@ -168,9 +168,11 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
         the force has angles, cores)
     """
     load()
+    linear = angles is not None and np.ndim(angles) == 2 and np.shape(angles)[1] == 7  # even with no rows
+    flag = ' linear="1"' if linear else ""
     parts = [f'<Force type="{TYPE_NAME}" version="1" forceGroup="{int(group)}" name="{name}" '
              f'hardness_strength="{float(hardness_strength)!r}" core_strength="{float(core_strength)!r}" '
-             f'hardness_name="{hardness_name}" core_name="{core_name}">']
+             f'hardness_name="{hardness_name}" core_name="{core_name}"{flag}>']
 
     def rows(tag, item, arr, ints, keys):
         parts.append(f"<{tag}>")
@@ -184,9 +186,6 @@ def grain_bonded_force(bonds=None, angles=None, cores=None, *, hardness_strength
         parts.append(f"</{tag}>")
 
     rows("Bonds", "Bond", bonds, 2, ("i", "j", "b", "k"))
-    linear = angles is not None and np.ndim(angles) == 2 and np.shape(angles)[1] == 7  # even with no rows
-    if linear:
-        parts[0] = parts[0][:-1] + ' linear="1">'
     rows("Angles", "Angle", angles, 3, ("i", "j", "k", "t0", "K", "L", "C") if linear else ("i", "j", "k", "t0", "K"))
     rows("Cores", "Core", cores, 2, ("i", "j", "s", "e"))
     parts.append("</Force>")
