@@ -38,7 +38,10 @@ if __name__ == "__main__":
     threads = int(sys.argv[1]) if len(sys.argv) > 1 else 1
     scale = sys.argv[2] if len(sys.argv) > 2 else "full"
     platform = sys.argv[3] if len(sys.argv) > 3 else "CPU"
-    copies = int(sys.argv[4]) if len(sys.argv) > 4 else 1
+    copies = sys.argv[4] if len(sys.argv) > 4 else "1"
+    if not copies.isdigit() or int(copies) < 1:
+        sys.exit(f"step_rate.py: COPIES={copies!r} must be a whole number >= 1")
+    copies = int(copies)
     cfg, single = sim1_packing(scale, threads, platform)
     asm = single.replicated(1, 1, copies)
     sim = make_simulation(asm, cfg.effects(), cfg.engine, 1)
