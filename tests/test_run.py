@@ -118,6 +118,7 @@ def test_interrupted_run_resumes_where_it_stopped(tmp_path, cache, finished_run,
     done = C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
     assert done["step"].tolist() == [0, 100, 200, 300, 400]
     assert md.load(str(tmp_path / "trajectory.h5")).n_frames == 5
+    assert not (tmp_path / "trajectory.frames").exists()  # the raw frames go once the run is done
     # the checkpoint carries positions, velocities and the RNG: the resumed run is the same run
     np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], reference["stress_zz [epsilon/sigma^3]"],
                                rtol=1e-6, atol=1e-8)
@@ -330,6 +331,51 @@ def test_a_damaged_checkpoint_is_moved_aside_and_the_run_done_again(tmp_path, ca
     assert list(tmp_path.glob("damaged-*/checkpoint.chk"))
     np.testing.assert_allclose(done["stress_zz [epsilon/sigma^3]"], reference["stress_zz [epsilon/sigma^3]"],
                                rtol=1e-6, atol=1e-8)
+
+
+def test_a_trajectory_short_of_its_checkpoint_is_moved_aside_and_the_run_done_again(tmp_path, cache, finished_run,
+                                                                                    monkeypatch):
+    """The raw frames file cut short (a machine's end between a frame and the checkpoint's write)
+    cannot resume: moved aside with the rest, the run made again."""
+    _, reference = finished_run
+    interrupt_at_step_300(tmp_path, cache, monkeypatch)
+    raw = tmp_path / "trajectory.frames"
+    raw.write_bytes(raw.read_bytes()[:-100])  # the third frame's record cut short
+    said = []
+    done = C.run_compression(small_config(), tmp_path, packing_cache=cache, log=said.append, progress=False)
+    assert any("trajectory.frames holds 2 of the checkpoint's 3 frames" in s for s in said), said
+    assert list(tmp_path.glob("damaged-*/trajectory.frames"))
+    pd.testing.assert_frame_equal(done, reference)
+    assert md.load(str(tmp_path / "trajectory.h5")).n_frames == 5
+
+
+def test_a_run_begun_with_an_hdf5_trajectory_only_resumes(tmp_path, cache, finished_run, monkeypatch):
+    """A run folder of before the raw frames file (its trajectory appended to trajectory.h5 in place)
+    resumes: the frames are read from the HDF5 file, and the run ends as the uninterrupted one."""
+    out, reference = finished_run
+    interrupt_at_step_300(tmp_path, cache, monkeypatch)
+    (tmp_path / "trajectory.frames").unlink()
+    done = C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
+    pd.testing.assert_frame_equal(done, reference)
+    a, b = md.load(str(tmp_path / "trajectory.h5")), md.load(str(out / "trajectory.h5"))
+    assert a.n_frames == 5
+    np.testing.assert_array_equal(a.xyz, b.xyz)
+    np.testing.assert_array_equal(a.unitcell_lengths, b.unitcell_lengths)
+
+
+def test_a_finished_run_with_a_changed_trajectory_is_done_again(tmp_path, cache, finished_run):
+    """A finished run's trajectory is checksummed: changed, it is not reused but moved aside."""
+    out, reference = finished_run
+    C.run_compression(small_config(), tmp_path, packing_cache=cache, log=lambda *a: None, progress=False)
+    h5 = tmp_path / "trajectory.h5"
+    data = bytearray(h5.read_bytes())
+    data[-200] ^= 0xFF
+    h5.write_bytes(bytes(data))
+    said = []
+    done = C.run_compression(small_config(), tmp_path, packing_cache=cache, log=said.append, progress=False)
+    assert any("trajectory.h5 is missing or was changed after the run finished" in s for s in said), said
+    assert list(tmp_path.glob("damaged-*/trajectory.h5"))
+    pd.testing.assert_frame_equal(done, reference)
 
 
 def test_cross_sections_of_a_run(finished_run, tmp_path, capsys):

@@ -345,7 +345,7 @@ def frame_row(config, n_beads, n_grains, pos, vel, box, step, schedule, effects,
 
 
 #: Files of a run folder (moved aside together when the run is found damaged).
-RUN_FILES = ("run.json", "frames.csv", "trajectory.h5", "checkpoint.chk", "checkpoint.json", "effect_state.npz",
+RUN_FILES = ("run.json", "frames.csv", "trajectory.h5", "trajectory.frames", "checkpoint.chk", "checkpoint.json", "effect_state.npz",
              "system.xml", "excluded_pairs.npy")
 #: Columns that must hold numbers in a finished frames table.
 NUMERIC = [c for c in COLUMNS if c not in ("run", "model_key")]
@@ -400,9 +400,10 @@ def inspect_run(config: RunConfig, out: Path, log=print):
         raise ValueError(f"output folder {out} holds a different run ({diff}); choose another output folder")
     if old.get("status") == "done":
         problem = frames_problem(csv_path, COLUMNS, old.get("frames"), old.get("last_step"), NUMERIC)
-        want = (old.get("sha256") or {}).get("frames.csv")
-        if problem is None and want and sha256_file(csv_path) != want:
-            problem = "frames.csv was changed after the run finished (checksum)"
+        sums = old.get("sha256") or {}
+        for name in ("frames.csv", "trajectory.h5"):  # runs before 2026-12-22 have no trajectory sum
+            if problem is None and sums.get(name) and (not (out / name).exists() or sha256_file(out / name) != sums[name]):
+                problem = f"{name} is missing or was changed after the run finished (checksum)"
         if problem is None:
             return "done", old
         quarantine(out, RUN_FILES, f"finished run is damaged: {problem}", log)
@@ -431,10 +432,28 @@ def inspect_run(config: RunConfig, out: Path, log=print):
                 problem = f"frames.csv holds {len(kept)} of the checkpoint's {n_frames} frames"
         except Exception as exc:  # missing or unreadable frames
             problem = f"frames.csv is missing or unreadable ({type(exc).__name__})"
+    if problem is None:
+        problem = trajectory_problem(out / "trajectory.h5", n_frames)
     if problem:
         quarantine(out, RUN_FILES, f"cannot resume: {problem}", log)
         return "fresh", None
     return "resume", meta
+
+
+def trajectory_problem(path: Path, n_frames: int) -> str | None:
+    """Why the frames of an unfinished run's trajectory cannot be resumed (None: they can). A run
+    begun before the raw frames file (2026-12-22) has its frames converted from its HDF5 file."""
+    raw = Hdf5Trajectory.frames_path(path)
+    if not raw.exists() and path.exists():
+        try:
+            Hdf5Trajectory.frames_from_hdf5(path, n_frames)
+        except Exception as exc:  # a damaged HDF5 file
+            raw.unlink(missing_ok=True)
+            return f"{path.name} is unreadable ({type(exc).__name__})"
+    have = Hdf5Trajectory.frames_on_disk(path)
+    if have is None or have < n_frames:
+        return f"{raw.name} holds {have or 0} of the checkpoint's {n_frames} frames"
+    return None
 
 
 def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress):
@@ -582,8 +601,9 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
         traj.close()
     info.update(status="done", stop_reason=reason, last_step=sim.currentStep, frames=frames.frames,
                 simulated_grains=asm.n_grains * copies // nz,  # at the end (after any stacking)
-                sha256={"frames.csv": sha256_file(csv_path)})
+                sha256={"frames.csv": sha256_file(csv_path), "trajectory.h5": sha256_file(out / "trajectory.h5")})
     atomic_write_json(run_json, info)
+    traj.discard_frames_file()
     df = pd.read_csv(csv_path)  # frames.last is None when the run resumed at its last step
     log(f"{config.name}: done ({reason}) at step {sim.currentStep}, strain {df['strain'].iloc[-1]:.3f}")
     return df

@@ -2,7 +2,8 @@
 
 A run folder holds ``trajectory.h5`` (mdtraj HDF5: topology with one residue per grain, box and
 velocities in every frame, lengths in sigma = nm, time in tau = ps), ``run.json`` (every
-parameter) and ``excluded_pairs.npy``.
+parameter) and ``excluded_pairs.npy``. ``trajectory.h5`` is written when a run ends or stops; while
+it runs, its frames are in ``trajectory.frames`` (see :class:`riceomm.io.Hdf5Trajectory`).
 """
 
 from __future__ import annotations
