@@ -183,6 +183,69 @@ def test_a_killed_driver_loses_nothing_and_the_rerun_completes_only_what_is_miss
 
 # ---- designs ---------------------------------------------------------------------------------------
 
+def wait_for_workers(client, n, timeout_s=60.0):
+    t0 = time.monotonic()
+    while len(client.nthreads()) != n:
+        assert time.monotonic() - t0 < timeout_s, f"{len(client.nthreads())} workers, {n} wanted"
+        time.sleep(0.2)
+
+
+def test_a_cluster_that_lost_every_worker_is_restarted_and_the_sweep_completes(tmp_path, client, packings):
+    """All workers gone (the cluster scaled to none underneath the sweep): after the no-worker
+    timeout the LocalCluster gets workers again, says so, and every run finishes."""
+    proto = write_protocol(tmp_path, "K = [50.0, 100.0]")
+    out = sweep_folder(tmp_path, packings)
+    client.cluster.scale(0)
+    wait_for_workers(client, 0)
+    said = []
+    try:
+        run_sweep(str(proto), out, client=client, log=said.append, progress=False, no_worker_timeout_s=1.0)
+    finally:
+        client.cluster.scale(2)
+        wait_for_workers(client, 2)
+    assert any(s.startswith("no Dask worker for") and "starting 1 worker(s) again" in s for s in said), said
+    assert (Catalog(out).table()["status"] == "done").all()
+
+
+def test_runs_waiting_on_a_scheduler_with_no_worker_are_given_up_with_the_reason_and_resume(tmp_path, client,
+                                                                                          packings, capsys):
+    """A scheduler of another process with no worker: the sweep cannot restart it, so after the
+    timeout its waiting runs are marked failed, saying why, the command exits 1, and the next sweep runs them."""
+    from distributed import Client, LocalCluster
+
+    proto = write_protocol(tmp_path, "K = [50.0, 100.0]")
+    out = sweep_folder(tmp_path, packings)
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as empty:
+        assert main(["sweep", str(proto), "--out", str(out), "--scheduler", empty.scheduler_address,
+                     "--no-progress", "--no-worker-timeout", "1"]) == 1
+    said = capsys.readouterr().out
+    assert "giving up 2 waiting run(s): no Dask worker for" in said
+    table = Catalog(out).table()
+    assert (table["status"] == "failed").all()
+    assert table["error"].str.contains("the cluster is not this process's to restart").all()
+    run_sweep(str(proto), out, client=client, log=quiet, progress=False)
+    assert (Catalog(out).table()["status"] == "done").all()
+
+
+def test_the_worker_watch_counts_an_unanswering_scheduler_as_no_worker():
+    from riceomm.sweeps.watch import WorkerWatch
+
+    class Gone:
+        def nthreads(self):
+            raise OSError("connection refused")
+
+    now = [0.0]
+    watch = WorkerWatch(Gone(), timeout_s=10.0, log=quiet, clock=lambda: now[0])
+    assert watch.check() is None
+    now[0] = 9.9
+    assert watch.check() is None
+    now[0] = 10.0
+    why = watch.check()
+    assert why.startswith("no Dask worker for 10 s (OSError: connection refused)")
+    with pytest.raises(ValueError, match="--no-worker-timeout 0: must be > 0 s"):
+        WorkerWatch(Gone(), timeout_s=0)
+
+
 def test_grid_list_and_replicates():
     g = Design({"K": [1, 2], "epsilon": [0.5, 1.0, 2.0], "replicates": 2}, "f")
     assert len(g.points()) == 6 and len(g.seeded_points(9)) == 12 and {s for _p, s in g.seeded_points(9)} == {1, 2}

@@ -29,6 +29,9 @@ def register(sub) -> None:
     p.add_argument("--threads-per-run", type=int, default=1, help="OpenMM CPU threads of each run (default 1)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="use this Dask scheduler instead")
     p.add_argument("--retries", type=int, default=2, help="retries of a run whose worker died (default 2)")
+    p.add_argument("--no-worker-timeout", type=float, default=600.0, metavar="SECONDS",
+                   help="with no Dask worker for this long, restart the LocalCluster (twice at most) or give the "
+                        "waiting runs up as failed, resumable (default 600 s)")
     p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--dt", type=float, default=0.001, help="time step [tau]")
     p.add_argument("--bonds", default="harmonic", choices=BOND_KINDS,
@@ -65,7 +68,8 @@ def _main(args) -> int:
     engine = EngineSettings(dt=args.dt, platform=args.platform, threads=args.threads_per_run, bonds=args.bonds)
     run_sweep(name, out, scale=args.scale, engine=engine, workers=args.workers, threads_per_run=args.threads_per_run,
               scheduler=args.scheduler, retries=args.retries, seed=args.seed, overrides=overrides,
-              plugins=args.plugin, progress=not args.no_progress, replicates=args.replicates)
+              plugins=args.plugin, progress=not args.no_progress, replicates=args.replicates,
+              no_worker_timeout_s=args.no_worker_timeout)
     cat = Catalog(out, create=False)
     failed = cat.counts()["failed"]
     cat.close()

@@ -9,8 +9,9 @@ Surviving faults: the folder is locked (a second sweep into it is refused); the 
 written by the driver only, in transactions; a finished run is skipped only if its result files
 still have the checksums the catalog holds (otherwise they are moved aside and it runs again);
 runs resume from their checkpoints; a worker that dies is replaced by the cluster and its task
-retried up to ``retries`` times; a run that blows up is marked failed with the reason and the
-sweep goes on.
+retried up to ``retries`` times; a cluster left with no worker for ``no_worker_timeout_s`` is
+restarted (a LocalCluster) or its waiting runs are marked failed with the reason (resumable); a
+run that blows up is marked failed with the reason and the sweep goes on.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from ..protocols.integrity import FolderLock, check_writable_folder, quarantine,
 from ..protocols.sweep import Protocol
 from .catalog import Catalog
 from .tasks import build_tasks, execute, result_files
+from .watch import WorkerWatch
 
 
 def verify_done(row: dict, task: dict) -> str | None:
@@ -129,14 +131,17 @@ class TaskRunner:
     locked while tasks run. The sweeps, the comparison and the diagnosis loop all run through it."""
 
     def __init__(self, folder, client=None, workers: int | None = 0, scheduler: str | None = None,
-                 retries: int = 2, progress: bool = False, log=print):
+                 retries: int = 2, progress: bool = False, log=print, no_worker_timeout_s: float = 600.0):
         if workers is not None and workers < 0:
             raise ValueError(f"--workers {workers}: must be >= 0 (0: in this process)")
         if retries < 0:
             raise ValueError(f"--retries {retries}: must be >= 0")
         self.folder = check_writable_folder(folder)
         self.client, self.workers, self.scheduler = client, workers, scheduler
+        if not no_worker_timeout_s > 0:
+            raise ValueError(f"--no-worker-timeout {no_worker_timeout_s}: must be > 0 s")
         self.retries, self.progress, self.log = retries, progress, log
+        self.no_worker_timeout_s = no_worker_timeout_s
         self._own_client = False
 
     def run(self, tasks: list[dict], name: str = "tasks") -> list[dict]:
@@ -165,7 +170,7 @@ class TaskRunner:
                     else:
                         if self.client is None:
                             self.client, self._own_client = make_client(self.scheduler, self.workers), True
-                        _submit_all(self.client, cat, todo, self.retries, bar, self.log)
+                        _submit_all(self.client, cat, todo, self.retries, bar, self.log, self.no_worker_timeout_s)
                 out = []
                 for t in tasks:
                     row = cat.get(t["run_id"])
@@ -189,7 +194,8 @@ class TaskRunner:
 
 def run_sweep(name: str, out, scale: str = "full", engine: EngineSettings | None = None, workers: int | None = None,
               threads_per_run: int = 1, scheduler: str | None = None, retries: int = 2, seed=None, overrides=None,
-              plugins=(), progress: bool = True, log=print, client=None, replicates: int | None = None):
+              plugins=(), progress: bool = True, log=print, client=None, replicates: int | None = None,
+              no_worker_timeout_s: float = 600.0):
     """Run every missing run of protocol ``name`` into the sweep folder ``out``; returns the catalog's
     results table (pandas, one row per run and summary observable)."""
     if workers is not None and workers < 1:
@@ -206,7 +212,7 @@ def run_sweep(name: str, out, scale: str = "full", engine: EngineSettings | None
     engine = replace(engine or EngineSettings(), threads=threads_per_run)
     tasks = build_tasks(proto, out, engine, seed, overrides, [str(Path(p).resolve()) for p in plugins])
     with TaskRunner(out, client=client, workers=workers, scheduler=scheduler, retries=retries, progress=progress,
-                    log=log) as runner:
+                    log=log, no_worker_timeout_s=no_worker_timeout_s) as runner:
         runner.run(tasks, f"sweep {proto.name} (scale {scale})")
     cat = Catalog(out)
     counts = cat.counts()
@@ -236,22 +242,39 @@ def _record(cat: Catalog, task: dict, res: dict, bar: SweepProgress, log) -> Non
     bar.update(task, res, log)
 
 
-def _submit_all(client, cat: Catalog, todo, retries: int, bar: SweepProgress, log) -> None:
-    from distributed import as_completed
+def _submit_all(client, cat: Catalog, todo, retries: int, bar: SweepProgress, log, no_worker_timeout_s=600.0,
+                poll_s: float = 5.0) -> None:
+    """Every task on ``client``; a cluster left with no worker is restarted or, failing that, its
+    waiting runs are marked failed with the reason (they resume from their checkpoints next time)."""
+    from distributed import wait
 
+    watch = WorkerWatch(client, no_worker_timeout_s, log=log)
     futures = {}
     for t in todo:
         cat.mark_submitted(t["run_id"])
         fut = client.submit(execute, t, key=f"riceomm-{t['run_id']}-{time.time_ns()}", pure=False, retries=retries)
         futures[fut] = t
+    pending = set(futures)
     try:
-        for fut in as_completed(futures):
-            t = futures[fut]
+        while pending:
             try:
-                res = fut.result()
-            except Exception as exc:  # the machinery failed after its retries (a worker died each time, ...)
-                res = {"status": "failed", "error": f"{type(exc).__name__}: {exc} (after {retries} retries)",
-                       "finished_at": time.time()}
-            _record(cat, t, res, bar, log)
+                done, pending = wait(pending, timeout=poll_s, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                try:
+                    res = fut.result()
+                except Exception as exc:  # the machinery failed after its retries (a worker died each time, ...)
+                    res = {"status": "failed", "error": f"{type(exc).__name__}: {exc} (after {retries} retries)",
+                           "finished_at": time.time()}
+                _record(cat, futures[fut], res, bar, log)
+            why = watch.check() if pending else None
+            if why:
+                log(f"giving up {len(pending)} waiting run(s): {why}; run the sweep again to resume them")
+                for fut in pending:
+                    fut.cancel()
+                    _record(cat, futures[fut], {"status": "failed", "error": f"{why} (resumable: run again)",
+                                                "finished_at": time.time()}, bar, log)
+                pending = set()
     finally:
         bar.close()
