@@ -57,3 +57,28 @@ def test_state_pair_cost_refuses_bad_arguments_before_any_run(tmp_path):
     assert sp.parse_effects("LoadHistoryAdhesion=3.75,CapillaryBridge") == [("LoadHistoryAdhesion", 3.75),
                                                                             ("CapillaryBridge", 1.0)]
     assert sp.parse_effects("PlasticCreep=2") == [("PlasticCreep", 2.0)]  # its own C++ angles
+
+
+def test_crn_efficiency_is_zero_for_a_shift_and_near_one_for_independent_noise(tmp_path, capsys):
+    ce = _script("crn_efficiency")
+    import numpy as np
+    import pandas as pd
+
+    rng = np.random.default_rng(4)
+    seeds, masses = np.arange(1, 41), [20.0, 24.0]
+    rows = [(m, s, v) for m in masses for s, v in zip(seeds, rng.normal(0.2, 0.02, len(seeds)))]
+    base = pd.DataFrame(rows, columns=["fill_mass_g", "seed", "value"]).assign(observable="rice_ball_void_fraction")
+    for name, cand in {"Shift": base.assign(value=base["value"] + 0.01),
+                       "Fresh": base.assign(value=rng.normal(0.21, 0.02, len(base)))}.items():
+        (tmp_path / f"candidate-{name}").mkdir()
+        cand.to_csv(tmp_path / f"candidate-{name}" / "simulated.csv", index=False)
+    (tmp_path / "base").mkdir()
+    pd.concat([base, pd.DataFrame({"observable": ["modulus"], "seed": [0], "value": [70.0]})]).to_csv(
+        tmp_path / "base" / "simulated.csv", index=False)
+    assert ce.main([str(tmp_path), "--json", str(tmp_path / "crn.json")]) == 0
+    got = {r["candidate"]: r for r in __import__("json").loads((tmp_path / "crn.json").read_text())["rows"]}
+    assert got["Shift"]["r"] > 0.999 and got["Shift"]["var_ratio"] < 1e-12 and got["Shift"]["pairs"] == 80
+    assert abs(got["Fresh"]["r"]) < 0.35 and 0.7 < got["Fresh"]["var_ratio"] < 1.3
+    with pytest.raises(SystemExit) as e:
+        ce.main([str(tmp_path / "nosuch")])
+    assert e.value.code == 2
