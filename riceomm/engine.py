@@ -92,7 +92,7 @@ class EngineSettings:
             raise ValueError(f"threads={self.threads!r} must be a positive integer (or unset: all cores)")
         check_platform_name(self.platform)
         if self.bonds not in BOND_KINDS:
-            raise ValueError(f"bonds={self.bonds!r} must be 'harmonic' or 'constraints'")
+            raise ValueError(f"bonds={self.bonds!r} must be one of {', '.join(repr(k) for k in BOND_KINDS)}")
         check_number("bond_k", self.bond_k, low=0.0, low_open=True)
         check_number("constraint_tolerance", self.constraint_tolerance, low=0.0, low_open=True)
         if self.lj not in ("auto", "custom", "nonbonded", "plugin"):

@@ -118,3 +118,13 @@ def test_nan_energy_is_a_clear_error():
     rep.config = RunConfig(name="demo")
     with pytest.raises(SimulationBlewUpError, match=r"run 'demo' blew up at step 1234.*potential energy nan"):
         rep.write_frame(1234, _FakeState(4, bad=True))
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(bonds="rigid"), r"bonds='rigid' must be one of 'harmonic', 'constraints'"),
+    (dict(threads=0), r"threads=0 must be a positive integer"),
+    (dict(threads=True), r"threads=True must be a positive integer"),
+])
+def test_engine_settings_name_the_bad_field_and_value(kw, match):
+    with pytest.raises(ValueError, match=match):
+        EngineSettings(**kw)
