@@ -19,7 +19,7 @@ from .compare.cli import register as register_compare
 from .diagnose.cli import register as register_diagnose, register_blind, register_calibrate, register_synth
 from .effects import Model, load_plugins
 from .effects.cli import register as register_effects
-from .engine import EngineSettings, SimulationBlewUpError
+from .engine import EngineSettings, RunFailedError, SimulationBlewUpError
 from .measurements import MeasurementFileError
 from .measurements.cli import register as register_measurements
 from .model.assembly import BOND_KINDS
@@ -215,7 +215,7 @@ def main(argv=None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ValueError, SimulationBlewUpError, MeasurementFileError) as exc:
+    except (ValueError, SimulationBlewUpError, RunFailedError, MeasurementFileError) as exc:
         print(f"riceomm {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a missing file, a full disk, a folder that cannot be written

@@ -21,6 +21,11 @@ class SimulationBlewUpError(RuntimeError):
     """Energies or positions became NaN/inf during a run."""
 
 
+class RunFailedError(RuntimeError):
+    """A run of the sweep engine ended failed: it blew up, or the machinery gave it up (no Dask
+    worker, a lost scheduler); the message carries the run's own reason."""
+
+
 @dataclass(frozen=True)
 class EngineSettings:
     """Integrator and platform settings (reduced units).

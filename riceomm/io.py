@@ -47,7 +47,7 @@ class CsvTable:
         rows = []
         if keep_until_step is not None and self.path.exists():
             with open(self.path, newline="") as f:
-                rows = [r for r in csv.DictReader(f) if _step_at_most(r, keep_until_step)]
+                rows = [r for r in csv.DictReader(f) if whole_row_up_to(r, keep_until_step)]
         tmp = self.path.with_name(self.path.name + ".tmp")
         with open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=self.columns)
@@ -65,17 +65,31 @@ class CsvTable:
         self._f.flush()
         self.n_rows += 1
 
+    def sync(self) -> None:
+        """Down to the disk (before a checkpoint that counts these rows is written)."""
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
     def close(self):
         self._f.close()
 
 
-def _step_at_most(row: dict, step: int) -> bool:
-    if None in row.values():  # a row cut short by a kill (rows up to a checkpoint are whole)
+def whole_row_up_to(row: dict, step: int) -> bool:
+    """A csv.DictReader row that is whole (not cut short by a kill) and of ``step`` or before."""
+    if None in row.values():  # rows up to a checkpoint are whole
         return False
     try:
         return int(row["step"]) <= step
     except ValueError:
         return False
+
+
+def _fsync_folder(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 class TrajectoryDamagedError(ValueError):
@@ -169,26 +183,39 @@ class Hdf5Trajectory:
         self._f.write(rec.tobytes())
         self._f.flush()
 
+    def sync(self) -> None:
+        """Down to the disk (before a checkpoint that counts these frames is written)."""
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
     def close(self, chunk: int = 64):
-        """Close the frames file and write the HDF5 trajectory from it (atomically)."""
-        self._f.close()
-        n = self.frames_on_disk(self.path) or 0
-        frames = np.memmap(self.raw, self.dtype, "r", offset=self.HEADER, shape=(n,)) if n else None
+        """Close the frames file and write the HDF5 trajectory from it (atomically); an OSError
+        naming both files if that fails (the frames file is kept, no temporary file is left)."""
+        if not self._f.closed:
+            self._f.close()
         tmp = self.path.with_name(self.path.stem + ".tmp.h5")
-        f = md.formats.HDF5TrajectoryFile(str(tmp), "w")
         try:
-            f.topology = self.topology
-            for i in range(0, n, chunk):
-                r = frames[i:i + chunk]
-                f.write(coordinates=r["coordinates"], time=r["time"], cell_lengths=r["cell_lengths"],
-                        cell_angles=np.full((len(r), 3), 90.0), velocities=r["velocities"],
-                        potentialEnergy=r["potentialEnergy"], kineticEnergy=r["kineticEnergy"])
-        finally:
-            f.close()
-        del frames
-        with open(tmp, "rb") as g:
-            os.fsync(g.fileno())
-        os.replace(tmp, self.path)
+            n = self.frames_on_disk(self.path) or 0
+            frames = np.memmap(self.raw, self.dtype, "r", offset=self.HEADER, shape=(n,)) if n else None
+            f = md.formats.HDF5TrajectoryFile(str(tmp), "w")
+            try:
+                f.topology = self.topology
+                for i in range(0, n, chunk):
+                    r = frames[i:i + chunk]
+                    f.write(coordinates=r["coordinates"], time=r["time"], cell_lengths=r["cell_lengths"],
+                            cell_angles=np.full((len(r), 3), 90.0), velocities=r["velocities"],
+                            potentialEnergy=r["potentialEnergy"], kineticEnergy=r["kineticEnergy"])
+            finally:
+                f.close()
+            del frames
+            with open(tmp, "rb") as g:
+                os.fsync(g.fileno())
+            os.replace(tmp, self.path)
+            _fsync_folder(self.path.parent)
+        except Exception as exc:
+            tmp.unlink(missing_ok=True)
+            raise OSError(f"cannot write {self.path} from {self.raw.name} (its frames are kept): "
+                          f"{type(exc).__name__}: {exc}") from None
 
     def discard_frames_file(self):
         self.raw.unlink(missing_ok=True)

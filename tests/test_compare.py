@@ -254,3 +254,17 @@ def test_quick_moulding_scores_the_void_fraction_and_names_the_coordination_numb
     assert set(e.residuals["observable"]) == {"rice_ball_void_fraction"}
     left = [r for r in e.summary["not_simulated"] if r["observable"] in QUICK_UNFAITHFUL]
     assert left and all("not scored" in r["why"] and "faithfulness_molding" in r["why"] for r in left)
+
+
+def test_a_failed_run_stops_the_comparison_with_its_reason_not_as_a_blow_up():
+    """A run the sweep engine gave up (no worker) is a RunFailedError carrying that reason."""
+    from riceomm.compare.simulate import _run
+    from riceomm.engine import RunFailedError, SimulationBlewUpError
+
+    class GaveUp:
+        def run(self, tasks, what):
+            return [{"status": "failed", "error": "no Dask worker for 600 s (resumable: run again)"} for _ in tasks]
+
+    with pytest.raises(RunFailedError, match=r"molding: run m20 seed 1 failed: no Dask worker for 600 s") as e:
+        _run(GaveUp(), [{"label": "m20", "seed": 1}], "molding")
+    assert not isinstance(e.value, SimulationBlewUpError)

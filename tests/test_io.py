@@ -132,3 +132,28 @@ def test_csv_resume_drops_a_row_cut_short_and_keeps_the_rest(tmp_path):
     t.close()
     assert path.read_text().splitlines() == ["step,x [sigma]", "0,0.0", "100,10.0", "200,20.0", "300,30.0"]
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_failed_close_names_both_files_keeps_the_frames_and_leaves_no_temporary(tmp_path, monkeypatch):
+    import riceomm.io as io
+
+    path = tmp_path / "trajectory.h5"
+    t = Hdf5Trajectory(path, topology(10))
+    for i in range(2):
+        t.write(*frame(i, 10))
+    t.sync()
+
+    real = io.md.formats.HDF5TrajectoryFile
+
+    class FailsOnWrite(real):
+        def write(self, *a, **k):
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(io.md.formats, "HDF5TrajectoryFile", FailsOnWrite)
+    with pytest.raises(OSError, match=r"cannot write .*trajectory.h5 from trajectory.frames \(its frames are kept\)"):
+        t.close()
+    assert not path.exists() and not list(tmp_path.glob("*.tmp.h5"))
+    assert Hdf5Trajectory.frames_on_disk(path) == 2
+    monkeypatch.setattr(io.md.formats, "HDF5TrajectoryFile", real)
+    t.close()
+    check_frames(path, 2, 10)

@@ -378,6 +378,63 @@ def test_a_finished_run_with_a_changed_trajectory_is_done_again(tmp_path, cache,
     pd.testing.assert_frame_equal(done, reference)
 
 
+def test_a_frames_row_cut_inside_its_step_still_resumes(tmp_path, cache, finished_run, monkeypatch):
+    """A kill inside the next row's first fields (a short row whose step reads as a small number)
+    is not a frame: the run resumes and ends as the uninterrupted one."""
+    _, reference = finished_run
+    interrupt_at_step_300(tmp_path, cache, monkeypatch)
+    csv_path = tmp_path / "frames.csv"
+    first = csv_path.read_text().splitlines()[1].split(",")
+    step_at = C.COLUMNS.index("step")
+    csv_path.write_text(csv_path.read_text() + ",".join(first[:step_at] + ["3"]))
+    said = []
+    done = C.run_compression(small_config(), tmp_path, packing_cache=cache, log=said.append, progress=False)
+    assert not list(tmp_path.glob("damaged-*")), said
+    pd.testing.assert_frame_equal(done, reference)
+
+
+def test_a_failing_trajectory_write_does_not_hide_why_the_run_stopped(tmp_path, cache, monkeypatch):
+    """The HDF5 file cannot be written as a run stops: the run's own error is the one raised, the
+    write's is logged, the frames file is kept and no temporary file is left."""
+    import riceomm.io as io
+
+    class Broken:
+        def __init__(self, path, mode):
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(io.md.formats, "HDF5TrajectoryFile", Broken)
+    said = []
+    original = C.FrameReporter.write_frame
+
+    def crash(self, step, state):
+        if step == 300:
+            raise KeyboardInterrupt
+        return original(self, step, state)
+
+    monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
+    with pytest.raises(KeyboardInterrupt):
+        C.run_compression(small_config(), tmp_path, packing_cache=cache, log=said.append, progress=False)
+    assert any("cannot write" in s and "trajectory.h5 from trajectory.frames (its frames are kept)" in s
+               and "No space left" in s for s in said), said
+    assert io.Hdf5Trajectory.frames_on_disk(tmp_path / "trajectory.h5") == 3
+    assert not list(tmp_path.glob("*.tmp.h5"))
+
+
+def test_a_finished_run_keeps_no_frames_file_and_the_analysis_names_a_run_in_progress(tmp_path, cache,
+                                                                                     finished_run, monkeypatch):
+    from riceomm.analysis.run_folder import load_run
+
+    out, df = finished_run
+    (out / "trajectory.frames").write_bytes(b"left by a kill after run.json was written")
+    again = C.run_compression(small_config(), out, packing_cache=cache, log=lambda *a: None, progress=False)
+    pd.testing.assert_frame_equal(again, df)
+    assert not (out / "trajectory.frames").exists()
+    interrupt_at_step_300(tmp_path, cache, monkeypatch)
+    (tmp_path / "trajectory.h5").unlink()  # as after a SIGKILL: no close()
+    with pytest.raises(ValueError, match="no trajectory.h5 yet: the run is going on or was killed"):
+        load_run(tmp_path)
+
+
 def test_cross_sections_of_a_run(finished_run, tmp_path, capsys):
     """Fig. 12's picture: one bead on the plane is a disc of the contact radius (porosity 1 - pi R^2 / A,
     to the raster's resolution); the command draws a run's slices and prints their pore fractions."""

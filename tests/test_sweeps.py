@@ -116,12 +116,15 @@ def test_sweep_on_two_workers_fills_the_catalog_and_reuses_only_intact_runs(tmp_
     csv.write_text("\n".join(csv.read_text().splitlines()[:3]) + "\n")
     rj = out / "K100" / "seed2" / "run.json"
     rj.write_text(rj.read_text().replace('"status": "done"', '"status": "done", "edited": 1'))
+    h5 = out / "K50" / "seed2" / "trajectory.h5"  # not in the catalog's sums: run.json's own
+    h5.write_bytes(h5.read_bytes()[:-10])
     run_sweep(str(proto), out, client=client, log=quiet, progress=False)
     table = cat.table().set_index(["label", "seed"])
     assert len(table) == 4 and (table["status"] == "done").all()
     assert table.loc[("K50", 1), "attempts"] == 2 and table.loc[("K100", 2), "attempts"] == 2
-    assert table.loc[("K50", 2), "attempts"] == 1 and table.loc[("K100", 1), "attempts"] == 1
+    assert table.loc[("K50", 2), "attempts"] == 2 and table.loc[("K100", 1), "attempts"] == 1
     assert list((out / "K50" / "seed1").glob("damaged-*/frames.csv"))  # moved aside, not deleted
+    assert list((out / "K50" / "seed2").glob("damaged-*/trajectory.h5"))
     assert len(pd.read_csv(csv)) == 5
     cat.close()
 
@@ -225,6 +228,35 @@ def test_runs_waiting_on_a_scheduler_with_no_worker_are_given_up_with_the_reason
     assert table["error"].str.contains("the cluster is not this process's to restart").all()
     run_sweep(str(proto), out, client=client, log=quiet, progress=False)
     assert (Catalog(out).table()["status"] == "done").all()
+
+
+def test_a_lost_scheduler_ends_the_sweep_with_its_runs_failed_and_resumable(tmp_path, packings, capsys):
+    """The scheduler (another process, no worker yet) dies while runs wait: Dask cancels every
+    future; the sweep records them failed, saying so, and exits 1 without a traceback."""
+    import threading
+
+    proto = write_protocol(tmp_path, "K = [50.0, 100.0]")
+    out = sweep_folder(tmp_path, packings)
+    sf = tmp_path / "scheduler.json"
+    p = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--scheduler-file", str(sf),
+                          "--port", "0", "--dashboard-address", ":0"], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    try:
+        t0 = time.monotonic()
+        while not sf.exists() and time.monotonic() - t0 < 60:
+            time.sleep(0.2)
+        address = json.loads(sf.read_text())["address"]
+        threading.Timer(4.0, p.kill).start()
+        t0 = time.monotonic()
+        assert main(["sweep", str(proto), "--out", str(out), "--scheduler", address, "--no-progress",
+                     "--no-worker-timeout", "300"]) == 1
+        assert time.monotonic() - t0 < 120  # ended by the cancellation, not by the no-worker timeout
+    finally:
+        p.kill()
+        p.wait()
+    table = Catalog(out).table()
+    assert (table["status"] == "failed").all()
+    assert table["error"].str.contains("cancelled by Dask").all() and table["error"].str.contains("resumable").all()
 
 
 def test_the_worker_watch_counts_an_unanswering_scheduler_as_no_worker():

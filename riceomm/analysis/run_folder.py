@@ -13,6 +13,9 @@ def load_run(run_dir):
     import mdtraj as md  # slow to import: only the commands that read trajectories pay for it
 
     run_dir = Path(run_dir)
+    if not (run_dir / "trajectory.h5").exists() and (run_dir / "trajectory.frames").exists():
+        raise ValueError(f"{run_dir}: no trajectory.h5 yet: the run is going on or was killed (its frames are in "
+                         "trajectory.frames; trajectory.h5 is written when it ends or stops: run it again to resume)")
     for name in ("trajectory.h5", "frames.csv"):
         if not (run_dir / name).exists():
             raise ValueError(f"{run_dir}: no {name} (a run folder of `python -m riceomm protocol`)")

@@ -19,7 +19,7 @@ import pandas as pd
 from ..analysis.curves import cubic_fit_inflection
 from ..effects import Model
 from ..physical import PhysicalScale
-from ..engine import SimulationBlewUpError
+from ..engine import RunFailedError, SimulationBlewUpError
 from ..protocols.compression import CompressionSpec, RunConfig
 from ..protocols.sweep import load_system
 from ..sweeps.tasks import compression_task, virtual_task
@@ -61,7 +61,7 @@ def _run(runner, tasks, what: str) -> list[dict]:
     results = runner.run(tasks, what)
     for t, r in zip(tasks, results):
         if r["status"] != "done":
-            raise SimulationBlewUpError(f"{what}: run {t['label']} seed {t['seed']} failed: {r['error']}")
+            raise RunFailedError(f"{what}: run {t['label']} seed {t['seed']} failed: {r['error']}")
     return results
 
 

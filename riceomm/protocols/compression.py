@@ -8,6 +8,7 @@ or when the force on the compression face exceeds ``max_force``.
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import io
 import json
@@ -26,7 +27,7 @@ from ..effects import Model
 from ..effects.base import check_number
 from ..engine import EngineSettings, SimulationBlewUpError, make_simulation, read_state
 from ..kernels import plugin
-from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json
+from ..io import CsvTable, Hdf5Trajectory, atomic_write_bytes, atomic_write_json, whole_row_up_to
 from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system, build_topology
 from ..model.grain import GrainSpec, build_grain
 from ..platforms import available_platforms
@@ -399,6 +400,7 @@ def inspect_run(config: RunConfig, out: Path, log=print):
                          for k, a, b in dict_differences(old_config.physics_dict(), config.physics_dict())[:4])
         raise ValueError(f"output folder {out} holds a different run ({diff}); choose another output folder")
     if old.get("status") == "done":
+        Hdf5Trajectory.frames_path(out / "trajectory.h5").unlink(missing_ok=True)  # left by a kill at the end
         problem = frames_problem(csv_path, COLUMNS, old.get("frames"), old.get("last_step"), NUMERIC)
         sums = old.get("sha256") or {}
         for name in ("frames.csv", "trajectory.h5"):  # runs before 2026-12-22 have no trajectory sum
@@ -426,10 +428,10 @@ def inspect_run(config: RunConfig, out: Path, log=print):
                    f"({', '.join(available_platforms())})")
     if problem is None:
         try:
-            kept = pd.read_csv(csv_path)
-            kept = kept[pd.to_numeric(kept["step"], errors="coerce") <= step]
-            if len(kept) != n_frames:
-                problem = f"frames.csv holds {len(kept)} of the checkpoint's {n_frames} frames"
+            with open(csv_path, newline="") as f:  # counted as CsvTable keeps them on resuming
+                kept = sum(whole_row_up_to(r, step) for r in csv.DictReader(f))
+            if kept != n_frames:
+                problem = f"frames.csv holds {kept} of the checkpoint's {n_frames} frames"
         except Exception as exc:  # missing or unreadable frames
             problem = f"frames.csv is missing or unreadable ({type(exc).__name__})"
     if problem is None:
@@ -556,10 +558,15 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
         sim.reporters[:] = sim.updaters + [BoxResize(Periodic(comp.rescale_interval), sched, dt, asm.n_beads, reach,
                                                      images=images), frames]
 
+    def checkpoint(step):  # the frames it counts are on the disk before it is
+        table.sync()
+        traj.sync()
+        _checkpoint(sim, ckpt, ckpt_meta, step, frames.frames, box0, copies, effects)
+
     if not resume:
         frames.context = sim.context
         frames.write_frame(0, sim.context.getState(getPositions=True, getVelocities=True, getEnergy=True))
-        _checkpoint(sim, ckpt, ckpt_meta, 0, frames.frames, box0, copies, effects)
+        checkpoint(0)
     attach(sim, copies)
     bar = Progress(n_end, config.name, start_step=sim.currentStep) if progress else None
     reason = "end_of_protocol"
@@ -569,7 +576,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
                 sim = stacked_simulation(sim, single.grain, effects, config, nz // copies)
                 copies, frames.copies = nz, 1
                 attach(sim, copies)
-                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies, effects)
+                checkpoint(sim.currentStep)
                 atomic_write_bytes(out / "system.xml", openmm.XmlSerializer.serialize(sim.system).encode())
                 log(f"{config.name}: stacked {nz} copies along z at step {sim.currentStep} "
                     f"(box z {box0[2] * math.exp(-comp.compression_rate * sim.currentStep * dt):.3f} sigma)")
@@ -585,7 +592,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
                     f"{1 - math.exp(-comp.compression_rate * start * dt):.3f}): {exc}. Frames and the checkpoint up to step "
                     f"{start} are kept; try a smaller dt (dt={dt} tau) or a slower compression_rate.") from None
             if sim.currentStep % comp.output_interval == 0:
-                _checkpoint(sim, ckpt, ckpt_meta, sim.currentStep, frames.frames, box0, copies, effects)
+                checkpoint(sim.currentStep)
             if bar:
                 last = frames.last or {}
                 bar.update(sim.currentStep, f"strain {last.get('strain', 0):.3f}")
@@ -594,11 +601,14 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
                 break
         if sim.currentStep >= n_end and n_end < comp.total_steps:
             reason = "max_strain"
+    except BaseException:  # the run's own error stays the one raised
+        _close_outputs(table, traj, log)
+        raise
     finally:
         if bar:
             bar.close()
-        table.close()
-        traj.close()
+    table.close()
+    traj.close()
     info.update(status="done", stop_reason=reason, last_step=sim.currentStep, frames=frames.frames,
                 simulated_grains=asm.n_grains * copies // nz,  # at the end (after any stacking)
                 sha256={"frames.csv": sha256_file(csv_path), "trajectory.h5": sha256_file(out / "trajectory.h5")})
@@ -607,6 +617,15 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
     df = pd.read_csv(csv_path)  # frames.last is None when the run resumed at its last step
     log(f"{config.name}: done ({reason}) at step {sim.currentStep}, strain {df['strain'].iloc[-1]:.3f}")
     return df
+
+
+def _close_outputs(table, traj, log) -> None:
+    """Close a stopped run's outputs without hiding why it stopped."""
+    table.close()
+    try:
+        traj.close()
+    except OSError as exc:
+        log(str(exc))
 
 
 def thermalized_simulation(assembly, effects, config: RunConfig):

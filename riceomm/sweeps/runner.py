@@ -44,6 +44,11 @@ def verify_done(row: dict, task: dict) -> str | None:
             return f"{name} is missing"
         if want.get(name) != sha256_file(out / name):
             return f"{name} differs from the catalog's checksum"
+    if "run.json" in result_files(task):  # and the run's own sums (trajectory.h5 since 2026-12-22)
+        sums = json.loads((out / "run.json").read_text()).get("sha256") or {}
+        for name, sha in sums.items():
+            if name not in want and (not (out / name).exists() or sha256_file(out / name) != sha):
+                return f"{name} is missing or differs from run.json's checksum"
     return None
 
 
@@ -243,31 +248,24 @@ def _record(cat: Catalog, task: dict, res: dict, bar: SweepProgress, log) -> Non
 
 
 def _submit_all(client, cat: Catalog, todo, retries: int, bar: SweepProgress, log, no_worker_timeout_s=600.0,
-                poll_s: float = 5.0) -> None:
+                poll_s: float = 2.0) -> None:
     """Every task on ``client``; a cluster left with no worker is restarted or, failing that, its
-    waiting runs are marked failed with the reason (they resume from their checkpoints next time)."""
-    from distributed import wait
-
+    waiting runs are marked failed with the reason (they resume from their checkpoints next time).
+    Futures are polled (not ``distributed.wait``: it waits on the default client, and a lost
+    scheduler cancels every future at once, which it raises)."""
     watch = WorkerWatch(client, no_worker_timeout_s, log=log)
     futures = {}
     for t in todo:
         cat.mark_submitted(t["run_id"])
         fut = client.submit(execute, t, key=f"riceomm-{t['run_id']}-{time.time_ns()}", pure=False, retries=retries)
         futures[fut] = t
-    pending = set(futures)
+    pending = list(futures)
     try:
         while pending:
-            try:
-                done, pending = wait(pending, timeout=poll_s, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                done = set()
+            done = [f for f in pending if f.done()]
             for fut in done:
-                try:
-                    res = fut.result()
-                except Exception as exc:  # the machinery failed after its retries (a worker died each time, ...)
-                    res = {"status": "failed", "error": f"{type(exc).__name__}: {exc} (after {retries} retries)",
-                           "finished_at": time.time()}
-                _record(cat, futures[fut], res, bar, log)
+                _record(cat, futures[fut], _result(fut, retries), bar, log)
+            pending = [f for f in pending if f not in done]
             why = watch.check() if pending else None
             if why:
                 log(f"giving up {len(pending)} waiting run(s): {why}; run the sweep again to resume them")
@@ -275,6 +273,20 @@ def _submit_all(client, cat: Catalog, todo, retries: int, bar: SweepProgress, lo
                     fut.cancel()
                     _record(cat, futures[fut], {"status": "failed", "error": f"{why} (resumable: run again)",
                                                 "finished_at": time.time()}, bar, log)
-                pending = set()
+                pending = []
+            elif pending and not done:
+                time.sleep(poll_s)
     finally:
         bar.close()
+
+
+def _result(fut, retries: int) -> dict:
+    """A finished future's result, or a failed one saying why the machinery gave it none."""
+    if fut.cancelled():  # the scheduler was lost, or the future cancelled from outside
+        error = "cancelled by Dask (the scheduler's connection was lost?) (resumable: run again)"
+    else:
+        try:
+            return fut.result()
+        except Exception as exc:  # the machinery failed after its retries (a worker died each time, ...)
+            error = f"{type(exc).__name__}: {exc} (after {retries} retries)"
+    return {"status": "failed", "error": error, "finished_at": time.time()}

@@ -17,7 +17,8 @@ class WorkerWatch:
         if not timeout_s > 0:
             raise ValueError(f"--no-worker-timeout {timeout_s}: must be > 0 s")
         self.client, self.timeout_s, self.restarts_left, self.log, self.clock = client, timeout_s, restarts, log, clock
-        self.workers = max(self.count()[0], 1)  # what a restart brings back
+        asked = len(getattr(getattr(client, "cluster", None), "worker_spec", None) or {})
+        self.workers = max(self.count()[0], asked, 1)  # what a restart brings back
         self.since = None
 
     def count(self) -> tuple[int, str | None]:
