@@ -210,6 +210,27 @@ def test_a_cluster_that_lost_every_worker_is_restarted_and_the_sweep_completes(t
     assert (Catalog(out).table()["status"] == "done").all()
 
 
+def test_a_worker_lost_for_good_is_started_again(tmp_path, client, packings):
+    """One of two workers gone and not restarted by its nanny (as after a restart for missed
+    heartbeats): after the timeout the LocalCluster gets it back, and the runs finish."""
+    proto = write_protocol(tmp_path, "K = [50.0, 75.0, 100.0, 125.0, 150.0, 175.0]")
+    out = sweep_folder(tmp_path, packings)
+    cluster = client.cluster
+    name = list(cluster.workers)[0]
+    cluster.sync(cluster.workers[name].close)
+    wait_for_workers(client, 1)
+    said = []
+    try:
+        run_sweep(str(proto), out, client=client, log=said.append, progress=False, no_worker_timeout_s=0.5)
+        assert any(s.startswith("1 of 2 Dask workers for") and "starting 1 worker(s) again" in s for s in said), said
+        assert (Catalog(out).table()["status"] == "done").all()
+        wait_for_workers(client, 2)
+    finally:
+        if len(client.nthreads()) != 2:
+            cluster.scale(2)
+            wait_for_workers(client, 2)
+
+
 def test_runs_waiting_on_a_scheduler_with_no_worker_are_given_up_with_the_reason_and_resume(tmp_path, client,
                                                                                           packings, capsys):
     """A scheduler of another process with no worker: the sweep cannot restart it, so after the
