@@ -159,19 +159,26 @@ class Hdf5Trajectory:
         return (size - cls.HEADER) // cls.record_dtype(n_atoms).itemsize
 
     @classmethod
-    def frames_from_hdf5(cls, path, n_frames: int) -> None:
+    def frames_from_hdf5(cls, path, n_frames: int, chunk: int = 32) -> None:
         """Write the raw frames file of ``path`` (an mdtraj HDF5 file of a run begun before the raw
         frames file) from its first ``n_frames`` frames; a ValueError if it holds fewer."""
         path = Path(path)
         with md.formats.HDF5TrajectoryFile(str(path), "r") as f:
-            top = f.topology
-            data = f.read(n_frames=n_frames)
-        if len(data.coordinates) < n_frames:
-            raise ValueError(f"{path} holds {len(data.coordinates)} of {n_frames} frames")
-        traj = cls(path.with_name(path.stem + "-legacy.h5"), top)
-        for i in range(n_frames):
-            traj.write(data.coordinates[i], data.velocities[i], data.cell_lengths[i], data.time[i],
-                       data.potentialEnergy[i], data.kineticEnergy[i])
+            traj = cls(path.with_name(path.stem + "-legacy.h5"), f.topology)
+            try:
+                done = 0
+                while done < n_frames:  # in chunks: a full-size run's frames need not fit in memory at once
+                    data = f.read(n_frames=min(chunk, n_frames - done))
+                    if isinstance(data, list) or len(data.coordinates) == 0:  # mdtraj: [] past the end
+                        raise ValueError(f"{path} holds {done} of {n_frames} frames")
+                    for i in range(len(data.coordinates)):
+                        traj.write(data.coordinates[i], data.velocities[i], data.cell_lengths[i], data.time[i],
+                                   data.potentialEnergy[i], data.kineticEnergy[i])
+                    done += len(data.coordinates)
+            except BaseException:
+                traj._f.close()
+                traj.raw.unlink(missing_ok=True)
+                raise
         traj._f.close()
         os.replace(traj.raw, cls.frames_path(path))
 

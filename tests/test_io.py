@@ -109,8 +109,9 @@ def test_frames_from_an_hdf5_trajectory(tmp_path):
                     cell_angles=np.full((1, 3), 90.0), velocities=v[None], potentialEnergy=np.array([pe], np.float32),
                     kineticEnergy=np.array([ke], np.float32))
     with pytest.raises(ValueError, match="holds 5 of 6 frames"):
-        Hdf5Trajectory.frames_from_hdf5(path, 6)
-    Hdf5Trajectory.frames_from_hdf5(path, 4)
+        Hdf5Trajectory.frames_from_hdf5(path, 6, chunk=2)
+    assert not Hdf5Trajectory.frames_path(path).exists() and not list(tmp_path.glob("*legacy*"))
+    Hdf5Trajectory.frames_from_hdf5(path, 4, chunk=3)  # read in chunks of 3, 1
     assert Hdf5Trajectory.frames_on_disk(path) == 4
     t = Hdf5Trajectory(path, topology(10), keep_frames=4)
     t.write(*frame(4, 10))
