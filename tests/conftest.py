@@ -54,6 +54,18 @@ def energy_forces(ctx, x, groups=None):
     return st.getPotentialEnergy()._value, st.getForces(asNumpy=True)._value
 
 
+def assert_finite_difference_forces(ctx, x, f, particles=None, h=1e-6, rel=1e-6, abs=1e-6):
+    """Force components f [epsilon/sigma] of ``particles`` (default all) at x [sigma] equal the
+    central difference of the energy, step h [sigma]."""
+    for p in range(len(x)) if particles is None else particles:
+        for d in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[p, d] += h
+            xm[p, d] -= h
+            fd = -(energy_forces(ctx, xp)[0] - energy_forces(ctx, xm)[0]) / (2 * h)
+            assert f[p, d] == pytest.approx(fd, rel=rel, abs=abs), (p, d)
+
+
 def final_positions(asm, effects, settings, seed, steps):
     """Positions [sigma] after ``steps`` Langevin steps of a fresh Simulation (make_simulation)."""
     from riceomm.engine import make_simulation

@@ -13,20 +13,9 @@ from riceomm.kernels import plugin
 from riceomm.model.assembly import build_system
 from riceomm.platforms import make_context
 
-from conftest import PLATFORMS, energy_forces as _ef, final_positions, force_context as _ctx, requires_plugin
+from conftest import PLATFORMS, assert_finite_difference_forces, energy_forces as _ef, final_positions, force_context as _ctx, requires_plugin
 
 pytestmark = requires_plugin
-
-
-def _assert_finite_difference_forces(ctx, x, f, h=1e-6):
-    """Every force component f [epsilon/sigma] at x [sigma] equals the central difference of the energy."""
-    for p in range(len(x)):
-        for d in range(3):
-            xp, xm = x.copy(), x.copy()
-            xp[p, d] += h
-            xm[p, d] -= h
-            fd = -(_ef(ctx, xp)[0] - _ef(ctx, xm)[0]) / (2 * h)
-            assert f[p, d] == pytest.approx(fd, rel=1e-6, abs=1e-6)
 
 
 @pytest.mark.parametrize("platform", PLATFORMS)
@@ -39,7 +28,7 @@ def test_three_bead_angle_energy_and_finite_difference_forces(platform):
         x = x @ np.linalg.qr(rng.normal(size=(3, 3)))[0] + 5.0  # arbitrary orientation and origin
         e, f = _ef(ctx, x)
         assert e == pytest.approx(0.5 * K * (theta - t0) ** 2, rel=1e-10, abs=1e-12)
-        _assert_finite_difference_forces(ctx, x, f)
+        assert_finite_difference_forces(ctx, x, f)
         assert np.abs(f.sum(axis=0)).max() < 1e-9  # no net force
         torque = np.cross(x - x.mean(axis=0), f).sum(axis=0)
         assert np.abs(torque).max() < 1e-9  # no net torque
@@ -321,4 +310,4 @@ def test_linear_angle_term_three_beads_and_finite_differences():
         e, f = _ef(ctx, x)
         d = theta - t0
         assert e == pytest.approx(1.5 * (0.5 * K * d * d + l * d + c), rel=1e-11)
-        _assert_finite_difference_forces(ctx, x, f)
+        assert_finite_difference_forces(ctx, x, f)

@@ -14,7 +14,7 @@ from riceomm.kernels import plugin
 from riceomm.model.assembly import build_system, set_box
 from riceomm.platforms import make_context
 
-from conftest import PLATFORMS, energy_forces as _ef, final_positions, force_context, requires_plugin
+from conftest import PLATFORMS, assert_finite_difference_forces, energy_forces as _ef, final_positions, force_context, requires_plugin
 
 pytestmark = requires_plugin
 
@@ -67,14 +67,7 @@ def test_finite_difference_forces_and_exclusions():
             e_ref += lj_ref(np.linalg.norm(d))[0]
     e, f = _ef(ctx, x)
     assert e == pytest.approx(e_ref, rel=1e-11)
-    h = 1e-6
-    for p in (0, 1, 17):
-        for d in range(3):
-            xp, xm = x.copy(), x.copy()
-            xp[p, d] += h
-            xm[p, d] -= h
-            fd = -(_ef(ctx, xp)[0] - _ef(ctx, xm)[0]) / (2 * h)
-            assert f[p, d] == pytest.approx(fd, rel=1e-5, abs=1e-5)
+    assert_finite_difference_forces(ctx, x, f, particles=(0, 1, 17), rel=1e-5, abs=1e-5)
     assert np.abs(f.sum(axis=0)).max() < 1e-9 * max(1.0, np.abs(f).max())
 
 
@@ -163,13 +156,7 @@ def test_boxes_below_twice_the_cutoff_hold_every_image(platform, box):
     e, f = _ef(ctx, x_raw)
     assert e == pytest.approx(e_ref, rel=1e-11)
     assert np.abs(f - f_ref).max() <= 1e-11 * np.abs(f_ref).max()
-    h = 1e-6
-    for p in (0, n // 2):
-        for k in range(3):
-            xp, xm = x_raw.copy(), x_raw.copy()
-            xp[p, k] += h
-            xm[p, k] -= h
-            assert f[p, k] == pytest.approx(-(_ef(ctx, xp)[0] - _ef(ctx, xm)[0]) / (2 * h), rel=1e-5, abs=1e-5)
+    assert_finite_difference_forces(ctx, x_raw, f, particles=(0, n // 2), rel=1e-5, abs=1e-5)
 
 
 def test_a_compressed_cell_is_half_of_its_two_stacked_copies_at_every_step(small_packing):

@@ -95,7 +95,7 @@ def test_done_run_is_reused(finished_run, cache):
                           progress=False)
 
 
-def interrupt_at_step_300(folder, cache, monkeypatch) -> None:
+def interrupt_at_step_300(folder, cache, monkeypatch, log=lambda *a: None) -> None:
     """Run small_config() into ``folder`` and stop it (KeyboardInterrupt) as it writes step 300."""
     original = C.FrameReporter.write_frame
 
@@ -106,7 +106,7 @@ def interrupt_at_step_300(folder, cache, monkeypatch) -> None:
 
     monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
     with pytest.raises(KeyboardInterrupt):
-        C.run_compression(small_config(), folder, packing_cache=cache, log=lambda *a: None, progress=False)
+        C.run_compression(small_config(), folder, packing_cache=cache, log=log, progress=False)
     monkeypatch.setattr(C.FrameReporter, "write_frame", original)
 
 
@@ -404,16 +404,7 @@ def test_a_failing_trajectory_write_does_not_hide_why_the_run_stopped(tmp_path, 
 
     monkeypatch.setattr(io.md.formats, "HDF5TrajectoryFile", Broken)
     said = []
-    original = C.FrameReporter.write_frame
-
-    def crash(self, step, state):
-        if step == 300:
-            raise KeyboardInterrupt
-        return original(self, step, state)
-
-    monkeypatch.setattr(C.FrameReporter, "write_frame", crash)
-    with pytest.raises(KeyboardInterrupt):
-        C.run_compression(small_config(), tmp_path, packing_cache=cache, log=said.append, progress=False)
+    interrupt_at_step_300(tmp_path, cache, monkeypatch, log=said.append)
     assert any("cannot write" in s and "trajectory.h5 from trajectory.frames (its frames are kept)" in s
                and "No space left" in s for s in said), said
     assert io.Hdf5Trajectory.frames_on_disk(tmp_path / "trajectory.h5") == 3
