@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 from pathlib import Path
@@ -48,14 +49,11 @@ class CsvTable:
         if keep_until_step is not None and self.path.exists():
             with open(self.path, newline="") as f:
                 rows = [r for r in csv.DictReader(f) if whole_row_up_to(r, keep_until_step)]
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.columns)
-            w.writeheader()
-            w.writerows(rows)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
+        text = io.StringIO(newline="")
+        kept = csv.DictWriter(text, fieldnames=self.columns)
+        kept.writeheader()
+        kept.writerows(rows)
+        atomic_write_bytes(self.path, text.getvalue().encode())
         self._f = open(self.path, "a", newline="")
         self._w = csv.DictWriter(self._f, fieldnames=self.columns)
         self.n_rows = len(rows)
@@ -109,8 +107,6 @@ class Hdf5Trajectory:
     that many frames; :meth:`discard_frames_file` removes it once the run is finished.
     """
 
-    FRAME_ARRAYS = ("coordinates", "time", "cell_lengths", "cell_angles", "velocities",
-                    "potentialEnergy", "kineticEnergy")
     MAGIC = b"RICEFRM1"
     HEADER = 16  # magic, then the number of atoms (uint64)
 

@@ -32,7 +32,8 @@ from ..model.assembly import BoxTooSmallError, GrainAssembly, build_system, buil
 from ..model.grain import GrainSpec, build_grain
 from ..platforms import available_platforms
 from ..model.packing import PackingSpec
-from .integrity import FolderLock, check_writable_folder, frames_problem, quarantine, sha256_bytes, sha256_file
+from .integrity import (FolderLock, changed_file, check_writable_folder, frames_problem, quarantine, sha256_bytes,
+                        sha256_file)
 from .packing import pack
 from .progress import Progress
 from .schedule import Periodic, UniaxialTrueStrain
@@ -402,10 +403,10 @@ def inspect_run(config: RunConfig, out: Path, log=print):
     if old.get("status") == "done":
         Hdf5Trajectory.frames_path(out / "trajectory.h5").unlink(missing_ok=True)  # left by a kill at the end
         problem = frames_problem(csv_path, COLUMNS, old.get("frames"), old.get("last_step"), NUMERIC)
-        sums = old.get("sha256") or {}
-        for name in ("frames.csv", "trajectory.h5"):  # runs before 2026-12-22 have no trajectory sum
-            if problem is None and sums.get(name) and (not (out / name).exists() or sha256_file(out / name) != sums[name]):
-                problem = f"{name} is missing or was changed after the run finished (checksum)"
+        sums = {k: v for k, v in (old.get("sha256") or {}).items() if v}  # before 2026-12-22: no trajectory sum
+        bad = changed_file(out, sums) if problem is None else None
+        if bad:
+            problem = f"{bad} is missing or was changed after the run finished (checksum)"
         if problem is None:
             return "done", old
         quarantine(out, RUN_FILES, f"finished run is damaged: {problem}", log)

@@ -71,6 +71,15 @@ def check_writable_folder(folder) -> Path:
     return folder
 
 
+def changed_file(folder, sums: dict) -> str | None:
+    """The first of the files ``sums`` names (name -> sha256) that is missing from ``folder`` or
+    no longer has its sum; None if every one matches."""
+    for name, sha in sums.items():
+        if not (Path(folder) / name).exists() or sha256_file(Path(folder) / name) != sha:
+            return name
+    return None
+
+
 def sha256_file(path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

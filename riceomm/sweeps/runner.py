@@ -28,7 +28,7 @@ from ..effects import load_plugins
 from ..engine import EngineSettings
 from ..kernels import plugin
 from ..protocols.compression import RUN_FILES
-from ..protocols.integrity import FolderLock, check_writable_folder, quarantine, sha256_file
+from ..protocols.integrity import FolderLock, changed_file, check_writable_folder, quarantine, sha256_file
 from ..protocols.sweep import Protocol
 from .catalog import Catalog
 from .tasks import build_tasks, execute, result_files
@@ -46,9 +46,9 @@ def verify_done(row: dict, task: dict) -> str | None:
             return f"{name} differs from the catalog's checksum"
     if "run.json" in result_files(task):  # and the run's own sums (trajectory.h5 since 2026-12-22)
         sums = json.loads((out / "run.json").read_text()).get("sha256") or {}
-        for name, sha in sums.items():
-            if name not in want and (not (out / name).exists() or sha256_file(out / name) != sha):
-                return f"{name} is missing or differs from run.json's checksum"
+        bad = changed_file(out, {n: sha for n, sha in sums.items() if n not in want})
+        if bad:
+            return f"{bad} is missing or differs from run.json's checksum"
     return None
 
 
