@@ -299,6 +299,14 @@ def test_the_worker_watch_counts_an_unanswering_scheduler_as_no_worker():
         WorkerWatch(Gone(), timeout_s=0)
 
 
+@pytest.mark.parametrize("value", ["0", "-5", "nan"])
+def test_a_bad_no_worker_timeout_is_refused_before_the_sweep_folder_is_made(tmp_path, value, capsys):
+    proto = write_protocol(tmp_path, "K = [100.0]")
+    assert main(["sweep", str(proto), "--out", str(tmp_path / "never"), "--no-worker-timeout", value]) != 0
+    assert f"--no-worker-timeout {float(value)}: must be > 0 s" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
 def test_grid_list_and_replicates():
     g = Design({"K": [1, 2], "epsilon": [0.5, 1.0, 2.0], "replicates": 2}, "f")
     assert len(g.points()) == 6 and len(g.seeded_points(9)) == 12 and {s for _p, s in g.seeded_points(9)} == {1, 2}

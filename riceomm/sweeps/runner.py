@@ -207,6 +207,8 @@ def run_sweep(name: str, out, scale: str = "full", engine: EngineSettings | None
         raise ValueError(f"--workers {workers}: at least one worker is needed")
     if threads_per_run < 1:
         raise ValueError(f"--threads-per-run {threads_per_run}: at least one thread is needed")
+    if not no_worker_timeout_s > 0:  # before the folder is made
+        raise ValueError(f"--no-worker-timeout {no_worker_timeout_s}: must be > 0 s")
     out = check_writable_folder(out)
     load_plugins(plugins)
     proto = Protocol(name, scale)
