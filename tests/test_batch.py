@@ -123,3 +123,40 @@ def test_calibrate_runs_each_design_round_as_one_batch(tmp_path, monkeypatch):
     assert len(calls) == per_model * len(models)  # every model's runs once
     assert max(batches) >= per_model * (4 + 2)  # a round's design as one batch (the start is already done)
     assert len(list((tmp_path / "models").glob("model-*/residuals.csv"))) == len(models)  # each model's scores kept
+
+
+def test_an_effect_that_adds_nothing_at_a_water_ratio_shares_the_base_models_runs_there(tmp_path, monkeypatch):
+    """MoistureHardness vanishes at its w_ref (Delta K = 0): at W/R 1.4 its ball, pull-off and moulding
+    runs are the base model's (the same run ids, nothing simulated twice), the evaluation says so,
+    and it still counts as simulated by every target; moved off its w_ref it gets runs of its own."""
+    meas, seeds, eng = load_paper_measurements(), [1, 2], EngineSettings()
+    targets = ["ball", "adhesion", "molding"]
+    moist = Model(effects=[{"type": "MoistureHardness"}])
+    base_ids = {t["run_id"] for t in planned_tasks(Model(), meas, targets, seeds, tmp_path, eng)[0]}
+    moist_ids = {t["run_id"] for t in planned_tasks(moist, meas, targets, seeds, tmp_path, eng)[0]}
+    assert len(base_ids) == 2 * (1 + 3 + 5) and moist_ids == base_ids  # ball, 3 preloads, 5 fill masses
+    off = Model(effects=[{"type": "MoistureHardness", "w_ref": 1.2}])
+    off_ids = {t["run_id"] for t in planned_tasks(off, meas, targets, seeds, tmp_path, eng)[0]}
+    assert len(off_ids) == len(base_ids) and not off_ids & base_ids
+
+    calls = []
+    _fast_runs(monkeypatch, calls)
+    lines = []
+    runner = TaskRunner(tmp_path / "sims", workers=0, log=lambda *a: None)
+    e0 = evaluate(Model(), meas, ["modulus", "ball", "adhesion"], seeds, tmp_path / "sims", eng, runner=runner,
+                  log=lambda *a: None)
+    n_base = len(calls)
+    e1 = evaluate(moist, meas, ["modulus", "ball", "adhesion"], seeds, tmp_path / "sims", eng, runner=runner,
+                  log=lines.append)
+    assert len(calls) == n_base == 2 * 4  # nothing new simulated for the moisture model
+    assert e1.summary["vanishing_effects"] == [{"water_ratio": 1.4, "effects": ["MoistureHardness"],
+                                                "runs_of_model": Model().key()}]
+    assert any("MoistureHardness add(s) nothing" in s for s in lines)
+    assert all(v == moist.names() for v in e1.summary["effects_simulated"].values())
+    assert "vanishing_effects" in e0.summary and e0.summary["vanishing_effects"] == []
+    # the modulus rows at W/R 1.2 and 1.6 feel it; at 1.4 (the anchor) the two models agree
+    m0 = e0.simulated.set_index(["observable", "water_ratio"])["value"]
+    m1 = e1.simulated.set_index(["observable", "water_ratio"])["value"]
+    assert m1[("grain_apparent_modulus", 1.2)] > m0[("grain_apparent_modulus", 1.2)]
+    adh = e0.simulated["observable"] == "grain_adhesion_force"
+    np.testing.assert_array_equal(e1.simulated[adh]["value"], e0.simulated[adh]["value"])

@@ -4,12 +4,14 @@ platform: serialisation, exact neutrality at strength 0, forces = -grad U, repor
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import openmm
 import pytest
 
+from riceomm import units
 from riceomm.analysis.stress import effects_virial
 from riceomm.effects import Model, available, effect_from_dict, load_plugin
 from riceomm.engine import EngineSettings, make_simulation
@@ -25,10 +27,11 @@ REF = EngineSettings(platform="Reference", lj="custom", bonded="native", integra
 NAMES = [n for n in available() if n != "SoftRepulsion"] + ["SoftRepulsion"]
 
 
-def two_grains(seed=0):
+def two_grains(seed=0, water_ratio=1.2):
     """Two 30-bead grains pressed into contact along x (closest beads inside the LJ contact), a box
-    that holds every effect's range; bead positions jittered so that every angle is deformed."""
-    g = build_grain(GrainSpec(n_beads=30, water_ratio=1.2))  # off the moisture reference
+    that holds every effect's range; bead positions jittered so that every angle is deformed.
+    The default water ratio is off the moisture reference."""
+    g = build_grain(GrainSpec(n_beads=30, water_ratio=water_ratio))
     a = g.positions - g.positions.mean(axis=0)
     ext = np.ptp(a, axis=0)
     b = a + [ext[0] + 0.9, 0.3, 0.2]
@@ -221,3 +224,33 @@ def test_a_bad_plausible_strength_or_plugin_kind_is_refused_at_class_definition(
             type("BadRange", (Effect,), {"stress_role": "none", "plausible_strength": bad})
     with pytest.raises(TypeError, match="plugin_kind='nosuch'"):
         type("BadKind", (Effect,), {"stress_role": "none", "plugin_kind": "nosuch"})
+
+
+#: (effect, water ratio) pairs where the effect says it adds nothing (Effect.vanishes_for).
+VANISHING = [(n, w) for n in NAMES for w in (1.2, 1.4, 1.6) if available()[n]().vanishes_for(w)]
+
+
+def test_the_vanishing_contract_has_cases():
+    assert ("MoistureHardness", 1.4) in VANISHING and ("MoistureHardness", 1.2) not in VANISHING
+
+
+@pytest.mark.parametrize("engine", [REF, EngineSettings()], ids=["reference-native", "default"])
+@pytest.mark.parametrize("name,water_ratio", VANISHING)
+def test_an_effect_that_vanishes_gives_the_base_models_run_bit_for_bit(name, water_ratio, engine):
+    """Where an effect says it adds nothing, the comparison shares the base model's runs: 200 Langevin
+    steps with it must be the base model's, to the last bit, on the same platform."""
+    asm = two_grains(water_ratio=water_ratio)
+    engine = replace(engine, temperature=units.PAPER_REDUCED_TEMPERATURE)
+    runs = []
+    for model in (Model(), Model(effects=[{"type": name}])):
+        sim = make_simulation(asm, model.effects(), engine, seed=3)
+        assert not sim.updaters
+        sim.step(200)
+        st = sim.context.getState(getPositions=True, getVelocities=True, getEnergy=True)
+        runs.append((sim.context.getPlatform().getName(), st.getPotentialEnergy()._value,
+                     st.getPositions(asNumpy=True)._value, st.getVelocities(asNumpy=True)._value))
+    (p0, e0, x0, v0), (p1, e1, x1, v1) = runs
+    assert p1 == p0 and e1 == e0
+    np.testing.assert_array_equal(x1, x0)
+    np.testing.assert_array_equal(v1, v0)
+    assert not np.array_equal(x0, asm.positions)  # it moved

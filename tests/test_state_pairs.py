@@ -268,3 +268,64 @@ def test_image_pairs_find_every_image_and_the_updaters_work_in_a_squeezed_cell(s
     f1 = damping.bead_forces(xs, v, cell, nb)
     f2 = damping.bead_forces(two, np.concatenate([v, v]), two_box, nb)
     assert np.abs(f1).max() > 0 and np.allclose(f1, f2[:n], rtol=1e-12, atol=1e-12)
+
+
+def test_the_effects_pair_list_gives_the_full_search_and_skips_rebuilds(small_packing):
+    """The effects' Verlet list (riceomm.effects.intergrain.PairList: ContactDamping, CapillaryBridge,
+    LoadHistoryAdhesion) against the full search at every
+    call, bit for bit (pairs, order, separations), over jittered beads and a box rescaled along z as a
+    moulding does (affine: no rebuild for it) and a jump that must rebuild; a box below twice (range +
+    skin) takes the full search."""
+    from riceomm.effects.intergrain import PAIR_SKIN, PairList, inter_grain_pairs, sorted_pairs
+
+    asm, _ = small_packing
+    rng = np.random.default_rng(4)
+    x, box, nb, rc = asm.positions.copy(), asm.box.copy(), asm.n_beads, 1.3
+    pl, calls = PairList(rc), 0
+    for k in range(40):
+        x = x + rng.normal(0, 0.002, x.shape)
+        if k % 2:
+            new = box * np.array([1.0, 1.0, 0.995])
+            x, box = x * new / box, new
+        if k == 30:
+            x[5] += 0.4  # one bead far beyond the skin: a rebuild
+        builds = pl.builds
+        got, want = pl.pairs(x, box, nb), sorted_pairs(*inter_grain_pairs(x, box, rc, nb))
+        calls += 1
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+        assert len(got[0]) > 50
+        if k == 30:
+            assert pl.builds == builds + 1
+    assert 1 <= pl.builds <= 8 < calls
+    small = np.array([box[0], box[1], 2 * (rc + PAIR_SKIN) - 0.1])
+    xs = x * small / box
+    for a, b in zip(pl.pairs(xs, small, nb), sorted_pairs(*inter_grain_pairs(xs, small, rc, nb))):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_damping_pushes_its_held_forces_in_one_call_as_row_by_row(small_packing, monkeypatch):
+    """ContactDamping's held forces set through the plugin's one call (set_external_parameters) give
+    the run that setParticleParameters row by row gives, to the last bit (Reference, 300 steps,
+    updates every 5)."""
+    import types
+
+    import riceomm.effects.damping as damping
+    from riceomm.effects import Model
+
+    asm, _ = small_packing
+    eng = EngineSettings(platform="Reference")
+    runs = []
+    for bulk in (True, False):  # the damping's own use of the plugin only (the engine's kernels stay)
+        monkeypatch.setattr(damping, "plugin", plugin if bulk else types.SimpleNamespace(available=lambda: False))
+        model = Model(effects=[{"type": "ContactDamping", "strength": 3.0}])
+        sim = make_simulation(asm, model.effects(), eng, seed=5)
+        sim.step(300)
+        st = sim.context.getState(getPositions=True, getVelocities=True)
+        runs.append((st.getPositions(asNumpy=True)._value, st.getVelocities(asNumpy=True)._value,
+                     sim.updaters[0].effect.state["force"].copy()))
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(runs[0][2]).max() > 0  # the damping acted
+    with pytest.raises(ValueError, match="no CustomExternalForce"):
+        plugin.set_external_parameters(openmm.HarmonicBondForce(), [0], np.zeros((1, 6)))

@@ -94,6 +94,19 @@ class Evaluation:
     noise: NoiseModel = field(default_factory=NoiseModel)
 
 
+def vanishing_effects(model: Model, simulated: pd.DataFrame) -> list[dict]:
+    """Per water ratio [1] of the simulated rows (the ball's unstated one is 1.4) where extra effects of
+    ``model`` add nothing (:meth:`~riceomm.effects.Model.vanishing_for`): those effects and the key of
+    the model whose runs stand for it there (:func:`~riceomm.compare.simulate.acting_model`)."""
+    ratios = {1.4} if "water_ratio" not in simulated else set(simulated["water_ratio"].astype(float).fillna(1.4))
+    out = []
+    for w in sorted(ratios):
+        gone = model.vanishing_for(w)
+        if gone:
+            out.append({"water_ratio": w, "effects": gone, "runs_of_model": model.acting_for(w).key()})
+    return out
+
+
 def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, quick: bool = True,
              tau_s: float = 0.1, log=print, runner: TaskRunner | None = None) -> Evaluation:
     """Simulate ``targets`` (names of :data:`TARGETS`) for ``model`` into ``out_dir`` and score them.
@@ -153,6 +166,10 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
     summary["dropped_replicates"] = [{"observable": d["observable"], "seed": int(d["seed"]), "why": d["dropped"]}
                                      for _, d in dropped.iterrows()]
     summary["not_simulated"] = not_simulated(meas, res, targets, quick, set(dropped["observable"]))
+    summary["vanishing_effects"] = vanishing_effects(model, sim)
+    for v in summary["vanishing_effects"]:
+        log(f"at water ratio {v['water_ratio']:g}: {', '.join(v['effects'])} add(s) nothing; the runs there are "
+            f"those of model {v['runs_of_model']} (shared, the same runs)")
     for why, n in pd.Series([r["why"] for r in summary["not_simulated"]], dtype=object).value_counts().items():
         log(f"not scored: {n} measured condition(s): {why}")
     return Evaluation(model, res, sim, summary, scale, list(seeds), ball, noise)

@@ -46,6 +46,21 @@ def recorded_effects(record: Path) -> list[str]:
     return Model.from_dict(d["config"]["model"]).names()
 
 
+def acting_model(model: Model, water_ratio: float) -> Model:
+    """The model that a run at ``water_ratio`` [1] simulates (:meth:`~riceomm.effects.Model.acting_for`):
+    an effect that adds nothing there is left out, so that the run is shared with the model without
+    it (the same run bit for bit). The evaluation lists such effects (``vanishing_effects``)."""
+    return model.acting_for(float(water_ratio))
+
+
+def check_recorded(tasks, acting: list[Model], record: str) -> None:
+    """Each task's run recorded the effects of its acting model (``record``: run.json or point.json)."""
+    for t, m in zip(tasks, acting):
+        used = recorded_effects(Path(t["out_dir"]) / record)
+        if used != m.names():
+            raise RuntimeError(f"{t['out_dir']}: the run simulated {used}, not the model's {m.names()}")
+
+
 def simulate_modulus(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log):
     """Apparent grain modulus [kPa] per water ratio (quasi-static: deterministic, one replicate)."""
     rows = []
@@ -87,6 +102,7 @@ def ball_runs(model: Model, water_ratio: float, seeds, out_dir, engine, quick=Tr
     grain = replace(grain, water_ratio=float(water_ratio))
     comp = compression or ball_compression(quick)
     wr = "" if water_ratio == 1.4 else f"-wr{water_ratio:g}"
+    model = acting_model(model, water_ratio)
     tasks = []
     for seed in seeds:
         run_seed = seed if water_ratio == 1.4 else condition_seed(seed, f"ball{wr}")  # 1.4: the protocol's seeds
@@ -97,14 +113,8 @@ def ball_runs(model: Model, water_ratio: float, seeds, out_dir, engine, quick=Tr
         tasks.append(compression_task(cfg, Path(out_dir) / f"ball{wr}" / f"model-{model.key()}" / setting / cfg.name,
                                       Path(out_dir) / "packings", "compare:ball", f"ball{wr}-{model.key()}"))
     _run(runner, tasks, "rice-ball compression")
-    frames = []
-    for t in tasks:
-        run_dir = Path(t["out_dir"])
-        used = recorded_effects(run_dir / "run.json")
-        if used != model.names():
-            raise RuntimeError(f"{run_dir}: the run simulated {used}, not the model's {model.names()}")
-        frames.append(pd.read_csv(run_dir / "frames.csv"))
-    return frames
+    check_recorded(tasks, [model] * len(tasks), "run.json")
+    return [pd.read_csv(Path(t["out_dir"]) / "frames.csv") for t in tasks]
 
 
 def simulate_ball_inflection(model: Model, scale, conditions, seeds, out_dir, engine, log, quick=True, runner=None):
@@ -213,26 +223,28 @@ def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFra
     ``hold_time`` [tau]); not water_ratio, preload or seed, which come from the conditions."""
     check_test_params("adhesion", test_params or {})
     keys = conditions[["water_ratio", "preload_mN"]].dropna().drop_duplicates()
-    tasks, conds = [], []
+    tasks, conds, acting = [], [], []
     for _, c in keys.iterrows():
         preload = key_float(scale.force_reduced(c["preload_mN"] * 1e-3))
+        run_model = acting_model(model, c["water_ratio"])
         for seed in seeds:
             label = f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}"
             params = {**(test_params or {}), "water_ratio": float(c["water_ratio"]), "preload": preload,
                       "seed": condition_seed(seed, f"adhesion/{label}")}
-            point = (Path(out_dir) / "adhesion" / f"model-{model.key()}" / (label + setting_tag(test_params))
+            point = (Path(out_dir) / "adhesion" / f"model-{run_model.key()}" / (label + setting_tag(test_params))
                      / f"seed{seed}-s{params['seed']}")
-            tasks.append(virtual_task("adhesion", params, model, engine, point, "compare:adhesion", label))
+            tasks.append(virtual_task("adhesion", params, run_model, engine, point, "compare:adhesion", label))
             conds.append((c, seed))
+            acting.append(run_model)
     results = _run(runner, tasks, "adhesion test") if tasks else []
-    rows, used = [], []
+    check_recorded(tasks, acting, "point.json")
+    rows = []
     for (c, seed), t, r in zip(conds, tasks, results):
-        used = recorded_effects(Path(t["out_dir"]) / "point.json")
         f = {x["observable"]: x["value"] for x in r["summary"]}["pull_off_force"]
         rows.append({"observable": "grain_adhesion_force", "water_ratio": float(c["water_ratio"]),
                      "preload_mN": float(c["preload_mN"]), "value": float(scale.force_N(f)), "unit": "N",
                      "seed": seed})
-    return rows, used
+    return rows, model.names() if tasks else []
 
 
 def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFrame, seeds, out_dir, engine, log,
@@ -249,8 +261,9 @@ def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFram
         test_params = dict(QUICK_MOLDING_SETTING) if quick else {}
     check_test_params("molding", test_params)
     keys = conditions[["water_ratio", "fill_mass_g", "speed_mm_s"]].dropna().drop_duplicates()
-    tasks, conds = [], []
+    tasks, conds, acting = [], [], []
     for _, c in keys.iterrows():
+        run_model = acting_model(model, c["water_ratio"])
         for seed in seeds:
             params = {**test_params, "fill_mass_g": float(c["fill_mass_g"]),
                       "speed_mm_s": float(c["speed_mm_s"]), "tau_s": scale.tau_s,
@@ -258,20 +271,21 @@ def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFram
                       "water_ratio": float(c["water_ratio"])}
             label = f"wr{c['water_ratio']:g}_m{c['fill_mass_g']:g}_v{c['speed_mm_s']:g}"
             params["seed"] = condition_seed(seed, f"molding/{label}")
-            point = (Path(out_dir) / "molding" / f"model-{model.key()}" / (label + setting_tag(test_params))
+            point = (Path(out_dir) / "molding" / f"model-{run_model.key()}" / (label + setting_tag(test_params))
                      / f"seed{seed}-s{params['seed']}")
-            tasks.append(virtual_task("molding", params, model, engine, point, "compare:molding", label,
+            tasks.append(virtual_task("molding", params, run_model, engine, point, "compare:molding", label,
                                       {"system": "quick8" if quick else "paper27",
                                        "packing_cache": Path(out_dir) / "packings"}))
             conds.append((c, seed))
+            acting.append(run_model)
     results = _run(runner, tasks, "moulding test") if tasks else []
-    rows, used = [], []
+    check_recorded(tasks, acting, "point.json")
+    rows = []
     for (c, seed), t, r in zip(conds, tasks, results):
-        used = recorded_effects(Path(t["out_dir"]) / "point.json")
         got = {x["observable"]: x["value"] for x in r["summary"]}
         for obs, name in (("void_fraction", "rice_ball_void_fraction"),
                           ("coordination_number", "rice_ball_coordination_number")):
             rows.append({"observable": name, "water_ratio": float(c["water_ratio"]),
                          "fill_mass_g": float(c["fill_mass_g"]), "speed_mm_s": float(c["speed_mm_s"]),
                          "value": float(got[obs]), "unit": "1", "seed": seed})
-    return rows, used
+    return rows, model.names() if tasks else []

@@ -277,9 +277,12 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         groups, drifts = parameter_drift(base.residuals, shifted, base_steps, base_units, base.noise)
         groups.to_csv(out / "drift_groups.csv", index=False)
         drifts.to_csv(out / "drift.csv", index=False)
-    moved = {}
+    moved, vanishing = {}, {}
     for name in candidates:
-        moved[name] = ev(stepped[name], f"candidate-{name}").residuals
+        e = ev(stepped[name], f"candidate-{name}")
+        moved[name] = e.residuals
+        if e.summary.get("vanishing_effects"):  # its runs there are the base's (the same runs)
+            vanishing[name] = e.summary["vanishing_effects"]
     ranking = candidate_scores(base.residuals, moved, {n: step for n in candidates}, base.noise)
     shapes = misfit_shapes(base.residuals)
     vectors = {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()}
@@ -335,7 +338,8 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     result = {"model": {"key": model.key(), **model.to_dict()}, "targets": list(targets), "seeds": list(seeds),
               "alarm": alarm, "not_scored": s0.get("not_simulated", []),
               "dropped_replicates": s0.get("dropped_replicates", []), "ranking": ranking.to_dict(orient="records"),
-              "trends": trends.to_dict(orient="records"), "shapes": shape_table.to_dict(orient="records")}
+              "trends": trends.to_dict(orient="records"), "shapes": shape_table.to_dict(orient="records"),
+              "vanishing_effects": vanishing}
     if drift:
         result["drift"] = drifts.to_dict(orient="records")
     best = ranking.iloc[0]

@@ -190,6 +190,13 @@ class Effect:
         self.strength = check_number(f"{type(self).__name__}.strength", value, low=0.0)
         context.setParameter(self.strength_name, self.strength)
 
+    def vanishes_for(self, water_ratio: float) -> bool:
+        """True where the effect adds exactly nothing for grains of ``water_ratio`` [1] (their Table 1
+        shape): no force, no energy, no state, the same integrator, so a run of the model without it
+        is the same run bit for bit and the comparison shares it (:meth:`riceomm.effects.Model.acting_for`).
+        Default False (not known). ``tests/test_effects_contract.py`` holds every effect to a True."""
+        return False
+
     # ---- state (history) ------------------------------------------------------------------------
     def updaters(self, simulation, assembly) -> list:
         """Reporter-shaped objects that update the effect's state during ``simulation.step``."""

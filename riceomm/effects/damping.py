@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import openmm
 
-from .adhesion import WCA_CUTOFF
+from ..kernels import plugin
 from .base import LIBRARY_PLAUSIBLE_STRENGTH, Effect, Parameter
-from .intergrain import EveryNSteps, inter_grain_pairs, state_arrays
+from .intergrain import EveryNSteps, PairList, state_arrays
 
 
 class ContactDamping(Effect):
@@ -55,6 +55,7 @@ class ContactDamping(Effect):
         for i in range(n):
             f.addParticle(i, [*self.state["force"][i], *self.state["x0"][i]])
         self._n_beads = assembly.n_beads
+        self._pair_list = PairList(self.cutoff)
         system.addForce(f)
         self._forces = [f]
 
@@ -64,7 +65,9 @@ class ContactDamping(Effect):
 
     def pair_forces(self, positions, velocities, box, n_beads):
         """i, j, rij [sigma] and the damping force on i from j [epsilon/sigma] (at strength 1), (n_pairs, 3)."""
-        i, j, rij = inter_grain_pairs(positions, box, self.cutoff, n_beads)
+        if getattr(self, "_pair_list", None) is None:
+            self._pair_list = PairList(self.cutoff)
+        i, j, rij = self._pair_list.pairs(positions, box, n_beads)
         r = np.linalg.norm(rij, axis=1)
         n = rij / r[:, None]
         vn = np.einsum("ij,ij->i", velocities[i] - velocities[j], n)
@@ -102,6 +105,11 @@ class ContactDamping(Effect):
 
     def push_state(self, context, indices=None) -> None:
         (f,) = self._forces
-        for i in (range(f.getNumParticles()) if indices is None else indices.tolist()):
-            f.setParticleParameters(i, i, [*map(float, self.state["force"][i]), *map(float, self.state["x0"][i])])
+        rows = np.arange(f.getNumParticles()) if indices is None else np.asarray(indices, dtype=int)
+        values = np.hstack([self.state["force"][rows], self.state["x0"][rows]])
+        if plugin.available():  # one call instead of one per bead (the same parameters)
+            plugin.set_external_parameters(f, rows, values)
+        else:
+            for i, v in zip(rows.tolist(), values.tolist()):
+                f.setParticleParameters(i, i, v)
         f.updateParametersInContext(context)

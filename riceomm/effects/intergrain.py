@@ -60,6 +60,55 @@ def inter_grain_pairs(positions, box, cutoff: float, n_beads: int):
     return i[keep], j[keep], rij[keep]
 
 
+#: Margin [sigma] of the effects' own pair lists (:class:`PairList`; cost only: the pairs inside the
+#: range are those of a full search).
+PAIR_SKIN = 0.3
+
+
+def sorted_pairs(i, j, rij):
+    """The pairs ordered by (i, j) (a fixed order for the force sums)."""
+    order = np.lexsort((j, i))
+    return i[order], j[order], rij[order]
+
+
+class PairList:
+    """Verlet list of the inter-grain pairs within ``cutoff + skin`` [sigma], rebuilt as riceomm's pair
+    kernel does: when the two largest bead displacements since the build (in box-scaled coordinates)
+    exceed lambda (cutoff + skin) - cutoff, lambda the smallest edge ratio now / at the build, so an
+    affine rescale of the box alone does not rebuild it. :meth:`pairs` gives what
+    ``inter_grain_pairs(x, box, cutoff)`` gives, ordered by (i, j); a box below twice (cutoff + skin)
+    takes the full search every time."""
+
+    def __init__(self, cutoff: float, skin: float = PAIR_SKIN):
+        self.cutoff, self.skin, self.builds = float(cutoff), float(skin), 0
+        self._s0 = self._box0 = self._i = self._j = None
+
+    def _stale(self, x, box) -> bool:
+        if self._s0 is None or len(self._s0) != len(x):
+            return True
+        d = np.linalg.norm((x / box - self._s0) * box, axis=1)
+        d1, d2 = np.partition(d, len(d) - 2)[-2:] if len(d) > 1 else (0.0, d.max(initial=0.0))
+        return d1 + d2 >= np.min(box / self._box0) * (self.cutoff + self.skin) - self.cutoff
+
+    def pairs(self, x, box, n_beads: int):
+        """i < j (n_pairs,), rij = x_i - x_j [sigma] (n_pairs, 3) of the inter-grain pairs closer than
+        the cut-off, ordered by (i, j). x (n, 3) [sigma] as the Context gives them; box (3,) [sigma]."""
+        x, box = np.asarray(x, float), np.asarray(box, float)
+        rl = self.cutoff + self.skin
+        if np.any(box < 2 * rl):
+            self._s0 = None
+            return sorted_pairs(*inter_grain_pairs(x, box, self.cutoff, n_beads))
+        if self._stale(x, box):
+            i, j, _ = sorted_pairs(*inter_grain_pairs(x, box, rl, n_beads))
+            self._i, self._j, self._s0, self._box0 = i, j, x / box, box.copy()
+            self.builds += 1
+        i, j = self._i, self._j
+        rij = x[i] - x[j]
+        rij -= box * np.round(rij / box)  # as interacting_pairs
+        keep = np.einsum("ij,ij->i", rij, rij) <= self.cutoff * self.cutoff  # cKDTree's query_pairs: r <= cutoff
+        return i[keep], j[keep], rij[keep]
+
+
 def state_arrays(context, velocities: bool = False):
     """Positions [sigma] (n, 3), box edges [sigma] (3,) and optionally velocities [sigma/tau] of a Context."""
     st = context.getState(getPositions=True, getVelocities=velocities)
@@ -120,6 +169,14 @@ class BeadStateEffect(Effect, register=False):
     def next_state(self, positions, box, n_beads, old) -> np.ndarray:  # pragma: no cover - abstract
         """New per-bead state (n,) from positions [sigma], box [sigma] and the old state."""
         raise NotImplementedError
+
+    def near_pairs(self, positions, box, n_beads: int, cutoff: float):
+        """``inter_grain_pairs(positions, box, cutoff, n_beads)`` ordered by (i, j), from a
+        :class:`PairList` of this effect kept across updates (one per cut-off)."""
+        lists = self.__dict__.setdefault("_pair_lists", {})
+        if cutoff not in lists:
+            lists[cutoff] = PairList(cutoff)
+        return lists[cutoff].pairs(positions, box, n_beads)
 
     def add_to(self, system, assembly) -> None:
         f = inter_grain_force(self, self.expression(), self.cutoff, assembly, per_particle=[self.state_key],

@@ -76,6 +76,20 @@ class Model:
     def names(self) -> list[str]:
         return [type(e).__name__ for e in self.effects()]
 
+    def vanishing_for(self, water_ratio: float) -> list[str]:
+        """Names of the extra effects that add nothing for grains of ``water_ratio`` [1]
+        (:meth:`Effect.vanishes_for`), in model order."""
+        extras = self.effects()[len(self.base_effects()):]
+        return [type(e).__name__ for e in extras if e.vanishes_for(water_ratio)]
+
+    def acting_for(self, water_ratio: float) -> "Model":
+        """This model without the extra effects that add nothing for grains of ``water_ratio`` [1]: the
+        model a run at that water ratio simulates (the same run bit for bit), so that models differing
+        only there share their runs. The model itself where none vanishes."""
+        extras = self.effects()[len(self.base_effects()):]
+        keep = [d for d, e in zip(self.extra, extras) if not e.vanishes_for(water_ratio)]
+        return self if len(keep) == len(self.extra) else self.replace(effects=keep)
+
     # ---- records -----------------------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {"K": self.K, "epsilon": self.epsilon, "cutoff": self.cutoff, "effects": [dict(d) for d in self.extra]}

@@ -38,6 +38,10 @@ class MoistureHardness(Effect):
         """Extra stiffness [epsilon/rad^2] at ``water_ratio``."""
         return self["K_ref"] * ((self["w_ref"] / water_ratio) ** self["n"] - 1.0)
 
+    def vanishes_for(self, water_ratio: float) -> bool:
+        """At w_ref (Delta K = 0 exactly) or at strength 0 the angles' extra stiffness is 0."""
+        return self.strength == 0.0 or self.delta_K(float(water_ratio)) == 0.0
+
     #: With bonded="plugin" (harmonic bonds) the engine builds its angles as a C++ GrainBondedForce of
     #: angles alone in its own group (``plugin_rows``; 3x cheaper than OpenMM's HarmonicAngleForce);
     #: its live strength is then a Context parameter.

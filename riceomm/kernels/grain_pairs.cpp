@@ -33,6 +33,7 @@
 // in slice order (bit for bit the same on any thread count). Built and loaded by
 // riceomm/kernels/plugin.py, created through XmlSerializer.
 
+#include "openmm/CustomExternalForce.h"
 #include "openmm/Force.h"
 #include "openmm/Kernel.h"
 #include "openmm/KernelFactory.h"
@@ -849,4 +850,25 @@ extern "C" int riceomm_pair_force_set_state(void* force, const double* values, i
 // 1 when the OpenMM Force at `force` (a SWIG wrapper's pointer) is a GrainPairForce (image shifts).
 extern "C" int riceomm_is_grain_pair_force(void* force) {
     return dynamic_cast<riceomm::GrainPairForce*>(reinterpret_cast<OpenMM::Force*>(force)) != nullptr;
+}
+// Set the per-particle parameters of rows `rows` (n) of the CustomExternalForce at `force` (a SWIG
+// wrapper's pointer) to values[k np .. (k + 1) np), np its number of per-particle parameters: what
+// setParticleParameters does row by row (the particle index kept), in one call. 0, or -1 for another
+// force, a parameter count that differs or a row out of range (nothing set then).
+extern "C" int riceomm_external_force_set_parameters(void* force, const int* rows, const double* values, int n,
+                                                     int np) {
+    auto* f = dynamic_cast<OpenMM::CustomExternalForce*>(reinterpret_cast<OpenMM::Force*>(force));
+    if (f == nullptr || np != f->getNumPerParticleParameters())
+        return -1;
+    for (int k = 0; k < n; k++)
+        if (rows[k] < 0 || rows[k] >= f->getNumParticles())
+            return -1;
+    std::vector<double> old, p(np);
+    for (int k = 0; k < n; k++) {
+        int particle;
+        f->getParticleParameters(rows[k], particle, old);
+        p.assign(values + (size_t) k * np, values + (size_t) (k + 1) * np);
+        f->setParticleParameters(rows[k], particle, p);
+    }
+    return 0;
 }

@@ -276,6 +276,28 @@ def set_pair_state(force: openmm.Force, values) -> None:
     if fn(int(force.this), v.ctypes.data, len(v)) != 0:
         raise ValueError(f"set_pair_state: {force.getName()!r} is no history or bridge GrainPairForce of {len(v)} particles")
 
+def set_external_parameters(force: openmm.CustomExternalForce, rows, values) -> None:
+    """Set the per-particle parameters of rows ``rows`` (n,) of a ``CustomExternalForce`` to ``values``
+    (n, its number of per-particle parameters), as ``setParticleParameters`` row by row (the particle
+    kept) but in one call; push them with ``updateParametersInContext`` as usual."""
+    if not isinstance(force, openmm.CustomExternalForce):
+        raise ValueError(f"set_external_parameters: {type(force).__name__} is no CustomExternalForce")
+    load()
+    r = np.ascontiguousarray(rows, dtype=np.int32).ravel()
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    npar = force.getNumPerParticleParameters()
+    if v.shape != (len(r), npar):
+        raise ValueError(f"set_external_parameters: values of shape {v.shape}, expected ({len(r)}, {npar})")
+    if not len(r):
+        return
+    fn = _state["lib"].riceomm_external_force_set_parameters
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+    if fn(int(force.this), r.ctypes.data, v.ctypes.data, len(r), npar) != 0:
+        raise ValueError(f"set_external_parameters: {force.getName()!r} is no CustomExternalForce of rows "
+                         f"{r.min()}..{r.max()}")
+
+
 def set_angle_linear(force: openmm.Force, rows, L, C) -> None:
     """Set the linear terms ``L`` [epsilon/rad] and ``C`` [epsilon] (n,) of angle rows ``rows`` (n,) of a
     ``RiceommGrainBondedForce`` built with them (7-column angle rows); the Contexts of its System use
