@@ -82,3 +82,12 @@ def test_crn_efficiency_is_zero_for_a_shift_and_near_one_for_independent_noise(t
     with pytest.raises(SystemExit) as e:
         ce.main([str(tmp_path / "nosuch")])
     assert e.value.code == 2
+
+
+def test_molding_run_cost_refuses_bad_arguments_before_any_run(tmp_path):
+    mrc = _script("molding_run_cost")
+    for bad in (["--models", "nosuch"], ["--models", ","], ["--mass", "5"], ["--threads", "0"]):
+        with pytest.raises(SystemExit) as e:
+            mrc.main([*bad, "--work", str(tmp_path / "never")])
+        assert e.value.code == 2
+    assert not (tmp_path / "never").exists()
