@@ -160,3 +160,36 @@ def test_an_effect_that_adds_nothing_at_a_water_ratio_shares_the_base_models_run
     assert m1[("grain_apparent_modulus", 1.2)] > m0[("grain_apparent_modulus", 1.2)]
     adh = e0.simulated["observable"] == "grain_adhesion_force"
     np.testing.assert_array_equal(e1.simulated[adh]["value"], e0.simulated[adh]["value"])
+
+
+def test_a_measurement_reported_in_two_tables_is_scored_once(tmp_path, monkeypatch):
+    """Tables 3 and 4 both report the moulded ball at 20 g, 10 mm/s, W/R 1.4 (0.379 +- 0.021, n 5): one
+    measurement, one residual row (it counted twice before), and the summary names both tables. A
+    user's row with the same numbers in its own dataset is another measurement and stays."""
+    from riceomm.compare.core import distinct_measurements
+    from riceomm.virtual import registry
+
+    meas = load_paper_measurements()
+    kept, repeats = distinct_measurements(meas)
+    assert len(meas) - len(kept) == len(repeats) == 5
+    assert {"observable": "rice_ball_void_fraction", "condition": "W/R 1.4, 20 g, 10 mm/s",
+            "sources": ["Table 3", "Table 4"], "scored": "once"} in repeats
+    user = meas[meas["source"] == "Table 3"].head(1).assign(dataset="mine")
+    both, again = distinct_measurements(pd.concat([meas, user], ignore_index=True))
+    assert len(both) == len(kept) + 1 and again == repeats
+
+    def molding(params, out, engine, log, model=None, **kw):
+        return [{"observable": "void_fraction", "value": 0.2 + 0.001 * (params["seed"] % 5), "unit": "1"},
+                {"observable": "coordination_number", "value": 9.0, "unit": "1"}]
+
+    monkeypatch.setitem(registry.VIRTUAL_TESTS, "molding", molding)
+    lines = []
+    runner = TaskRunner(tmp_path / "sims", workers=0, log=lambda *a: None)
+    e = evaluate(Model(), meas, ["molding"], [1, 2], tmp_path / "sims", EngineSettings(), runner=runner,
+                 log=lines.append)
+    void = e.residuals[e.residuals["observable"] == "rice_ball_void_fraction"]
+    assert len(void) == 5 and void["fill_mass_g"].tolist() == [20.0, 22.0, 24.0, 26.0, 28.0]
+    assert e.summary["repeated_measurements"] == [{"observable": "rice_ball_void_fraction",
+                                                   "condition": "W/R 1.4, 20 g, 10 mm/s",
+                                                   "sources": ["Table 3", "Table 4"], "scored": "once"}]
+    assert any("reported in Table 3, Table 4; scored once" in s for s in lines)

@@ -155,6 +155,25 @@ def compare(measurements: pd.DataFrame, simulated: pd.DataFrame) -> pd.DataFrame
     return residual_table(measurements, simulated)[0]
 
 
+def distinct_measurements(measurements: pd.DataFrame) -> tuple[pd.DataFrame, list[dict]]:
+    """The measurement rows with each measurement that is reported in more than one table kept once
+    (its first row): rows of one dataset equal in observable, conditions, mean, sd and n (the paper's
+    Tables 4 and 6 repeat the W/R 1.4 rows of Tables 3 and 5). Scored twice, such a row would count
+    its evidence twice. Returns (rows, one dict per repeat: observable, condition, sources)."""
+    keys = [c for c in ["dataset", "observable", *CONDITION_COLUMNS, "mean", "sd", "n"] if c in measurements]
+    filled = measurements[keys].astype(object).where(measurements[keys].notna(), "<empty>")
+    repeated = filled.duplicated(keep="first")
+    out = []
+    if repeated.any():
+        group = filled.apply(tuple, axis=1)
+        src = measurements["source"] if "source" in measurements else pd.Series("", index=measurements.index)
+        for g in group[repeated].unique():
+            rows = measurements[group == g]
+            out.append({"observable": rows["observable"].iloc[0], "condition": _condition_label(rows.iloc[0]),
+                        "sources": [str(x) for x in src[group == g]], "scored": "once"})
+    return measurements[~repeated], out
+
+
 def residual_table(measurements: pd.DataFrame, simulated: pd.DataFrame) -> tuple[pd.DataFrame, NoiseModel]:
     """Residual table and its noise model.
 

@@ -12,7 +12,7 @@ from ..effects import Model
 from ..physical import PhysicalScale
 from ..sweeps.runner import TaskRunner
 from .calibration import calibrate
-from .core import CONDITION_COLUMNS, condition_key, residual_table, summarize
+from .core import CONDITION_COLUMNS, condition_key, distinct_measurements, residual_table, summarize
 from .noise import NoiseModel
 from .simulate import (simulate_adhesion, simulate_ball_curve, simulate_ball_inflection, simulate_grain_curve,
                        simulate_modulus, simulate_molding)
@@ -116,6 +116,7 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runner = runner or TaskRunner(out, workers=0, log=log)
+    meas, repeated = distinct_measurements(meas)
     scale = calibrate(model, tau_s=tau_s, engine=engine)
     log(f"model {model} (key {model.key()}); physical scale: {scale}")
     rows, ball, simulated = [], pd.DataFrame(), {"calibration": model.names()}
@@ -166,6 +167,10 @@ def evaluate(model: Model, meas: pd.DataFrame, targets, seeds, out_dir, engine, 
     summary["dropped_replicates"] = [{"observable": d["observable"], "seed": int(d["seed"]), "why": d["dropped"]}
                                      for _, d in dropped.iterrows()]
     summary["not_simulated"] = not_simulated(meas, res, targets, quick, set(dropped["observable"]))
+    scored = set(zip(res["observable"], res["condition"]))
+    summary["repeated_measurements"] = [r for r in repeated if (r["observable"], r["condition"]) in scored]
+    for r in summary["repeated_measurements"]:
+        log(f"{r['observable']} at {r['condition']}: one measurement reported in {', '.join(r['sources'])}; scored once")
     summary["vanishing_effects"] = vanishing_effects(model, sim)
     for v in summary["vanishing_effects"]:
         log(f"at water ratio {v['water_ratio']:g}: {', '.join(v['effects'])} add(s) nothing; the runs there are "
