@@ -196,6 +196,13 @@ def test_an_implied_strength_beyond_the_stated_plausible_range_is_reported_not_d
     assert "caution: strength 13 +- 1" in verdict(alarm, ranking, {**refit, "strength": 13.0}, 2.0)
     text = verdict(alarm, ranking, {"strength": 3.0, "misfit_remains": False, "chi2_per_dof_after": 1.0}, 2.0)
     assert text == "PlasticCreep explains it (strength 3)"
+    # a refit that leaves a misfit at an implausible strength says so too (the paper's moulding data:
+    # SoftSurfaceLayer refitted to 110)
+    left = {"strength": 110.0, "strength_sd": 5.0, "misfit_remains": True, "chi2_per_dof_after": 16.3}
+    text = verdict(alarm, ranking, left, 2.0)
+    assert text.startswith("something outside the candidate list remains: PlasticCreep helps") and \
+        "caution: strength 110 +- 5 lies outside the 0-10" in text
+    assert "caution" not in verdict(alarm, ranking, {**left, "strength": 3.0}, 2.0)
 
 
 def test_a_refusal_says_when_the_held_out_rows_cannot_see_the_effect(tmp_path):
@@ -304,3 +311,35 @@ def test_a_base_parameter_off_is_scored_two_sided_and_named_as_a_recalibration()
     far = ranking.assign(LM=row["LM"] + 100.0)  # the candidate explains far more: no clause
     assert "recalibration" not in verdict({"alarm": True}, far, refit, 2.0, recs)
     assert "recalibration" not in verdict({"alarm": False, "p_value": 0.5}, ranking, None, 2.0, recs)
+
+
+def _toy_evaluation(f_of_s, target: float = 2.0):
+    """evaluate_at for secant_refit: three rows measured at ``target`` (sd 0.1, n 1), simulated at
+    f(s); chi^2/dof = mean((f - target) / 0.1)^2."""
+    from types import SimpleNamespace
+
+    def at(s, k):
+        f = f_of_s(s)
+        res = pd.DataFrame({"row": ["a", "b", "c"], "observable": "x", "role": "test", "measured": target,
+                            "simulated": f, "sd": 0.1, "n": 1, "sim_sd": 0.0, "n_sim": 1})
+        return f"model at {s:g}", SimpleNamespace(residuals=res, summary={"chi2_per_dof": ((f - target) / 0.1) ** 2})
+    return at
+
+
+def test_a_secant_step_that_raises_the_misfit_is_not_taken():
+    """secant_refit on a response that turns past s = 1 (f = s, then 1 - 5 (s - 1)): from s = 0.5 the
+    chord proposes 2.0, where the misfit is worse; the fit stays at 0.5 and says so. On a saturating
+    response (f = 2 s / (1 + s)) every step lowers the misfit and is taken."""
+    from riceomm.diagnose.loop import secant_refit
+
+    base = _toy_evaluation(lambda s: 0.0)(0.0, 0)[1].residuals
+    turning = _toy_evaluation(lambda s: s if s <= 1 else 1 - 5 * (s - 1))
+    fit = secant_refit(0.5, 0.01, 1.0, base, None, turning)
+    assert fit["path"] == [0.5, 2.0] and fit["step_not_taken"] == 2.0
+    assert fit["strength"] == 0.5 and fit["model"] == "model at 0.5"
+    assert fit["path_chi2_per_dof"] == pytest.approx([225.0, 3600.0])
+    saturating = _toy_evaluation(lambda s: 2 * s / (1 + s), target=1.6)
+    fit = secant_refit(1.0, 0.01, 1.0, base, None, saturating, steps=2)
+    chi2 = fit["path_chi2_per_dof"]
+    assert fit["step_not_taken"] is None and len(fit["path"]) == 3 and chi2[0] > chi2[1] > chi2[2]
+    assert fit["strength"] == fit["path"][-1] > fit["path"][1] > 1.0

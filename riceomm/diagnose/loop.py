@@ -227,8 +227,42 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
     if refit is not None and refit.get("remaining"):
         where = "; it is carried by " + ", ".join(f"{r['observable']} at {r['condition']} (z {r['z']:+.1f})"
                                                   for r in refit["remaining"][:6])
+    caution = "" if refit is None else _implausible_note(best["candidate"], refit["strength"],
+                                                         _finite(refit.get("strength_sd")))
     return (f"something outside the candidate list remains: {best['candidate']} helps but leaves a misfit"
-            f"{after}{where}{recal}")
+            f"{after}{where}{caution}{recal}")
+
+
+def secant_refit(strength: float, sd: float, inflation: float, base_residuals, noise, evaluate_at,
+                 steps: int = REFIT_STEPS) -> dict:
+    """Up to ``steps`` secant (Gauss-Newton) steps from the linearised ``strength`` (sd ``sd``), each from
+    the chord between the base model (``base_residuals``, its ``noise`` model) and the model at the
+    current strength. A step is kept only where the simulated model's chi^2/dof falls below the best
+    so far; the first that does not ends the search at the best strength (a secant step is no line
+    search: on a saturating or turning response it overshoots). A step of less than a quarter of the
+    sd, or to 0, ends it too. ``evaluate_at(strength, k)`` -> (model, evaluation) of the k-th model
+    tried (an :class:`~riceomm.compare.evaluate.Evaluation`-like object: ``residuals``, ``summary``).
+    Returns strength, strength_sd (``inflation`` x the chord's 1/sqrt(H)), model, evaluation, path and
+    path_chi2_per_dof (every strength tried), step_not_taken (the strength of the step refused, or None)."""
+    model, after = evaluate_at(strength, 0)
+    path, chi2, refused = [float(strength)], [float(after.summary["chi2_per_dof"])], None
+    best = chi2[0]
+    for _ in range(steps):
+        sec = sensitivity_rows(base_residuals, after.residuals, strength, noise)
+        r_now = sec["r"] + strength * sec["J"]  # whitened residual at the strength
+        h = float((sec["J"] ** 2).sum())
+        new = max(0.0, strength - float((sec["J"] * r_now).sum()) / h) if h > 0 else strength
+        if abs(new - strength) < 0.25 * sd or new == 0.0:
+            break
+        m_new, e_new = evaluate_at(new, len(path))
+        path.append(float(new))
+        chi2.append(float(e_new.summary["chi2_per_dof"]))
+        if not chi2[-1] < best:  # no better: the step is not taken
+            refused = float(new)
+            break
+        strength, sd, model, after, best = new, inflation * float(1 / np.sqrt(h)), m_new, e_new, chi2[-1]
+    return {"strength": float(strength), "strength_sd": float(sd), "model": model, "evaluation": after,
+            "path": path, "path_chi2_per_dof": chi2, "step_not_taken": refused}
 
 
 def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, quick: bool = True,
@@ -348,21 +382,18 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         name, strength, sd = best["candidate"], float(best["strength_hat"]), float(best["strength_sd"])
         # the simulated null's sd over the linearised one, carried to the secant steps' sds
         inflation = max(1.0, float(best["strength_sd"]) / float(best["strength_sd_linearised"]))
-        fitted = model.with_effects({"type": name, "strength": strength})
-        after, path = ev(fitted, f"refit-{name}"), [strength]
-        for _ in range(REFIT_STEPS):  # secant (Gauss-Newton) steps from the linearised strength
-            sec = sensitivity_rows(base.residuals, after.residuals, strength, base.noise)
-            r_now = sec["r"] + strength * sec["J"]  # whitened residual at the strength
-            h = float((sec["J"] ** 2).sum())
-            new = max(0.0, strength - float((sec["J"] * r_now).sum()) / h) if h > 0 else strength
-            if abs(new - strength) < 0.25 * sd or new == 0.0:
-                break
-            strength, sd = new, inflation * float(1 / np.sqrt(h))
-            fitted = model.with_effects({"type": name, "strength": strength})
-            after = ev(fitted, f"refit-{name}-{len(path)}")
-            path.append(strength)
+
+        def at(s, k):
+            m = model.with_effects({"type": name, "strength": s})
+            return m, ev(m, f"refit-{name}" if k == 0 else f"refit-{name}-{k}")
+
+        fit = secant_refit(strength, sd, inflation, base.residuals, base.noise, at)
+        strength, sd, fitted, after, path = fit["strength"], fit["strength_sd"], fit["model"], fit["evaluation"], \
+            fit["path"]
         result["refit"] = {"candidate": name, "strength": strength, "strength_sd": sd,
                            "strength_sd_inflation": inflation, "strength_path": path,
+                           "strength_path_chi2_per_dof": fit["path_chi2_per_dof"],
+                           "step_not_taken": fit["step_not_taken"],
                            "model": fitted.to_dict(), "chi2_per_dof_before": s0["chi2_per_dof"],
                            "chi2_per_dof_after": after.summary["chi2_per_dof"],
                            # the score test's own chi^2 (residual / its se, before the Welch quantile map of
