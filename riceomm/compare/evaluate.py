@@ -97,7 +97,7 @@ class Evaluation:
 def vanishing_effects(model: Model, simulated: pd.DataFrame) -> list[dict]:
     """Per water ratio [1] of the simulated rows (the ball's unstated one is 1.4) where extra effects of
     ``model`` add nothing (:meth:`~riceomm.effects.Model.vanishing_for`): those effects and the key of
-    the model whose runs stand for it there (:func:`~riceomm.compare.simulate.acting_model`)."""
+    the model whose runs stand for it there (:meth:`~riceomm.effects.Model.acting_for`)."""
     ratios = {1.4} if "water_ratio" not in simulated else set(simulated["water_ratio"].astype(float).fillna(1.4))
     out = []
     for w in sorted(ratios):

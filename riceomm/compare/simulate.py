@@ -46,13 +46,6 @@ def recorded_effects(record: Path) -> list[str]:
     return Model.from_dict(d["config"]["model"]).names()
 
 
-def acting_model(model: Model, water_ratio: float) -> Model:
-    """The model that a run at ``water_ratio`` [1] simulates (:meth:`~riceomm.effects.Model.acting_for`):
-    an effect that adds nothing there is left out, so that the run is shared with the model without
-    it (the same run bit for bit). The evaluation lists such effects (``vanishing_effects``)."""
-    return model.acting_for(float(water_ratio))
-
-
 def check_recorded(tasks, acting: list[Model], record: str) -> None:
     """Each task's run recorded the effects of its acting model (``record``: run.json or point.json)."""
     for t, m in zip(tasks, acting):
@@ -102,7 +95,7 @@ def ball_runs(model: Model, water_ratio: float, seeds, out_dir, engine, quick=Tr
     grain = replace(grain, water_ratio=float(water_ratio))
     comp = compression or ball_compression(quick)
     wr = "" if water_ratio == 1.4 else f"-wr{water_ratio:g}"
-    model = acting_model(model, water_ratio)
+    model = model.acting_for(water_ratio)  # without effects adding nothing there: shared runs
     tasks = []
     for seed in seeds:
         run_seed = seed if water_ratio == 1.4 else condition_seed(seed, f"ball{wr}")  # 1.4: the protocol's seeds
@@ -226,7 +219,7 @@ def simulate_adhesion(model: Model, scale: PhysicalScale, conditions: pd.DataFra
     tasks, conds, acting = [], [], []
     for _, c in keys.iterrows():
         preload = key_float(scale.force_reduced(c["preload_mN"] * 1e-3))
-        run_model = acting_model(model, c["water_ratio"])
+        run_model = model.acting_for(c["water_ratio"])
         for seed in seeds:
             label = f"wr{c['water_ratio']:g}_p{c['preload_mN']:g}"
             params = {**(test_params or {}), "water_ratio": float(c["water_ratio"]), "preload": preload,
@@ -263,7 +256,7 @@ def simulate_molding(model: Model, scale: PhysicalScale, conditions: pd.DataFram
     keys = conditions[["water_ratio", "fill_mass_g", "speed_mm_s"]].dropna().drop_duplicates()
     tasks, conds, acting = [], [], []
     for _, c in keys.iterrows():
-        run_model = acting_model(model, c["water_ratio"])
+        run_model = model.acting_for(c["water_ratio"])
         for seed in seeds:
             params = {**test_params, "fill_mass_g": float(c["fill_mass_g"]),
                       "speed_mm_s": float(c["speed_mm_s"]), "tau_s": scale.tau_s,

@@ -8,7 +8,7 @@ import numpy as np
 
 from .adhesion import WCA_CUTOFF
 from .base import LIBRARY_PLAUSIBLE_STRENGTH, Parameter
-from .intergrain import BeadStateEffect
+from .intergrain import BeadStateEffect, near_pairs
 
 A_WILLETT, B_WILLETT = 1.05, 2.5
 Q_WILLETT = math.sqrt(4 * B_WILLETT - A_WILLETT ** 2)
@@ -62,7 +62,7 @@ class CapillaryBridge(BeadStateEffect):
         return {"k": self["F0"], "r0": WCA_CUTOFF, "lb": self["L"]}
 
     def next_state(self, positions, box, n_beads, old) -> np.ndarray:
-        i, j, rij = self.near_pairs(positions, box, n_beads, self.cutoff)  # order-free sums below
+        i, j, rij = near_pairs(self, positions, box, n_beads, self.cutoff)  # order-free sums below
         r = np.linalg.norm(rij, axis=1)
         touch = np.zeros(len(positions), bool)
         near = np.zeros(len(positions), bool)

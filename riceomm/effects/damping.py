@@ -7,7 +7,7 @@ import openmm
 
 from ..kernels import plugin
 from .base import LIBRARY_PLAUSIBLE_STRENGTH, Effect, Parameter
-from .intergrain import EveryNSteps, PairList, state_arrays
+from .intergrain import EveryNSteps, near_pairs, state_arrays
 
 
 class ContactDamping(Effect):
@@ -55,7 +55,6 @@ class ContactDamping(Effect):
         for i in range(n):
             f.addParticle(i, [*self.state["force"][i], *self.state["x0"][i]])
         self._n_beads = assembly.n_beads
-        self._pair_list = PairList(self.cutoff)
         system.addForce(f)
         self._forces = [f]
 
@@ -65,9 +64,7 @@ class ContactDamping(Effect):
 
     def pair_forces(self, positions, velocities, box, n_beads):
         """i, j, rij [sigma] and the damping force on i from j [epsilon/sigma] (at strength 1), (n_pairs, 3)."""
-        if getattr(self, "_pair_list", None) is None:
-            self._pair_list = PairList(self.cutoff)
-        i, j, rij = self._pair_list.pairs(positions, box, n_beads)
+        i, j, rij = near_pairs(self, positions, box, n_beads, self.cutoff)
         r = np.linalg.norm(rij, axis=1)
         n = rij / r[:, None]
         vn = np.einsum("ij,ij->i", velocities[i] - velocities[j], n)

@@ -6,7 +6,7 @@ import numpy as np
 
 from .adhesion import WCA_CUTOFF
 from .base import LIBRARY_PLAUSIBLE_STRENGTH, Parameter
-from .intergrain import BeadStateEffect
+from .intergrain import BeadStateEffect, near_pairs
 
 
 class LoadHistoryAdhesion(BeadStateEffect):
@@ -53,7 +53,7 @@ class LoadHistoryAdhesion(BeadStateEffect):
         return {"k": self["k_c"], "r0": WCA_CUTOFF}
 
     def next_state(self, positions, box, n_beads, old) -> np.ndarray:
-        i, j, rij = self.near_pairs(positions, box, n_beads, WCA_CUTOFF)  # order-free maxima below
+        i, j, rij = near_pairs(self, positions, box, n_beads, WCA_CUTOFF)  # order-free maxima below
         delta = WCA_CUTOFF - np.linalg.norm(rij, axis=1)
         now = np.zeros(len(positions))
         np.maximum.at(now, i, delta)

@@ -109,6 +109,15 @@ class PairList:
         return i[keep], j[keep], rij[keep]
 
 
+def near_pairs(effect, positions, box, n_beads: int, cutoff: float):
+    """``inter_grain_pairs(positions, box, cutoff, n_beads)`` ordered by (i, j), from a :class:`PairList`
+    that ``effect`` keeps across its updates (one per cut-off)."""
+    lists = effect.__dict__.setdefault("_pair_lists", {})
+    if cutoff not in lists:
+        lists[cutoff] = PairList(cutoff)
+    return lists[cutoff].pairs(positions, box, n_beads)
+
+
 def state_arrays(context, velocities: bool = False):
     """Positions [sigma] (n, 3), box edges [sigma] (3,) and optionally velocities [sigma/tau] of a Context."""
     st = context.getState(getPositions=True, getVelocities=velocities)
@@ -169,14 +178,6 @@ class BeadStateEffect(Effect, register=False):
     def next_state(self, positions, box, n_beads, old) -> np.ndarray:  # pragma: no cover - abstract
         """New per-bead state (n,) from positions [sigma], box [sigma] and the old state."""
         raise NotImplementedError
-
-    def near_pairs(self, positions, box, n_beads: int, cutoff: float):
-        """``inter_grain_pairs(positions, box, cutoff, n_beads)`` ordered by (i, j), from a
-        :class:`PairList` of this effect kept across updates (one per cut-off)."""
-        lists = self.__dict__.setdefault("_pair_lists", {})
-        if cutoff not in lists:
-            lists[cutoff] = PairList(cutoff)
-        return lists[cutoff].pairs(positions, box, n_beads)
 
     def add_to(self, system, assembly) -> None:
         f = inter_grain_force(self, self.expression(), self.cutoff, assembly, per_particle=[self.state_key],

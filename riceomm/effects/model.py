@@ -76,18 +76,19 @@ class Model:
     def names(self) -> list[str]:
         return [type(e).__name__ for e in self.effects()]
 
+    def _vanishing(self, water_ratio: float) -> list[bool]:
+        """Per extra effect: whether it adds nothing for grains of ``water_ratio`` (:meth:`Effect.vanishes_for`)."""
+        return [e.vanishes_for(float(water_ratio)) for e in self.effects()[len(self.base_effects()):]]
+
     def vanishing_for(self, water_ratio: float) -> list[str]:
-        """Names of the extra effects that add nothing for grains of ``water_ratio`` [1]
-        (:meth:`Effect.vanishes_for`), in model order."""
-        extras = self.effects()[len(self.base_effects()):]
-        return [type(e).__name__ for e in extras if e.vanishes_for(water_ratio)]
+        """Names of the extra effects that add nothing for grains of ``water_ratio`` [1], in model order."""
+        return [d["type"] for d, gone in zip(self.extra, self._vanishing(water_ratio)) if gone]
 
     def acting_for(self, water_ratio: float) -> "Model":
         """This model without the extra effects that add nothing for grains of ``water_ratio`` [1]: the
         model a run at that water ratio simulates (the same run bit for bit), so that models differing
         only there share their runs. The model itself where none vanishes."""
-        extras = self.effects()[len(self.base_effects()):]
-        keep = [d for d, e in zip(self.extra, extras) if not e.vanishes_for(water_ratio)]
+        keep = [d for d, gone in zip(self.extra, self._vanishing(water_ratio)) if not gone]
         return self if len(keep) == len(self.extra) else self.replace(effects=keep)
 
     # ---- records -----------------------------------------------------------------------------------

@@ -266,15 +266,23 @@ def grain_state_pair_force(kind: str, n_particles: int, exclusions, grain, state
     return openmm.XmlSerializer._deserializeForce(xml)
 
 
+def _call_on(name: str, force: openmm.Force, *args) -> int:
+    """The plugin's C function ``name`` called on the C++ object of ``force`` (its SWIG pointer) and
+    ``args``: contiguous arrays (passed as pointers to their data) and ints; its int result."""
+    load()
+    fn = getattr(_state["lib"], name)
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_void_p] + [ctypes.c_void_p if isinstance(a, np.ndarray) else ctypes.c_int for a in args]
+    return fn(int(force.this), *[a.ctypes.data if isinstance(a, np.ndarray) else int(a) for a in args])
+
+
 def set_pair_state(force: openmm.Force, values) -> None:
     """Give a history or bridge ``RiceommGrainPairForce`` its per-bead state ``values`` (n,); the
     Contexts of its System read it at their next force evaluation."""
-    load()
     v = np.ascontiguousarray(values, dtype=np.float64).ravel()
-    fn = _state["lib"].riceomm_pair_force_set_state
-    fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
-    if fn(int(force.this), v.ctypes.data, len(v)) != 0:
+    if _call_on("riceomm_pair_force_set_state", force, v, len(v)) != 0:
         raise ValueError(f"set_pair_state: {force.getName()!r} is no history or bridge GrainPairForce of {len(v)} particles")
+
 
 def set_external_parameters(force: openmm.CustomExternalForce, rows, values) -> None:
     """Set the per-particle parameters of rows ``rows`` (n,) of a ``CustomExternalForce`` to ``values``
@@ -282,7 +290,6 @@ def set_external_parameters(force: openmm.CustomExternalForce, rows, values) -> 
     kept) but in one call; push them with ``updateParametersInContext`` as usual."""
     if not isinstance(force, openmm.CustomExternalForce):
         raise ValueError(f"set_external_parameters: {type(force).__name__} is no CustomExternalForce")
-    load()
     r = np.ascontiguousarray(rows, dtype=np.int32).ravel()
     v = np.ascontiguousarray(values, dtype=np.float64)
     npar = force.getNumPerParticleParameters()
@@ -290,10 +297,7 @@ def set_external_parameters(force: openmm.CustomExternalForce, rows, values) -> 
         raise ValueError(f"set_external_parameters: values of shape {v.shape}, expected ({len(r)}, {npar})")
     if not len(r):
         return
-    fn = _state["lib"].riceomm_external_force_set_parameters
-    fn.restype = ctypes.c_int
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
-    if fn(int(force.this), r.ctypes.data, v.ctypes.data, len(r), npar) != 0:
+    if _call_on("riceomm_external_force_set_parameters", force, r, v, len(r), npar) != 0:
         raise ValueError(f"set_external_parameters: {force.getName()!r} is no CustomExternalForce of rows "
                          f"{r.min()}..{r.max()}")
 
@@ -302,7 +306,6 @@ def set_angle_linear(force: openmm.Force, rows, L, C) -> None:
     """Set the linear terms ``L`` [epsilon/rad] and ``C`` [epsilon] (n,) of angle rows ``rows`` (n,) of a
     ``RiceommGrainBondedForce`` built with them (7-column angle rows); the Contexts of its System use
     them at their next force evaluation."""
-    load()
     r = np.ascontiguousarray(rows, dtype=np.int32).ravel()
     a = np.ascontiguousarray(L, dtype=np.float64).ravel()
     c = np.ascontiguousarray(C, dtype=np.float64).ravel()
@@ -310,10 +313,7 @@ def set_angle_linear(force: openmm.Force, rows, L, C) -> None:
         raise ValueError(f"set_angle_linear: {len(r)} rows but {len(a)} L and {len(c)} C")
     if not len(r):
         return
-    fn = _state["lib"].riceomm_bonded_force_set_angle_linear
-    fn.restype = ctypes.c_int
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
-    if fn(int(force.this), r.ctypes.data, a.ctypes.data, c.ctypes.data, len(r)) != 0:
+    if _call_on("riceomm_bonded_force_set_angle_linear", force, r, a, c, len(r)) != 0:
         raise ValueError(f"set_angle_linear: {force.getName()!r} is no GrainBondedForce with linear angle terms "
                          f"and rows {r.min()}..{r.max()}")
 
@@ -327,10 +327,7 @@ def handles_small_boxes(system: openmm.System) -> bool:
             continue
         if type(f) is not openmm.Force:  # an OpenMM force (plugin forces come back as the base class)
             return False
-        load()
-        fn = _state["lib"].riceomm_is_grain_pair_force
-        fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p]
-        if not fn(int(f.this)):  # the C++ object's dynamic type
+        if not _call_on("riceomm_is_grain_pair_force", f):  # the C++ object's dynamic type
             return False
     return True
 
