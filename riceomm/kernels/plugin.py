@@ -298,8 +298,8 @@ def set_external_parameters(force: openmm.CustomExternalForce, rows, values) -> 
     if not len(r):
         return
     if _call_on("riceomm_external_force_set_parameters", force, r, v, len(r), npar) != 0:
-        raise ValueError(f"set_external_parameters: {force.getName()!r} is no CustomExternalForce of rows "
-                         f"{r.min()}..{r.max()}")
+        raise ValueError(f"set_external_parameters: rows {r.min()}..{r.max()} outside the "
+                         f"{force.getNumParticles()} particles of {force.getName()!r}")
 
 
 def set_angle_linear(force: openmm.Force, rows, L, C) -> None:
