@@ -329,3 +329,11 @@ def test_damping_pushes_its_held_forces_in_one_call_as_row_by_row(small_packing,
     assert np.abs(runs[0][2]).max() > 0  # the damping acted
     with pytest.raises(ValueError, match="no CustomExternalForce"):
         plugin.set_external_parameters(openmm.HarmonicBondForce(), [0], np.zeros((1, 6)))
+    f = openmm.CustomExternalForce("fx*x")
+    f.addPerParticleParameter("fx")
+    f.addParticle(0, [0.0])
+    with pytest.raises(ValueError, match=r"values of shape \(1, 2\), expected \(1, 1\)"):
+        plugin.set_external_parameters(f, [0], np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="rows 5..5 outside the 1 particles"):
+        plugin.set_external_parameters(f, [5], np.zeros((1, 1)))
+    assert f.getParticleParameters(0)[1] == (0.0,)  # nothing set
