@@ -1,5 +1,5 @@
-"""What the bead-state effects' pair kernel saves the loop: the quick pull-off test (the loop's
-commonest run, 625 beads) with LoadHistoryAdhesion or CapillaryBridge computed by riceomm's C++
+"""What the inter-grain effects' pair kernel saves the loop: the quick pull-off test (the loop's
+commonest run, 625 beads) with LoadHistoryAdhesion, CapillaryBridge or SoftSurfaceLayer computed by riceomm's C++
 GrainPairForce (the default; the run stays on the Reference platform) against the same effect as its
 CustomNonbondedForce (which takes the run to the CPU platform), and the base model, side by side in
 one process, one thread, alternating order. An effect of its own C++ angles (``plugin_kind``
@@ -43,7 +43,7 @@ def timed_test(model: Model, preload: float, seed: int, engine) -> dict:
 
 def kernel_switch(name: str):
     """(class, attribute, value) whose attribute set to None gives effect ``name`` its OpenMM force instead
-    of riceomm's kernel: pair_kind (bead-state pair kernel) or plugin_kind "own_angles"; None: neither."""
+    of riceomm's kernel: pair_kind (a GrainPairForce kind) or plugin_kind "own_angles"; None: neither."""
     cls = type(effect_from_dict({"type": name}))
     if getattr(cls, "pair_kind", None):
         return cls, "pair_kind", cls.pair_kind

@@ -59,7 +59,9 @@ def test_auto_picks_reference_unless_a_force_has_a_cpu_kernel_or_bonds_are_const
     assert choose_platform("auto", _system(asm, MoistureHardness(strength=0.5))) == "Reference"  # its C++ angles
     assert choose_platform("auto", _system(asm, CapillaryBridge(strength=1.0))) == "Reference"  # its C++ pair kind
     assert choose_platform("auto", _system(asm, LoadHistoryAdhesion(strength=1.0))) == "Reference"
-    assert choose_platform("auto", _system(asm, SoftSurfaceLayer(strength=1.0))) == "CPU"  # a CustomNonbondedForce
+    assert choose_platform("auto", _system(asm, SoftSurfaceLayer(strength=1.0))) == "Reference"  # its C++ pair kind
+    assert choose_platform("auto", _system(asm, SoftSurfaceLayer(strength=1.0),
+                                           engine=EngineSettings(lj="custom"))) == "CPU"  # a CustomNonbondedForce
     assert choose_platform("auto", _system(asm, PlasticCreep(strength=1.0))) == "Reference"  # its C++ angles
     with_plate = _system(asm)
     with_plate.addForce(openmm.CustomExternalForce("z^2"))  # a test's apparatus
@@ -118,14 +120,15 @@ def test_an_auto_run_is_the_cpu_run_bit_for_bit_and_records_where_it_ran(tmp_pat
 @pytest.mark.parametrize("effect", ["SoftSurfaceLayer", "LoadHistoryAdhesion"])
 def test_an_effect_on_openmm_custom_forces_gives_one_run_at_any_cpu_thread_count(small_packing, effect):
     """OpenMM's CPU kernels sum per thread; beside riceomm's kernels they run on one thread, so a model
-    with an effect on OpenMM's custom forces gives the same run at 1, 2 and 3 threads (before: 1e-9
-    sigma apart after 500 steps on 1000 beads, then chaos)."""
+    with an effect on OpenMM's custom forces (``lj="custom"``: the effect's CustomNonbondedForce, not
+    its C++ pair kind) gives the same run at 1, 2 and 3 threads (before: 1e-9 sigma apart after 500
+    steps on 1000 beads, then chaos)."""
     from conftest import final_positions
     from riceomm.effects import Model
     from riceomm.engine import EngineSettings
     asm = small_packing[0].replicated(2, 2, 1)  # 960 beads: several of OpenMM's thread blocks
     runs = [final_positions(asm, Model(K=100.0, epsilon=1.0, effects=[{"type": effect, "strength": 1.0}]).effects(),
-                            EngineSettings(platform="CPU", threads=t), 5, 400) for t in (1, 2, 3)]
+                            EngineSettings(platform="CPU", threads=t, lj="custom"), 5, 400) for t in (1, 2, 3)]
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import mdtraj as md
 import numpy as np
@@ -241,19 +242,23 @@ def test_one_packing_to_the_end_with_image_shifts_by_default(tmp_path, cache, mo
 def test_an_effect_on_an_openmm_periodic_force_falls_back_to_stacking(tmp_path, cache, monkeypatch):
     """OpenMM's periodic forces need a box of twice their cutoff: with such an effect 'auto' stacks
     the copies when needed (and says so in run.json after a resume past it), and 'never' is refused
-    with the reason. CapillaryBridge, with the same cut-off in riceomm's pair kernel (image shifts),
-    needs no stacking."""
+    with the reason. CapillaryBridge and SoftSurfaceLayer, with the same cut-off in riceomm's pair
+    kernel (image shifts), need no stacking."""
     kw = dict(compression_rate=1.0, total_steps=600, max_strain=0.45)
-    effect = {"type": "SoftSurfaceLayer", "thickness": 0.25}  # cut-off 1.62 sigma, as CapillaryBridge's
+    # a CustomNonbondedForce of cut-off 1.62 sigma, as CapillaryBridge's (SoftSurfaceLayer of that
+    # range, which this test used, is in the pair kernel since 2026-12-22)
+    effect = {"type": "SoftRepulsion", "A": 2.0, "cutoff": 1.62}
     cfg = C.RunConfig(**{**small_config(**kw).__dict__, "model": Model(effects=[effect])})
     C.run_compression(cfg, tmp_path / "a", packing_cache=cache, log=lambda *a: None, progress=False)
     info = json.loads((tmp_path / "a" / "run.json").read_text())
     k = info["replicated_at_step"]
     assert k > 0 and info["simulated_grains"] == 16
-    bridge = C.RunConfig(**{**small_config(**kw).__dict__, "model": Model(effects=[{"type": "CapillaryBridge"}])})
-    C.run_compression(bridge, tmp_path / "d", packing_cache=cache, log=lambda *a: None, progress=False)
-    info = json.loads((tmp_path / "d" / "run.json").read_text())
-    assert info["replicated_at_step"] is None and info["simulated_grains"] == 8
+    for kernel_effect in ({"type": "CapillaryBridge"}, {"type": "SoftSurfaceLayer", "thickness": 0.25}):
+        in_kernel = C.RunConfig(**{**small_config(**kw).__dict__, "model": Model(effects=[kernel_effect])})
+        C.run_compression(in_kernel, tmp_path / "d", packing_cache=cache, log=lambda *a: None, progress=False)
+        info = json.loads((tmp_path / "d" / "run.json").read_text())
+        assert info["replicated_at_step"] is None and info["simulated_grains"] == 8, kernel_effect
+        shutil.rmtree(tmp_path / "d")
     crash_twice_and_resume(cfg, tmp_path / "c", cache, monkeypatch, (k + 100,))
     resumed = json.loads((tmp_path / "c" / "run.json").read_text())
     assert resumed["replicated_at_step"] == k and resumed["simulated_grains"] == 16

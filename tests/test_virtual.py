@@ -247,7 +247,7 @@ def test_molding_on_image_shifts_is_the_stacked_copies_and_measures_the_images(t
         assert a[obs] == pytest.approx(b[obs], rel=1e-6, abs=1e-9), obs
     lines = []
     molding_test({**params, "image_shifts": True, "molding_stress": 1.0}, tmp_path / "layer", cold, packing_cache=cache,
-                 model=Model(effects=[{"type": "SoftSurfaceLayer", "strength": 0.5}]), log=lines.append)
+                 model=Model(effects=[{"type": "SoftRepulsion", "A": 1.0, "cutoff": 1.42}]), log=lines.append)
     rl = json.loads((tmp_path / "layer" / "result.json").read_text())
     assert not rl["image_shifts"] and rl["simulated_grains"] == rl["n_grains"]
     assert rl["replicate_z"] == nz and any("not riceomm's pair kernel" in line for line in lines)

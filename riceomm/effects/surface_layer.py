@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from .adhesion import WCA_CUTOFF, soft_pair
 from .base import LIBRARY_PLAUSIBLE_STRENGTH, Effect, Parameter
 from .intergrain import inter_grain_force
@@ -17,6 +19,11 @@ class SoftSurfaceLayer(Effect):
     The shells meet before the beads do and carry load at a small stiffness (Singh, Magnanimo and
     Luding's soft shell on a stiff core): the small-strain stress and the density of a moulded
     ball fall, the contacts per grain fall, the grain itself is as hard as before.
+
+    With ``build_system(lj="plugin")`` the term is riceomm's C++ GrainPairForce of kind "soft" (the
+    same energy and forces; the run may stay on the Reference platform), else an OpenMM
+    CustomNonbondedForce. A subclass that gives its own ``add_to``, ``cutoff`` or pair term keeps the
+    CustomNonbondedForce.
     """
 
     parameters = {
@@ -29,6 +36,17 @@ class SoftSurfaceLayer(Effect):
     physics = "soft gelatinised-starch shell: soft repulsion between grains out to 2^(1/6) sigma + 2t"
     moves = {"rice_ball_void_fraction": "+", "rice_ball_coordination_number": "-",
              "rice_ball_inflection_strain": "+", "grain_apparent_modulus": "0"}
+    #: The GrainPairForce kind that computes this term (``riceomm.model.assembly``), or None.
+    pair_kind: ClassVar[str | None] = "soft"
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if "pair_kind" not in cls.__dict__ and any(k in cls.__dict__ for k in ("add_to", "cutoff", "pair_energy_force")):
+            cls.pair_kind = None  # its own term: the kernel's would not be it
+
+    def pair_kernel_params(self) -> dict:
+        """The kernel's k [epsilon] (the term's A)."""
+        return {"k": self["A"]}
 
     @property
     def cutoff(self) -> float:

@@ -27,6 +27,8 @@
 //   history: E = -s k 1/2 (h_i + h_j) w(r), w = 1 for r <= r0, (1 - x^2)^2, x = (r - r0)/(rc - r0) below rc;
 //   bridge:  E = -s k wet_i wet_j [lb (G(S_c) - G(S)) + (r0 - r)_+], S = (r - r0)_+ / lb, rc = r0 + lb S_c,
 //            G(S) = 2/q atan((2 b S + a)/q), a = 1.05, b = 2.5, q = sqrt(4 b - a^2) (Willett's law).
+// A third, stateless, is SoftSurfaceLayer's shell repulsion between beads of different grains:
+//   soft:    E = s k (1 - r/rc)^2 (k [epsilon]; no state, no r0).
 //
 // One kernel serves the Reference and CPU platforms (ReferencePlatform::PlatformData); rows are
 // split in SLICES fixed slices spread over the platform's threads, a force buffer per slice, summed
@@ -68,14 +70,14 @@ static long long totalBuilds = 0;  // Verlet-list builds in this process (riceom
 static long long lastListSize = 0;  // pairs in the latest list built (riceomm_pair_list_size)
 
 // The force's pair term (its serialised "kind").
-enum PairKind { KIND_LJ = 0, KIND_HISTORY = 1, KIND_BRIDGE = 2 };
+enum PairKind { KIND_LJ = 0, KIND_HISTORY = 1, KIND_BRIDGE = 2, KIND_SOFT = 3 };
 static const double WILLETT_A = 1.05, WILLETT_B = 2.5;
 
 class GrainPairForce : public Force {
 public:
     int numParticles = 0, kind = KIND_LJ;
-    // history / bridge: each bead's grain (pairs within one grain never interact), its state (h or wet),
-    // the pair term's k [epsilon/sigma], contact distance r0 [sigma] and the bridge's length lb [sigma]
+    // history / bridge / soft: each bead's grain (pairs within one grain never interact); history / bridge: its state (h or wet),
+    // the pair term's k [epsilon/sigma] (soft: [epsilon]), contact distance r0 [sigma] and the bridge's length lb [sigma]
     std::vector<int> grain;
     std::vector<double> state;
     double k = 0.0, r0 = 0.0, lb = 1.0;
@@ -96,11 +98,13 @@ public:
         owner = &force;
         kind = force.kind;
         interOnly = kind != KIND_LJ;
-        if (kind < KIND_LJ || kind > KIND_BRIDGE)
+        if (kind < KIND_LJ || kind > KIND_SOFT)
             throw OpenMMException("GrainPairForce: unknown kind " + std::to_string(kind));
-        if (interOnly && ((int) force.grain.size() != n || (int) force.state.size() != n))
-            throw OpenMMException("GrainPairForce: a history or bridge force needs a grain and a state per particle");
-        if (interOnly && !(force.r0 > 0.0 && force.r0 < force.cutoff && force.lb > 0.0))
+        if (interOnly && (int) force.grain.size() != n)
+            throw OpenMMException("GrainPairForce: a history, bridge or soft force needs a grain per particle");
+        if (hasState(kind) && (int) force.state.size() != n)
+            throw OpenMMException("GrainPairForce: a history or bridge force needs a state per particle");
+        if (hasState(kind) && !(force.r0 > 0.0 && force.r0 < force.cutoff && force.lb > 0.0))
             throw OpenMMException("GrainPairForce: need 0 < r0 < cutoff and lb > 0");
         grainKey.resize(n);
         for (int i = 0; i < n; i++)
@@ -176,6 +180,10 @@ public:
             const double e = run(LJPair{rc2, sigma * sigma, shift, 24.0 * eps * s});
             return includeEnergy ? 4.0 * eps * s * e : 0.0;
         }
+        if (kind == KIND_SOFT) {
+            const double e = run(SoftPair{rc2, 1.0 / cutoff, s * k});
+            return includeEnergy ? e : 0.0;
+        }
         if ((int) owner->state.size() != n)
             throw OpenMMException("GrainPairForce: the state has " + std::to_string(owner->state.size()) +
                                   " values, the force " + std::to_string(n) + " particles");
@@ -184,6 +192,9 @@ public:
                                               : run(BridgePair{h, rc2, r0, lb, gc, e0, s * k});
         return includeEnergy ? e : 0.0;
     }
+
+    // The kinds whose pair term reads a per-bead state.
+    static bool hasState(int kind) { return kind == KIND_HISTORY || kind == KIND_BRIDGE; }
 
     // Willett's G(S) (the antiderivative of 1/(1 + a S + b S^2)).
     static double bridgeG(double S) {
@@ -220,6 +231,17 @@ public:
             const double x = (r - r0) / width, q = 1.0 - x * x;
             e -= scale * c * q * q;
             ff = -4.0 * scale * c * x * q / (width * r);
+            return true;
+        }
+    };
+    struct SoftPair {
+        double rc2, invRc, scale;  // scale = s k
+        bool operator()(double r2, int, int, double& e, double& ff) const {
+            if (r2 >= rc2)
+                return false;
+            const double r = std::sqrt(r2), q = 1.0 - r * invRc;
+            e += scale * q * q;
+            ff = 2.0 * scale * q * invRc / r;
             return true;
         }
     };
@@ -533,7 +555,7 @@ private:
                                 }
                                 const int s0 = base[0] - cellImg[3 * q], s1 = base[1] - cellImg[3 * q + 1],
                                           s2 = base[2] - cellImg[3 * q + 2];
-                                // its grain's image; history / bridge: any image of its own grain
+                                // its grain's image; history / bridge / soft: any image of its own grain
                                 const int excluded = ((stamp[j] == i) & ((s0 | s1 | s2) == 0)) | (interOnly & (grainKey[j] == gi));
                                 const int ok = ((j > i) | ((j == i) & sPositive)) & (r2 < rl2) & !excluded;
                                 bad |= ok & (((unsigned) (s0 + SHIFT_OFF) | (unsigned) (s1 + SHIFT_OFF) |
@@ -713,7 +735,8 @@ public:
 
 // Serialised form: <Force type="RiceommGrainPairForce" version="1" forceGroup name numParticles
 //   epsilon sigma cutoff strength skin strengthName epsilonName exclusions="i j i j ..."/>;
-// version 2 (the history and bridge kinds) adds kind k r0 lb grain="g g ..." state="v v ...".
+// version 2 (the history, bridge and soft kinds) adds kind k r0 lb grain="g g ..." state="v v ..."
+// (the soft kind: state="", r0 and lb unused).
 static std::vector<double> parseNumbers(const std::string& text, const char* what) {
     std::vector<double> out;
     const char* p = text.c_str();
@@ -815,10 +838,12 @@ public:
                 for (double g : parseNumbers(node.getStringProperty("grain", ""), "grain"))
                     f->grain.push_back((int) g);
                 f->state = parseNumbers(node.getStringProperty("state", ""), "state");
-                if (f->kind != KIND_HISTORY && f->kind != KIND_BRIDGE)
-                    throw OpenMMException("RiceommGrainPairForce: version 2 needs kind 1 (history) or 2 (bridge)");
-                if ((int) f->grain.size() != f->numParticles || (int) f->state.size() != f->numParticles)
-                    throw OpenMMException("RiceommGrainPairForce: grain and state need one value per particle");
+                if (f->kind != KIND_HISTORY && f->kind != KIND_BRIDGE && f->kind != KIND_SOFT)
+                    throw OpenMMException("RiceommGrainPairForce: version 2 needs kind 1 (history), 2 (bridge) or 3 (soft)");
+                const size_t states = f->kind == KIND_SOFT ? 0 : (size_t) f->numParticles;
+                if ((int) f->grain.size() != f->numParticles || f->state.size() != states)
+                    throw OpenMMException(f->kind == KIND_SOFT ? "RiceommGrainPairForce: a soft force needs one grain per particle and no state"
+                                                               : "RiceommGrainPairForce: grain and state need one value per particle");
             }
         } catch (...) {
             delete f;
@@ -842,7 +867,7 @@ extern "C" long long riceomm_pair_list_size() { return riceomm::lastListSize; }
 // wrapper's pointer); its Contexts read it at their next evaluation. 0, or -1 for another force or size.
 extern "C" int riceomm_pair_force_set_state(void* force, const double* values, int n) {
     auto* f = dynamic_cast<riceomm::GrainPairForce*>(reinterpret_cast<OpenMM::Force*>(force));
-    if (f == nullptr || f->kind == riceomm::KIND_LJ || n != f->numParticles)
+    if (f == nullptr || f->kind == riceomm::KIND_LJ || f->kind == riceomm::KIND_SOFT || n != f->numParticles)
         return -1;
     f->state.assign(values, values + n);
     return 0;

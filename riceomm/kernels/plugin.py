@@ -3,7 +3,8 @@
 Two forces and an integrator: ``GrainBondedForce`` (``grain_bonded.cpp``: stiff bonds, angles,
 GrainCore), ``GrainPairForce`` (``grain_pairs.cpp``: the LJ adhesion over a Verlet list without the
 excluded intra-grain pairs; its "history" and "bridge" kinds the inter-grain pair terms of
-LoadHistoryAdhesion and CapillaryBridge with a per-bead state set live, :func:`set_pair_state`) and ``GrainLangevinIntegrator`` (``grain_langevin.cpp``: OpenMM's
+LoadHistoryAdhesion and CapillaryBridge with a per-bead state set live, :func:`set_pair_state`; its
+stateless "soft" kind SoftSurfaceLayer's shell repulsion) and ``GrainLangevinIntegrator`` (``grain_langevin.cpp``: OpenMM's
 LangevinMiddle step, threaded, counter-based random numbers). The plugin is compiled against the headers and ``libOpenMM.so`` of the
 installed ``openmm`` wheel with the system C++ compiler (``$CXX``, else ``c++``/``g++``) on first use
 (about 3 s), and cached under ``$RICEOMM_KERNEL_CACHE`` (default ``~/.cache/riceomm/kernels``) by a
@@ -247,21 +248,50 @@ def grain_state_pair_force(kind: str, n_particles: int, exclusions, grain, state
         S_c = (cutoff - r0)/lb, G Willett's antiderivative (``riceomm.effects.capillary``); k [epsilon/sigma],
         lb [sigma].
     """
-    load()
     if kind not in STATE_PAIR_KINDS:
         raise ValueError(f"kind={kind!r}; choose one of {', '.join(STATE_PAIR_KINDS)}")
-    grain = np.asarray(grain, dtype=np.int64).ravel()
     state = np.asarray(state, dtype=float).ravel()
-    if len(grain) != n_particles or len(state) != n_particles:
-        raise ValueError(f"grain ({len(grain)}) and state ({len(state)}) need one value per particle ({n_particles})")
+    if len(np.ravel(grain)) != n_particles or len(state) != n_particles:
+        raise ValueError(f"grain ({len(np.ravel(grain))}) and state ({len(state)}) need one value per particle "
+                         f"({n_particles})")
     if not 0 < r0 < cutoff or not lb > 0:
         raise ValueError(f"need 0 < r0 ({r0!r}) < cutoff ({cutoff!r}) [sigma] and lb ({lb!r}) > 0 [sigma]")
+    return _inter_grain_pair_force(STATE_PAIR_KINDS[kind], n_particles, exclusions, grain, state, k=k, r0=r0, lb=lb,
+                                   cutoff=cutoff, strength=strength, strength_name=strength_name, skin=skin,
+                                   group=group, name=name)
+
+
+#: The stateless inter-grain kind of GrainPairForce: SoftSurfaceLayer's shell repulsion.
+SOFT_PAIR_KIND = 3
+
+
+def grain_soft_pair_force(n_particles: int, exclusions, grain, *, k: float, cutoff: float, strength: float = 1.0,
+                          strength_name: str, skin: float = DEFAULT_SKIN, group: int = 2,
+                          name: str = "GrainSoftPairs") -> openmm.Force:
+    """A ``RiceommGrainPairForce`` of kind ``soft``: E = strength k (1 - r/cutoff)^2 [epsilon] for r <
+    ``cutoff`` [sigma] between beads of different grains (``grain``: (n,) grain index; any image of a
+    bead's own grain is left out), k [epsilon]; ``strength`` the Context parameter ``strength_name``;
+    ``exclusions`` (n, 2) as :func:`grain_pair_force`'s. No state."""
+    if not cutoff > 0:
+        raise ValueError(f"cutoff={cutoff!r} must be > 0 [sigma]")
+    return _inter_grain_pair_force(SOFT_PAIR_KIND, n_particles, exclusions, grain, [], k=k, r0=0.0, lb=1.0,
+                                   cutoff=cutoff, strength=strength, strength_name=strength_name, skin=skin,
+                                   group=group, name=name)
+
+
+def _inter_grain_pair_force(kind: int, n_particles: int, exclusions, grain, state, *, k, r0, lb, cutoff, strength,
+                            strength_name, skin, group, name) -> openmm.Force:
+    """The version-2 ``RiceommGrainPairForce`` of kind number ``kind`` (the serialised form)."""
+    load()
+    grain = np.asarray(grain, dtype=np.int64).ravel()
+    if len(grain) != n_particles:
+        raise ValueError(f"grain ({len(grain)}) needs one value per particle ({n_particles})")
     ex = _exclusions_text(exclusions, n_particles)
-    xml = (f'<Force type="{PAIR_TYPE_NAME}" version="2" kind="{STATE_PAIR_KINDS[kind]}" forceGroup="{int(group)}" '
+    xml = (f'<Force type="{PAIR_TYPE_NAME}" version="2" kind="{int(kind)}" forceGroup="{int(group)}" '
            f'name="{name}" numParticles="{int(n_particles)}" epsilon="0" sigma="1" cutoff="{float(cutoff)!r}" '
            f'strength="{float(strength)!r}" skin="{float(skin)!r}" strengthName="{strength_name}" epsilonName="" '
            f'k="{float(k)!r}" r0="{float(r0)!r}" lb="{float(lb)!r}" '
-           f'grain="{" ".join(map(str, grain.tolist()))}" state="{" ".join(map(repr, state.tolist()))}" '
+           f'grain="{" ".join(map(str, grain.tolist()))}" state="{" ".join(map(repr, np.ravel(state).tolist()))}" '
            f'exclusions="{ex}"/>')
     return openmm.XmlSerializer._deserializeForce(xml)
 

@@ -139,8 +139,8 @@ def build_system(assembly: GrainAssembly, effects, *, bead_mass: float = 1.0,
         NonbondedForce: identical forces and energies, cheaper; see ``riceomm.effects.fast_lj``) or
         "plugin" (every plain ``LJAdhesion`` as riceomm's C++ ``GrainPairForce``, a Verlet list
         without the excluded pairs: identical energies and forces, Reference and CPU platforms; so is
-        every bead-state effect with a ``pair_kind``, LoadHistoryAdhesion and CapillaryBridge, in a
-        GrainPairForce of that kind of its own).
+        every inter-grain effect with a ``pair_kind``, LoadHistoryAdhesion, CapillaryBridge and
+        SoftSurfaceLayer, in a GrainPairForce of that kind of its own).
     bonded : {"native", "plugin"}
         Kernel of the grain's bonded terms: "native" (OpenMM's HarmonicBondForce, the hardness'
         HarmonicAngleForce, GrainCore's CustomBondForce; reference) or "plugin" (the stiff bonds and
@@ -299,15 +299,19 @@ def _add_own_angles(system, assembly, effect) -> None:
 
 
 def _add_state_pairs(system, assembly, effect) -> None:
-    """A bead-state effect with a ``pair_kind`` (LoadHistoryAdhesion, CapillaryBridge) as a C++
-    GrainPairForce of that kind in its force group, its live strength the Context parameter
-    ``effect.strength_name``, its state pushed by ``effect.push_state``."""
+    """An inter-grain effect with a ``pair_kind`` as a C++ GrainPairForce of that kind in its force
+    group, its live strength the Context parameter ``effect.strength_name``: a bead-state effect
+    (LoadHistoryAdhesion, CapillaryBridge) with its state, pushed by ``effect.push_state``, or the
+    stateless "soft" kind (SoftSurfaceLayer)."""
     n = assembly.n_particles
     grain = grain_index_of(assembly)
-    force = plugin.grain_state_pair_force(effect.pair_kind, n, assembly.excluded_pairs(), grain,
-                                          effect.initial_state(n), cutoff=effect.cutoff, strength=effect.strength,
-                                          strength_name=effect.strength_name, group=effect.group,
-                                          name=type(effect).__name__, **effect.pair_kernel_params())
+    common = dict(cutoff=effect.cutoff, strength=effect.strength, strength_name=effect.strength_name,
+                  group=effect.group, name=type(effect).__name__, **effect.pair_kernel_params())
+    if effect.pair_kind == "soft":
+        force = plugin.grain_soft_pair_force(n, assembly.excluded_pairs(), grain, **common)
+    else:
+        force = plugin.grain_state_pair_force(effect.pair_kind, n, assembly.excluded_pairs(), grain,
+                                              effect.initial_state(n), **common)
     system.addForce(force)
     effect._forces, effect._plugin, effect._grain = [force], True, grain
 
