@@ -19,6 +19,7 @@ from .score import candidate_scores, held_out_check, sensitivity_rows
 from .separate import (DEFAULT_PROBE_TARGETS, EXTRA_PRELOADS_MN, PROBE_MIN_SPEED_MM_S,
                        describe as describe_separation, probe_measurements, separation)
 from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
+from .stability import ranking_stability, stability_note
 from .why import (alarm_from_null, max_score_null, min_p_null, null_draws, null_strength_sd, parameter_drift,
                   plot_residuals, residual_trends, scored_rows)
 
@@ -221,7 +222,7 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
             + describe_separation(separating)) if alt else ""
         return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
                 + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd")))
-                + corroboration(refit.get("held_out", [])) + also + recal)
+                + corroboration(refit.get("held_out", [])) + also + stability_note(ranking) + recal)
     after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
     where = ""
     if refit is not None and refit.get("remaining"):
@@ -230,7 +231,7 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
     caution = "" if refit is None else _implausible_note(best["candidate"], refit["strength"],
                                                          _finite(refit.get("strength_sd")))
     return (f"something outside the candidate list remains: {best['candidate']} helps but leaves a misfit"
-            f"{after}{where}{caution}{recal}")
+            f"{after}{where}{caution}{stability_note(ranking)}{recal}")
 
 
 def secant_refit(strength: float, sd: float, inflation: float, base_residuals, noise, evaluate_at,
@@ -311,13 +312,16 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         groups, drifts = parameter_drift(base.residuals, shifted, base_steps, base_units, base.noise)
         groups.to_csv(out / "drift_groups.csv", index=False)
         drifts.to_csv(out / "drift.csv", index=False)
-    moved, vanishing = {}, {}
+    moved, moved_sim, vanishing = {}, {}, {}
     for name in candidates:
         e = ev(stepped[name], f"candidate-{name}")
-        moved[name] = e.residuals
+        moved[name], moved_sim[name] = e.residuals, e.simulated
         if e.summary.get("vanishing_effects"):  # its runs there are the base's (the same runs)
             vanishing[name] = e.summary["vanishing_effects"]
     ranking = candidate_scores(base.residuals, moved, {n: step for n in candidates}, base.noise)
+    # how firm the order is: the LMs under a resampling of the seeds (riceomm/diagnose/stability.py)
+    ranking = ranking.merge(ranking_stability(base.residuals, base.simulated, moved_sim, step, base.noise),
+                            on="candidate", how="left")
     shapes = misfit_shapes(base.residuals)
     vectors = {n: raw_sensitivity(base.residuals, m, step) for n, m in moved.items()}
     null = null_draws(base.residuals, NULL_DRAWS, 0, base.noise,
