@@ -51,10 +51,12 @@ for s in 1 2 3; do sweep sim1-hard.toml sim1-hard-dt0.002 0.002 $s K; done
 for s in 1 2 3; do sweep ../../../protocols/sim2.toml sim2-dt0.004 0.004 $s epsilon; done
 # (seed 1's machine ended with 0.20, 0.30, 0.40 archived as s1; the other three as s1b)
 sweep sim3-s1-rest.toml sim3-dt0.004 0.004 1b free_volume
+# Simulation 3's seeds 2 and 3 first: each of its runs ends within a working period, while a
+# constrained run (below: 25 steps/s, 322 000 steps) outlasts one and a machine's end loses it
+for s in 2 3; do sweep ../../../protocols/sim3.toml sim3-dt0.004 0.004 $s free_volume; done
 # Simulation 1 with the design card's rigid bonds (constraints) at dt 0.001, every K, one packing:
 # the reference the stiff-bond default is checked against over the whole K range (issue 13)
 BONDS=constraints sweep sim1-constrained.toml sim1-constrained-dt0.001 0.001 1 K
-for s in 2 3; do sweep ../../../protocols/sim3.toml sim3-dt0.004 0.004 $s free_volume; done
 # Simulation 4 at 0.0005/tau: one run per seed, two seeds side by side
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 1 compression_rate --log-x &
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 2 compression_rate --log-x
