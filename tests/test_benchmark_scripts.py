@@ -2,6 +2,7 @@
 build and their command lines, so that a change of the package's API breaks a test, not a benchmark."""
 
 import importlib.util
+import json
 from pathlib import Path
 
 import pytest
@@ -91,3 +92,16 @@ def test_molding_run_cost_refuses_bad_arguments_before_any_run(tmp_path):
             mrc.main([*bad, "--work", str(tmp_path / "never")])
         assert e.value.code == 2
     assert not (tmp_path / "never").exists()
+
+
+def test_pair_list_build_times_real_builds_and_refuses_bad_arguments(tmp_path, capsys):
+    plb = _script("pair_list_build")
+    for bad in (["--grids", "2,2"], ["--grids", "a,b,c"], ["--grids", "0,1,1"], ["--density", "5"],
+                ["--repeats", "1"]):
+        with pytest.raises(SystemExit) as e:
+            plb.main(bad)
+        assert e.value.code not in (0, None)
+    out = tmp_path / "build.json"
+    assert plb.main(["--grids", "2,2,2", "--repeats", "3", "--json", str(out)]) == 0
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["beads"] == 1000 and row["pairs in list"] > 1000 and row["build [ms]"] > 0

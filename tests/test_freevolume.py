@@ -46,6 +46,30 @@ def test_grain_interior_is_not_free():
     assert void_fraction(pos, box) > free_volume_fraction(pos, box)  # the body measure leaves more space
 
 
+@pytest.mark.parametrize("box, reach", [((7.3, 8.1, 6.6), 1.0), ((9.0, 5.5, 3.1), 0.7071), ((6.0, 6.4, 2.2), 1.3)])
+def test_marked_points_are_those_a_nearest_bead_search_finds(box, reach):
+    """Which grid points a bead reaches, against scipy's periodic nearest-bead search (the former
+    implementation), point by point, with beads across faces, far outside the box and, in the last
+    box, a reach beyond half an edge."""
+    from scipy.spatial import cKDTree
+
+    from riceomm.analysis.freevolume import covered_points
+
+    rng = np.random.default_rng(23)
+    box = np.array(box)
+    m = int(0.6 * np.prod(box) / (4.19 * reach**3))  # about half of the points covered
+    x = rng.uniform(-1.5, 1.5, (m, 3)) * box  # raw positions, many images away
+    n = np.ceil(box / 0.2).astype(int)
+    axes = [(np.arange(k) + 0.5) * (L / k) for k, L in zip(n, box)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    d, _ = cKDTree(np.mod(x, box) % box, boxsize=box).query(pts, k=1)
+    want = (d < reach).reshape(n)
+    got = covered_points(x, box, n, reach)
+    assert got.shape == tuple(n)
+    assert 0.05 < want.mean() < 0.95  # neither trivially empty nor full
+    assert np.array_equal(got, want)
+
+
 def test_free_volume_validation():
     for bad in (0.0, 1.0, -0.1, 1.5):
         with pytest.raises(ValueError, match=f"free_volume={bad}"):

@@ -102,6 +102,56 @@ def test_list_build_for_flat_and_small_boxes(box):
     assert np.abs(f - f_ref).max() <= 1e-10 * np.abs(f_ref).max()
 
 
+def minimum_image_reference(x, box, excl, rc=RC):
+    """Energy [epsilon] and forces [epsilon/sigma] of every non-excluded pair at its minimum image,
+    written out in numpy: x (n, 3) [sigma], box (3,) [sigma], excl: pairs (i, j)."""
+    n = len(x)
+    excluded = {(min(a, b), max(a, b)) for a, b in excl}
+    e, f = 0.0, np.zeros((n, 3))
+    for i in range(n):
+        for j in range(i + 1, n):
+            if (i, j) in excluded:
+                continue
+            d = x[j] - x[i]
+            d -= box * np.round(d / box)
+            r = np.linalg.norm(d)
+            if r < rc:
+                ei, fi = lj_ref(r, rc=rc)
+                e += ei
+                f[j] += fi * d / r
+                f[i] -= fi * d / r
+    return e, f
+
+
+@pytest.mark.parametrize("layout", ["contiguous", "interleaved", "runs"])
+def test_list_build_skips_only_excluded_partners(layout):
+    """The minimum-image build skips, in each cell, the beads below a row's first possible partner
+    (the run of excluded or lower indices after i): grains as contiguous blocks of beads with all
+    their pairs excluded, grains interleaved (i % 4), and runs of excluded neighbours with gaps;
+    energy and forces against the all-pairs sum, also after moves that rebuild the list."""
+    rng = np.random.default_rng(17)
+    box = np.array([9.0, 8.0, 8.5])
+    m = np.round(box / 1.1).astype(int)
+    grid = np.stack(np.meshgrid(*(np.arange(k) for k in m), indexing="ij"), -1).reshape(-1, 3)
+    x = (grid + 0.5 + rng.normal(0, 0.08, grid.shape)) * box / m
+    n = len(x)
+    if layout == "contiguous":
+        grain = np.arange(n) // 40
+    elif layout == "interleaved":
+        grain = np.arange(n) % 4
+    if layout == "runs":
+        excl = [(i, i + k) for i in range(n) for k in (1, 2, 3, 5) if i + k < n and (i // 7) % 2 == 0]
+    else:
+        excl = [(i, j) for i in range(n) for j in range(i + 1, n) if grain[i] == grain[j]]
+    ctx = force_context(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC), n, box=box)
+    for step in range(3):
+        e_ref, f_ref = minimum_image_reference(x, box, excl)
+        e, f = _ef(ctx, x)
+        assert e == pytest.approx(e_ref, rel=1e-10)
+        assert np.abs(f - f_ref).max() <= 1e-10 * np.abs(f_ref).max()
+        x = x + rng.normal(0, 0.3, x.shape)  # past the skin: the next evaluation rebuilds
+
+
 def all_images_reference(x, box, excl, rc=RC):
     """Energy [epsilon] and forces [epsilon/sigma] summed over every periodic image within rc, written
     out in numpy: x (n, 3) raw positions [sigma], box (3,) [sigma], excl (m, 2) pairs whose image

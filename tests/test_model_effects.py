@@ -78,13 +78,15 @@ def test_an_extra_pair_term_in_another_group_counts_in_the_pull_off_force(tmp_pa
 
 def test_an_extra_hardness_term_leaves_a_looser_moulded_ball(tmp_path):
     """A second angle term (K 100 + 900) in the moulding test: hard grains reach the moulding stress at a
-    smaller strain and stay looser. One 8-grain packing decides little (moulded at stress 3: strain ratio
-    hard / base 0.71-0.95 and void fraction +0.01 to +0.08 over seeds 1-4, and the earlier single-seed
-    figures, strain 0.10 vs 0.21, came out 0.39 vs 0.47 on a newer CPU: another trajectory), so the test
-    moulds two packings to stress 8, where the grains' own stiffness carries more of the load (measured,
-    1 thread, AMD EPYC Zen 4: strain 0.56, 0.54 vs 0.47, 0.43; void fraction at the end of the hold
-    0.21, 0.18 vs 0.31, 0.31), and reads the moulded state (after the release the 8-grain ball's void
-    fraction moves by +-0.03 from run to run)."""
+    smaller strain and stay looser. One 8-grain packing decides little, and which packing a seed gives
+    depends on the CPU kind (other SIMD rounding, then chaos): moulded to stress 8, on AMD Zen 4 seeds 1
+    and 2 gave strain 0.56, 0.54 vs 0.47, 0.43 and void fraction 0.21, 0.18 vs 0.31, 0.31; on Zen 3
+    seeds 1-6 gave strain 0.50 0.52 0.48 0.49 0.45 0.53 vs 0.50 0.44 0.39 0.46 0.35 0.44 (paired t -4.1)
+    and void 0.32 0.23 0.27 0.30 0.31 0.24 vs 0.29 0.32 0.36 0.33 0.39 0.35 (one seed the other way).
+    So six packings, each moulded with and without the term (the same packing), and the paired
+    differences: the strain's beyond twice its standard error, the void fraction's mean above zero
+    (the moulded state: after the release the 8-grain ball's void fraction moves by +-0.03 from run
+    to run)."""
     toml = tmp_path / "mould.toml"
     text = """kind = "molding"
 system = "quick8"
@@ -97,7 +99,7 @@ molding_stress = 8.0
 hold_time = 0.5
 release_time = 2.0
 final_relax_time = 0.3
-seeds = [1, 2]
+seeds = [1, 2, 3, 4, 5, 6]
 """
     toml.write_text(text)
     (tmp_path / "hard.toml").write_text(text + '[[effects]]\ntype = "GrainHardness"\nK = 900.0\n')
@@ -105,11 +107,12 @@ seeds = [1, 2]
     base, hard = (run_virtual_protocol(Protocol(str(tmp_path / f)), tmp_path / "runs" / f, one_thread, **QUIET)
                   for f in ("mould.toml", "hard.toml"))
     got = [d.pivot_table(index="seed", columns="observable", values="value") for d in (base, hard)]
-    assert list(got[0].index) == list(got[1].index) == [1, 2]
+    assert list(got[0].index) == list(got[1].index) == [1, 2, 3, 4, 5, 6]
     assert (got[0]["stress_reached"] == 1).all() and (got[1]["stress_reached"] == 1).all()
-    assert got[1]["molding_strain"].mean() < 0.9 * got[0]["molding_strain"].mean()
+    sooner = got[1]["molding_strain"] - got[0]["molding_strain"]
+    assert sooner.mean() < -2 * sooner.std(ddof=1) / np.sqrt(len(sooner)), sooner
     looser = got[1]["void_fraction_molded"] - got[0]["void_fraction_molded"]
-    assert (looser > 0).all() and looser.mean() > 0.04, looser
+    assert looser.mean() > 0, looser
     assert base["model_key"].iloc[0] != hard["model_key"].iloc[0]
 
 

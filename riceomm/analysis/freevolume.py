@@ -16,7 +16,6 @@ bond_length/sqrt(2) (the smallest radius for which FCC spheres fill space) and t
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 #: Defaults of the paper's free-volume measure [sigma].
@@ -52,16 +51,39 @@ def free_volume_fraction(positions, box, radius: float = BEAD_RADIUS, probe_radi
         raise ValueError(f"radius={radius}, probe_radius={probe_radius}, spacing={spacing} sigma must be "
                          "> 0, >= 0 and > 0")
     n = np.maximum(np.ceil(box / spacing).astype(int), 1)
-    axes = [(np.arange(k) + 0.5) * (L / k) for k, L in zip(n, box)]
-    tree = cKDTree(np.mod(np.asarray(positions, dtype=float), box) % box, boxsize=box)
     reach = radius + probe_radius
-    free = 0
-    gx, gy = np.meshgrid(axes[0], axes[1], indexing="ij")
-    for z in axes[2]:  # slab by slab keeps memory small
-        pts = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, z)])
-        d, _ = tree.query(pts, k=1, distance_upper_bound=reach)
-        free += int(np.count_nonzero(~(d < reach)))
-    return free / float(np.prod(n))
+    covered = covered_points(np.asarray(positions, dtype=float), box, n, reach)
+    return float(np.count_nonzero(~covered)) / float(np.prod(n))
+
+
+def covered_points(positions, box, n, reach: float, chunk: int = 256) -> np.ndarray:
+    """Which points of the grid of cell centres lie closer than ``reach`` [sigma] to a bead centre
+    (any periodic image); bool array of shape ``n`` (points per edge, (3,) ints).
+
+    Each bead marks the points of the box of cells around it that it reaches: about 30 x fewer
+    distances than a nearest-bead search per point at the free-volume defaults, the same points
+    (tests/test_freevolume.py: against the search over periodic images). A reach beyond half an edge
+    marks a point through each image that reaches it."""
+    box, n = np.asarray(box, dtype=float), np.asarray(n, dtype=int)
+    h = box / n  # point spacing per edge [sigma]
+    covered = np.zeros(int(np.prod(n)), dtype=bool)
+    if reach <= 0 or len(positions) == 0:
+        return covered.reshape(n)
+    x = np.mod(positions, box)
+    width = np.ceil(2 * reach / h).astype(int) + 2  # points per edge a bead can reach, and a margin
+    reach2 = reach * reach
+    for s in range(0, len(x), chunk):
+        xs = x[s:s + chunk]
+        first = np.floor((xs - reach) / h - 0.5).astype(int)  # (m, 3) lowest candidate point per edge
+        d2, idx = [], []
+        for k in range(3):
+            i = first[:, k:k + 1] + np.arange(width[k])  # (m, w_k) unwrapped point indices
+            d2.append(((i + 0.5) * h[k] - xs[:, k:k + 1]) ** 2)
+            idx.append(np.mod(i, n[k]))
+        inside = (d2[0][:, :, None, None] + d2[1][:, None, :, None] + d2[2][:, None, None, :]) < reach2
+        flat = (idx[0][:, :, None, None] * n[1] + idx[1][:, None, :, None]) * n[2] + idx[2][:, None, None, :]
+        covered[flat[inside]] = True
+    return covered.reshape(n)
 
 
 def void_fraction(positions, box, bond_length: float = 1.0, spacing: float = 0.2) -> float:

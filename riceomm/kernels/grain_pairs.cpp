@@ -359,9 +359,12 @@ private:
             counts.assign(hi - lo, 0);
             stamp.assign(n, -1);
             const double invL[3] = {1.0 / L[0], 1.0 / L[1], 1.0 / L[2]};
-            int cells[3][5];
+            int cells[3][5], shifts[3][5];  // shifts: the box crossings to reach that cell (5+ cells)
             double gap2[3][5];  // squared distance from bead i to that slab of cells along the edge
             int ncand[3];
+            // With 5 or more cells along every edge each candidate's minimum image is its cell's
+            // (a partner lies within rl <= L/2): shifted by the cell's crossings, not rounded.
+            const bool rounded = nc[0] < 5 || nc[1] < 5 || nc[2] < 5;
             for (int i = lo; i < hi; i++) {
                 for (int e = exStart[i]; e < exStart[i + 1]; e++)
                     stamp[exList[e]] = i;
@@ -374,12 +377,14 @@ private:
                         for (int o = -2; o <= 2; o++) {
                             const double g = o > 0 ? o * cw[k] - f : (o < 0 ? f + (-o - 1) * cw[k] : 0.0);
                             cells[k][o + 2] = (c + o + nc[k]) % nc[k];
+                            shifts[k][o + 2] = c + o < 0 ? -1 : (c + o >= nc[k] ? 1 : 0);
                             gap2[k][o + 2] = g > 0.0 ? g * g : 0.0;
                         }
                         ncand[k] = 5;
                     } else {  // few cells along this edge: all of them, unpruned
                         for (int o = 0; o < nc[k]; o++) {
                             cells[k][o] = o;
+                            shifts[k][o] = 0;
                             gap2[k][o] = 0.0;
                         }
                         ncand[k] = nc[k];
@@ -391,15 +396,39 @@ private:
                         const double gab = gap2[0][a] + gap2[1][b];
                         if (gab >= rl2)
                             continue;
-                        for (int c = 0; c < ncand[2]; c++) {
-                            if (gab + gap2[2][c] >= rl2)
+                        // the z cells within rl of bead i: a run of positions around the centre (the
+                        // gaps grow away from it), so one or, across the box's face, two runs of
+                        // consecutive cells, whose members lie one after another in the cell list
+                        int p0 = 0, p1 = ncand[2] - 1;
+                        while (gab + gap2[2][p0] >= rl2)
+                            p0++;
+                        while (gab + gap2[2][p1] >= rl2)
+                            p1--;
+                        const int col = (cells[0][a] * nc[1] + cells[1][b]) * nc[2];
+                        const int z0 = cells[2][p0], z1 = cells[2][p1];
+                        // (first cell, last cell, z crossings): a wrapped run's low cells lie one box further up
+                        const int runs[2][3] = {{z0, z0 <= z1 ? z1 : nc[2] - 1, shifts[2][p0]},
+                                                {0, z0 <= z1 ? -1 : z1, shifts[2][p0] + 1}};
+                        for (const auto& run : runs) {
+                            if (run[1] < run[0])
                                 continue;
-                            const int oc = (cells[0][a] * nc[1] + cells[1][b]) * nc[2] + cells[2][c];
-                            const int q0 = cellStart[oc], q1 = cellStart[oc + 1];
+                            const int q0 = cellStart[col + run[0]], q1 = cellStart[col + run[1] + 1];
                             if (used + (q1 - q0) > out.size())
                                 out.resize(2 * (used + (q1 - q0)));
                             int* dst = out.data();
+                            const double off[3] = {shifts[0][a] * L[0] - wi[0], shifts[1][b] * L[1] - wi[1],
+                                                   run[2] * L[2] - wi[2]};
                             // branch-free: acceptance of a candidate is a coin flip for the predictor
+                            if (!rounded) {
+                                for (int q = q0; q < q1; q++) {
+                                    const int j = members[q];
+                                    const double dx = cellW[q][0] + off[0], dy = cellW[q][1] + off[1], dz = cellW[q][2] + off[2];
+                                    const double r2 = dx * dx + dy * dy + dz * dz;
+                                    dst[used] = j;
+                                    used += (size_t) ((j > i) & (r2 < rl2) & (stamp[j] != i) & (grainKey[j] != gi));
+                                }
+                                continue;
+                            }
                             for (int q = q0; q < q1; q++) {
                                 const int j = members[q];
                                 double r2 = 0.0;
