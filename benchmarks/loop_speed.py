@@ -2,7 +2,7 @@
 candidates, then a calibration with the effect it names (issue 11's targets: 30 and 60 minutes on
 2 cores). Each command runs as a user runs it, from a fresh folder (no simulation reused).
 
-    python benchmarks/loop_speed.py [--targets modulus,ball,adhesion] [--seeds 3] [--workers 0]
+    python benchmarks/loop_speed.py [--targets modulus,ball,adhesion] [--seeds 3] [--firm-up 0] [--workers 0]
         [--effects auto] [--commands diagnose,calibrate] [--work runs/loop-speed] [--results benchmarks/results/loop-speed-DATE.json]
 
 Prints and writes, per command: wall time [min], simulations run (the catalog's rows), their summed
@@ -71,6 +71,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--targets", default="modulus,ball,adhesion")
     p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--firm-up", type=int, default=0, metavar="N",
+                   help="the diagnosis' --firm-up (more seeds for the contenders where the ranking is not firm)")
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--effects", default="auto", help="calibrate these (NAME[,NAME]), 'auto' (the diagnosis' first) or 'none'")
     p.add_argument("--commands", default="diagnose,calibrate",
@@ -93,6 +95,8 @@ def main(argv=None) -> int:
             raise ValueError(f"--commands calibrate alone needs --effects NAME[,NAME] (not {a.effects!r})")
         if a.workers < 0:
             raise ValueError(f"--workers {a.workers}: must be >= 0")
+        if a.firm_up < 0:
+            raise ValueError(f"--firm-up {a.firm_up}: must be >= 0")
     except ValueError as exc:
         sys.exit(f"loop_speed.py: error: {exc}")
     work = Path(a.work)
@@ -103,14 +107,16 @@ def main(argv=None) -> int:
               "date": str(date.today()), "benchmark": " ".join([Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])])}
     d = {"exit": 0}
     if "diagnose" in commands:
-        d = timed([*py, "diagnose", *common, "--format", "json", "--out", str(work / "diagnose")], work / "diagnose",
-                  work / "diagnose.log")
+        d = timed([*py, "diagnose", *common, "--firm-up", str(a.firm_up), "--format", "json", "--out",
+                   str(work / "diagnose")], work / "diagnose", work / "diagnose.log")
         result["diagnose"] = d
     diag = work / "diagnose" / "diagnosis.json"
     if "diagnose" in commands and diag.exists():
         j = json.loads(diag.read_text())
         d["verdict"] = j["verdict"]
         d["first"] = j["ranking"][0]["candidate"] if j["ranking"] else None
+        if "firm_up" in j:
+            d["firm_up"] = j["firm_up"]
     if "diagnose" in commands:
         write_results(a.results, result)
     effects = a.effects

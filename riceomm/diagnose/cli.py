@@ -19,7 +19,10 @@ from ..effects import Model, load_plugins
 from .calibrate import calibrate_effects
 from .loop import candidate_names, diagnose
 from .separate import DEFAULT_PROBE_TARGETS, PROBE_TARGETS
-from .synth import blind, synth
+from .synth import TRUTH_SEED_OFFSET, blind, synth
+
+#: The most seeds ``--firm-up`` adds.
+MAX_FIRM_UP = 30
 
 
 def register(sub):
@@ -35,6 +38,10 @@ def register(sub):
     p.add_argument("--step", type=float, default=1.0, help="trial strength of each candidate (its defaults x step)")
     p.add_argument("--targets", default="auto", help=TARGETS_HELP)
     p.add_argument("--seeds", type=int, default=3, help="replicate seeds (the same for every model)")
+    p.add_argument("--firm-up", type=int, default=0, metavar="N",
+                   help="where resampling the seeds leaves the ranking not firm, simulate the base and the "
+                        "candidates competing for first place at N more seeds and order them on all the seeds "
+                        "(firm_up.csv; default 0: no firm-up)")
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
     p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
@@ -59,6 +66,11 @@ def run(args) -> int:
         parse_targets(args.targets)  # refused before anything is read
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
+    if not 0 <= args.firm_up <= MAX_FIRM_UP:
+        raise ValueError(f"--firm-up {args.firm_up}: want 0 (none) to {MAX_FIRM_UP} more seeds")
+    if args.seeds + args.firm_up >= TRUTH_SEED_OFFSET:
+        raise ValueError(f"--seeds {args.seeds} and --firm-up {args.firm_up}: seeds from {TRUTH_SEED_OFFSET + 1} on "
+                         "are the synthetic truth's")
     if not args.step > 0:
         raise ValueError(f"--step {args.step}: the trial strength must be > 0")
     separate = parse_separate(args.separate)
@@ -73,7 +85,8 @@ def run(args) -> int:
     with local_client(workers) as client:
         result = diagnose(model, meas, names, targets, list(range(1, args.seeds + 1)), out, engine,
                           quick=args.scale == "quick", tau_s=args.tau_s, step=args.step, refit=not args.no_refit,
-                          log=log, client=client, drift=not args.no_drift, separate=separate)
+                          log=log, client=client, drift=not args.no_drift, separate=separate,
+                          firm_up=args.firm_up)
     alarm, ranking = result["alarm"], pd.DataFrame(result["ranking"])
     lo, hi = alarm["range_99pct_if_model_is_right"]
     if args.format == "json":
@@ -85,6 +98,11 @@ def run(args) -> int:
         print(f"not scored: {n} measured condition(s): {why} (listed in diagnosis.json)")
     print(ranking[["candidate", "LM", "p_value_corrected", "fraction_of_misfit_explained", "strength_hat",
                    "strength_sd", "strength_detectable_80pct", "strength_plausible", "sign", "moves_most"]].to_string(index=False))
+    firm = result.get("firm_up")
+    if firm:
+        print(f"firm-up ({len(firm['seeds'])} seeds): " + (firm["note"].lstrip("; ") if firm["contenders"] else firm["note"]))
+        if firm["scores"]:
+            print(pd.DataFrame(firm["scores"]).to_string(index=False))
     if "refit" in result:
         r = result["refit"]
         print(f"refit {r['candidate']} at strength {r['strength']:.3g} +- {r['strength_sd']:.2g}: chi^2/dof "

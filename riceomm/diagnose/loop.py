@@ -19,6 +19,7 @@ from .score import candidate_scores, held_out_check, sensitivity_rows
 from .separate import (DEFAULT_PROBE_TARGETS, EXTRA_PRELOADS_MN, PROBE_MIN_SPEED_MM_S,
                        describe as describe_separation, probe_measurements, separation)
 from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
+from .firmup import contenders, firm_up_note, firm_up_scores, more_seeds, reorder
 from .stability import ranking_stability, stability_note
 from .why import (alarm_from_null, max_score_null, min_p_null, null_draws, null_strength_sd, parameter_drift,
                   plot_residuals, residual_trends, scored_rows)
@@ -187,12 +188,15 @@ def _finite(x) -> float:
 
 
 def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None = None,
-            separating: pd.DataFrame | None = None) -> str:
+            separating: pd.DataFrame | None = None, firmness: str | None = None) -> str:
     """One of: no missing effect is needed; EFFECT explains it (strength s); something outside the
     candidate list remains (which the refitted model still misses). ``base``: the base parameters'
     shifts (:func:`base_shifts` records): where one explains the misfit about as well as the best
     candidate, the verdict says so. ``separating``: the probes that would tell the best from the
-    candidates it is not told apart from (:func:`riceomm.diagnose.separate.separation`)."""
+    candidates it is not told apart from (:func:`riceomm.diagnose.separate.separation`). ``firmness``: the
+    clause on how firm the order is (default: the seeds' resampling, :func:`stability_note`; after a
+    firm-up, :func:`~riceomm.diagnose.firmup.firm_up_note`)."""
+    firm = stability_note(ranking) if firmness is None else firmness
     if not alarm["alarm"]:
         power = ""
         if "strength_detectable_80pct" in ranking and len(ranking):
@@ -222,7 +226,7 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
             + describe_separation(separating)) if alt else ""
         return (f"{best['candidate']} explains it (strength {refit['strength']:.3g})"
                 + _implausible_note(best["candidate"], refit["strength"], _finite(refit.get("strength_sd")))
-                + corroboration(refit.get("held_out", [])) + also + stability_note(ranking) + recal)
+                + corroboration(refit.get("held_out", [])) + also + firm + recal)
     after = "" if refit is None else f" (chi^2/dof {refit['chi2_per_dof_after']:.3g} after refitting it)"
     where = ""
     if refit is not None and refit.get("remaining"):
@@ -231,7 +235,7 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
     caution = "" if refit is None else _implausible_note(best["candidate"], refit["strength"],
                                                          _finite(refit.get("strength_sd")))
     return (f"something outside the candidate list remains: {best['candidate']} helps but leaves a misfit"
-            f"{after}{where}{caution}{stability_note(ranking)}{recal}")
+            f"{after}{where}{caution}{firm}{recal}")
 
 
 def secant_refit(strength: float, sd: float, inflation: float, base_residuals, noise, evaluate_at,
@@ -268,7 +272,7 @@ def secant_refit(strength: float, sd: float, inflation: float, base_residuals, n
 
 def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, quick: bool = True,
              tau_s: float = 0.1, step: float = 1.0, refit: bool = True, log=print, client=None,
-             drift: bool = True, sim_dir=None, separate=DEFAULT_PROBE_TARGETS) -> dict:
+             drift: bool = True, sim_dir=None, separate=DEFAULT_PROBE_TARGETS, firm_up: int = 0) -> dict:
     """Run the diagnosis of ``model`` on the measurements ``meas`` into ``out_dir``; returns the result dict
     (alarm, ranking, drift, refit, verdict), JSON-able. Simulations go through the sweep engine: on the Dask
     ``client`` (in parallel) or in this process, each model's runs in the catalog of its folder.
@@ -278,7 +282,10 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     by model, condition and seed, so diagnoses that share it (``blind``'s data sets) share their runs.
     ``separate``: targets (of :data:`~riceomm.diagnose.separate.PROBE_TARGETS`; empty: none) whose
     virtual tests probe, where candidates are not told apart, each at its fitted strength on the
-    conditions the data lack (:mod:`riceomm.diagnose.separate`), to name the test that separates them."""
+    conditions the data lack (:mod:`riceomm.diagnose.separate`), to name the test that separates them.
+    ``firm_up``: where the seeds' resampling leaves the ranking not firm, simulate the base and the
+    candidates competing for first place at this many more seeds and order those by their scores on
+    all the seeds (:mod:`riceomm.diagnose.firmup`; ``firm_up.csv``); 0: no firm-up."""
     out = Path(out_dir)
     sims = Path(sim_dir) if sim_dir is not None else out / "simulations"
     runner = TaskRunner(sims, client=client, workers=0 if client is None else None, log=log)
@@ -351,6 +358,10 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
                                                          ranking["strength_sd"])]
     ranking["strength_plausible_max"] = [p[0] for p in plaus]
     ranking["strength_plausible"] = [p[1] for p in plaus]
+    firm = None
+    if firm_up:
+        ranking, firm = _firm_up(ranking, model, stepped, firm_up, meas, targets, seeds, sims, engine, runner, quick,
+                                 tau_s, log, step, out)
     omnibus = alarm_from_null(base.residuals, ALPHA / 2, noise=base.noise, null=null)
     directed = float(ranking["p_value_corrected"].min()) if len(ranking) else 1.0
     shaped = float(shape_table["p_value_corrected"].min()) if len(shape_table) else 1.0
@@ -380,6 +391,8 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
               "vanishing_effects": vanishing}
     if drift:
         result["drift"] = drifts.to_dict(orient="records")
+    if firm_up:
+        result["firm_up"] = firm
     best = ranking.iloc[0]
     if refit and best["LM"] > 0:
         rows = sensitivity_rows(base.residuals, moved[best["candidate"]], step, base.noise)
@@ -433,12 +446,42 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         bs.to_csv(out / "base_shifts.csv", index=False)
         recal = bs.to_dict(orient="records")
     result["base_shifts"] = recal
-    result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi, recal, separating)
+    result["verdict"] = verdict(alarm, ranking, result.get("refit"), hi, recal, separating,
+                                firmness=firm["note"] if firm and firm["contenders"] else None)
     if probe_failure:
         result["verdict"] += f"; no separating test named: {probe_failure}"
     ranking.to_csv(out / "ranking.csv", index=False)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
     return result
+
+
+def _firm_up(ranking, model, stepped, n_more, meas, targets, seeds, sims, engine, runner, quick, tau_s, log, step,
+             out: Path):
+    """The firm-up of :func:`diagnose` (``firm_up`` > 0): (the ranking, reordered where it ran, and its
+    record: contenders, seeds, scores, note)."""
+    names = contenders(ranking)
+    if not names:
+        return ranking, {"contenders": [], "seeds": list(seeds), "scores": [],
+                         "note": "not needed: the seeds' resampling puts no second candidate first in 5 % of the "
+                                 "resamples (or, with one seed, cannot tell)"}
+    all_seeds = list(seeds) + more_seeds(seeds, n_more)
+    log(f"firm-up: {', '.join(names)} and the base at seeds {all_seeds}")
+    ModelBatches(meas, targets, all_seeds, sims, engine, runner, quick, tau_s, log).run(
+        [model, *(stepped[n] for n in names)])
+
+    def ev(m, folder):
+        e = evaluate(m, meas, targets, all_seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)
+        (out / "firm-up" / folder).mkdir(parents=True, exist_ok=True)
+        e.residuals.to_csv(out / "firm-up" / folder / "residuals.csv", index=False)
+        e.simulated.to_csv(out / "firm-up" / folder / "simulated.csv", index=False)
+        return e
+
+    base = ev(model, "base")
+    scores = firm_up_scores(base, {n: ev(stepped[n], f"candidate-{n}") for n in names}, step)
+    scores.to_csv(out / "firm_up.csv", index=False)
+    ranking = reorder(ranking, scores)
+    return ranking, {"contenders": names, "seeds": all_seeds, "scores": scores.to_dict(orient="records"),
+                     "note": firm_up_note(ranking, all_seeds, len(seeds))}
 
 
 def separating_tests(fits: dict, meas, probe_targets, seeds, sims, engine, quick, tau_s, log, runner, out: Path):
