@@ -57,6 +57,11 @@ def test_bad_inputs_of_the_loop_commands(tmp_path):
     assert main(["blind", str(tmp_path), "--out", str(tmp_path / "b")]) == 2          # not a synth folder
     assert main(["diagnose", "--candidates", "Nosuch", "--targets", "modulus"]) == 2
     assert main(["diagnose", "--step", "0", "--targets", "modulus"]) == 2
+    assert main(["diagnose", "--firm-up", "-1", "--targets", "modulus", "--out", str(tmp_path / "f")]) == 2
+    assert main(["diagnose", "--firm-up", "31", "--targets", "modulus", "--out", str(tmp_path / "f")]) == 2
+    assert main(["diagnose", "--seeds", "990", "--firm-up", "10", "--targets", "modulus",
+                 "--out", str(tmp_path / "f")]) == 2                # would reach the synthetic truth's seeds
+    assert not (tmp_path / "f").exists()
     assert main(["diagnose", "--targets", "grain_curve"]) == 2        # the paper has no curve to score
     assert main(["synth", "--effect", "none", "--targets", "grain_curve", "--specimens", "1",
                  "--out", str(tmp_path / "s")]) == 2

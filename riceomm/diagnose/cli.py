@@ -38,10 +38,7 @@ def register(sub):
     p.add_argument("--step", type=float, default=1.0, help="trial strength of each candidate (its defaults x step)")
     p.add_argument("--targets", default="auto", help=TARGETS_HELP)
     p.add_argument("--seeds", type=int, default=3, help="replicate seeds (the same for every model)")
-    p.add_argument("--firm-up", type=int, default=0, metavar="N",
-                   help="where resampling the seeds leaves the ranking not firm, simulate the base and the "
-                        "candidates competing for first place at N more seeds and order them on all the seeds "
-                        "(firm_up.csv; default 0: no firm-up)")
+    p.add_argument("--firm-up", type=int, default=0, metavar="N", help=FIRM_UP_HELP)
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--tau-s", type=float, default=0.1, help="physical time of one tau [s]")
     p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
@@ -66,11 +63,7 @@ def run(args) -> int:
         parse_targets(args.targets)  # refused before anything is read
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: at least one replicate seed is needed")
-    if not 0 <= args.firm_up <= MAX_FIRM_UP:
-        raise ValueError(f"--firm-up {args.firm_up}: want 0 (none) to {MAX_FIRM_UP} more seeds")
-    if args.seeds + args.firm_up >= TRUTH_SEED_OFFSET:
-        raise ValueError(f"--seeds {args.seeds} and --firm-up {args.firm_up}: seeds from {TRUTH_SEED_OFFSET + 1} on "
-                         "are the synthetic truth's")
+    check_firm_up(args.seeds, args.firm_up)
     if not args.step > 0:
         raise ValueError(f"--step {args.step}: the trial strength must be > 0")
     separate = parse_separate(args.separate)
@@ -122,6 +115,20 @@ def run(args) -> int:
     print(f"verdict: {result['verdict']}")
     print(f"wrote {out / 'diagnosis.json'} and {out / 'ranking.csv'}")
     return 0
+
+
+def check_firm_up(seeds: int, firm_up: int) -> None:
+    """``--seeds`` and ``--firm-up`` together: 0 to :data:`MAX_FIRM_UP` more seeds, all below the truth's."""
+    if not 0 <= firm_up <= MAX_FIRM_UP:
+        raise ValueError(f"--firm-up {firm_up}: want 0 (none) to {MAX_FIRM_UP} more seeds")
+    if seeds + firm_up >= TRUTH_SEED_OFFSET:
+        raise ValueError(f"--seeds {seeds} and --firm-up {firm_up}: seeds from {TRUTH_SEED_OFFSET + 1} on "
+                         "are the synthetic truth's")
+
+
+FIRM_UP_HELP = ("where resampling the seeds leaves the ranking not firm, simulate the base and the candidates "
+                "competing for first place at N more seeds and order them on all the seeds (firm_up.csv; "
+                "default 0: no firm-up)")
 
 
 def parse_separate(text: str) -> tuple:
@@ -211,6 +218,7 @@ def register_blind(sub):
     p.add_argument("--candidates", default="all")
     p.add_argument("--targets", default="auto", help="as diagnose's; 'auto': per dataset, what it measured")
     p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--firm-up", type=int, default=0, metavar="N", help=FIRM_UP_HELP)
     p.add_argument("--scale", default="quick", choices=["quick", "full"])
     p.add_argument("--platform", default="auto", choices=PLATFORM_CHOICES, help=PLATFORM_HELP)
     p.add_argument("--separate", default=",".join(DEFAULT_PROBE_TARGETS), metavar="TARGETS|none", help=SEPARATE_HELP)
@@ -221,6 +229,7 @@ def register_blind(sub):
 
 def run_blind(args) -> int:
     separate = parse_separate(args.separate)
+    check_firm_up(args.seeds, args.firm_up)
     load_plugins(args.plugin)
     for d in args.datasets:
         if not (Path(d) / "measurements.csv").is_file() or not (Path(d) / "truth.json").is_file():
@@ -236,7 +245,7 @@ def run_blind(args) -> int:
         s = blind(args.datasets, candidate_names(args.candidates),
                   args.targets.strip() if args.targets.strip() == "auto" else parse_targets(args.targets),
                   list(range(1, args.seeds + 1)), Path(args.out), engine, quick=args.scale == "quick", client=client,
-                  measurements=measured, separate=separate)
+                  measurements=measured, separate=separate, firm_up=args.firm_up)
     print(pd.DataFrame(s["cases"])[["kind", "hidden", "verdict", "correct"]].to_string(index=False))
     print(f"identification accuracy {s['identification_accuracy']} (named alone: {s['identification_unambiguous']}), "
           f"false-alarm rate {s['false_alarm_rate']}, "

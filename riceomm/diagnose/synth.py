@@ -209,12 +209,13 @@ def summarize_cases(cases: list, candidates, targets, seeds) -> dict:
 
 
 def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = True, log=print, client=None,
-          measurements=None, separate=DEFAULT_PROBE_TARGETS) -> dict:
+          measurements=None, separate=DEFAULT_PROBE_TARGETS, firm_up: int = 0) -> dict:
     """Diagnose each dataset (its measurements only), then score against its truth: effect named, strength
     recovered, misfit before and after; identification accuracy and false-alarm rate over the sets.
     ``blind.json`` is rewritten after every set (an interrupted benchmark keeps what it scored).
     ``measurements``: the data sets' measurement frames, where the caller has read them already.
-    ``separate``: as :func:`~riceomm.diagnose.loop.diagnose`'s (the probe targets; empty: none)."""
+    ``separate``, ``firm_up``: as :func:`~riceomm.diagnose.loop.diagnose`'s (the probe targets, empty: none;
+    the seeds added where the ranking is not firm, 0: none)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cases = []
@@ -223,7 +224,7 @@ def blind(datasets, candidates, targets, seeds, out_dir, engine, quick: bool = T
         meas = load_measurements(d / MEASUREMENTS) if measurements is None else measurements[k]
         used = targets_for(meas) if targets == "auto" else targets
         result = diagnose(Model(), meas, candidates, used, seeds, out / f"set{k}", engine, quick=quick, log=log,
-                          client=client, sim_dir=out / "simulations", separate=separate)
+                          client=client, sim_dir=out / "simulations", separate=separate, firm_up=firm_up)
         cases.append(score_case(d, result, candidates))  # the truth is read only now
         log(f"blind set {k} ({cases[-1]['kind']}): {result['verdict']} -> {'right' if cases[-1]['correct'] else 'WRONG'}")
         summary = summarize_cases(cases, candidates, targets, seeds)
