@@ -17,7 +17,7 @@ import pytest
 from riceomm.compare.core import residual_table, summarize
 from riceomm.compare.evaluate import Evaluation
 from riceomm.diagnose import loop
-from riceomm.diagnose.firmup import contenders, firm_up_note, firm_up_scores, more_seeds, reorder
+from riceomm.diagnose.firmup import comparable_lm, contenders, firm_up_note, firm_up_scores, leading, more_seeds, reorder
 from riceomm.diagnose.score import candidate_scores
 from riceomm.diagnose.stability import ranking_stability
 from riceomm.effects import Model
@@ -110,6 +110,28 @@ def test_contenders_seeds_and_the_note_on_tables():
     assert firm_up_note(r, [1, 2, 3], 3) == ""
 
 
+def test_the_lead_carries_the_firm_up_scores_and_the_contenders_p():
+    """Three seeds gave the truth a wrong sign (LM 0, p 1) and another candidate p 0.001: after the
+    firm-up names the truth first, the refit and the verdict read its firm-up scores, and the
+    contenders' smallest p (they compete for one misfit)."""
+    r = pd.DataFrame({"candidate": ["Y", "X", "Z"], "LM": [30.0, 0.0, 1.0], "p_value_corrected": [0.001, 1.0, 0.4],
+                      "strength_hat": [2.0, -0.5, 0.1], "strength_sd": [0.3, 0.9, 0.5],
+                      "strength_sd_linearised": [0.2, 0.6, 0.4], "chi2_before": 50.0,
+                      "chi2_after_predicted": [20.0, 50.0, 49.0]})
+    firm = pd.DataFrame({"candidate": ["X", "Y"], "LM_firm_up": [44.0, 25.0], "strength_hat_firm_up": [1.1, 1.8],
+                         "strength_sd_firm_up": [0.1, 0.2], "chi2_before_firm_up": 48.0,
+                         "chi2_after_predicted_firm_up": [4.0, 23.0], "share_ranked_first_firm_up": [1.0, 0.0]})
+    got = reorder(r, firm)
+    lead = leading(got)
+    assert lead["candidate"] == "X" and lead["LM"] == 44.0 and lead["strength_hat"] == 1.1
+    assert lead["strength_sd"] == lead["strength_sd_linearised"] == 0.1 and lead["chi2_after_predicted"] == 4.0
+    assert lead["p_value_corrected"] == 0.001  # Y's, the contenders' smallest; Z is not a contender
+    assert got.iloc[0]["p_value_corrected"] == 1.0  # the table keeps the first round's
+    assert [comparable_lm(row) for _, row in got.iterrows()] == [44.0, 25.0, 1.0]
+    plain = leading(r)  # no firm-up: the row as it is
+    assert plain["candidate"] == "Y" and plain["LM"] == 30.0 and plain["p_value_corrected"] == 0.001
+
+
 @pytest.fixture
 def fake_simulations(monkeypatch):
     """diagnose() with the tables above instead of simulations; records (model, seeds) per evaluation."""
@@ -148,6 +170,14 @@ def test_diagnose_firms_up_the_contenders_only_and_the_verdict_follows(tmp_path,
     assert list(table["candidate"]) == [A, B]
     saved = json.loads((tmp_path / "firm" / "diagnosis.json").read_text())
     assert saved["firm_up"]["scores"][0]["candidate"] == A
+    fake_simulations.clear()
+    fitted = loop.diagnose(Model(), _measurements(), [A, B, C], ["molding"], [1, 2, 3], tmp_path / "refit", None,
+                           drift=False, separate=(), log=lambda *a: None, firm_up=N_SEEDS - 3)
+    assert fitted["refit"]["candidate"] == A  # the firm-up's lead is refitted, from its firm-up strength
+    assert fitted["refit"]["strength_path"][0] == pytest.approx(fitted["firm_up"]["scores"][0]["strength_hat_firm_up"])
+    assert fitted["refit"]["seeds"] == list(all_seeds)  # on all the firm-up's seeds, against the base on them
+    assert fitted["refit"]["chi2_per_dof_after"] < 0.01 * fitted["refit"]["chi2_per_dof_before"]
+    assert fitted["verdict"].startswith(f"{A} explains it")  # three seeds alone name B (the first diagnosis)
     fake_simulations.clear()
     firm = loop.diagnose(Model(), _measurements(), [A, C], ["molding"], [1, 2, 3], tmp_path / "firm-already", None,
                          drift=False, separate=(), refit=False, log=lambda *a: None, firm_up=5)

@@ -7,7 +7,9 @@ strengths and shares of first place are recomputed on all the seeds, the base's 
 re-estimated from them. The other candidates keep their first-round scores: the seeds put them first
 in fewer than :data:`MIN_SHARE` of the resamples. The ranking's corrected p-values stay those of the
 first round (the null is simulated on its seeds for every candidate alike); the firm-up decides the
-order among the contenders only.
+order among the contenders, and the lead it names (:func:`leading`) carries its firm-up scores into
+the refit and the verdict, with the contenders' smallest corrected p: they compete for one misfit, and
+three seeds may give the true one a wrong sign (LM 0, p 1) where another is significant.
 """
 
 from __future__ import annotations
@@ -21,7 +23,10 @@ from .stability import ranking_stability
 #: A candidate first in at least this share of the resamples competes for first place.
 MIN_SHARE = 0.05
 #: Columns the firm-up adds to the ranking (suffixed copies of the first round's).
-COLUMNS = ("LM", "strength_hat", "strength_sd", "LM_sd_seeds", "share_ranked_first")
+COLUMNS = ("LM", "strength_hat", "strength_sd", "LM_sd_seeds", "share_ranked_first", "chi2_before",
+           "chi2_after_predicted")
+#: The columns :func:`leading` takes from the firm-up.
+LEAD_COLUMNS = ("LM", "strength_hat", "strength_sd", "chi2_before", "chi2_after_predicted")
 SUFFIX = "_firm_up"
 
 
@@ -73,6 +78,30 @@ def reorder(ranking: pd.DataFrame, firm: pd.DataFrame) -> pd.DataFrame:
     top = merged[merged["candidate"].isin(firm["candidate"])].sort_values("LM" + SUFFIX, ascending=False)
     rest = merged[~merged["candidate"].isin(firm["candidate"])].sort_values("LM", ascending=False)
     return pd.concat([top, rest], ignore_index=True)
+
+
+def _firmed(row) -> bool:
+    v = row.get("LM" + SUFFIX, np.nan)
+    return v is not None and bool(np.isfinite(float(v)))
+
+
+def leading(ranking: pd.DataFrame) -> pd.Series:
+    """The ranking's first row as the refit and the verdict read it: after a firm-up, its LM, strength,
+    sd and predicted chi^2 are the firm-up's (``strength_sd_linearised`` too: no simulated-null
+    inflation), its ``p_value_corrected`` the contenders' smallest; otherwise the row as it is."""
+    best = ranking.iloc[0].copy()
+    if not _firmed(best):
+        return best
+    for c in LEAD_COLUMNS:
+        best[c] = best[c + SUFFIX]
+    best["strength_sd_linearised"] = best["strength_sd"]
+    best["p_value_corrected"] = float(ranking[ranking["LM" + SUFFIX].notna()]["p_value_corrected"].min())
+    return best
+
+
+def comparable_lm(row) -> float:
+    """The LM to compare candidates by: the firm-up's where it ran for this one, else the first round's."""
+    return float(row["LM" + SUFFIX]) if _firmed(row) else float(row["LM"])
 
 
 def firm_up_note(ranking: pd.DataFrame, seeds_all, n_first: int, min_share: float = MIN_SHARE) -> str:

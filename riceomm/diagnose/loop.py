@@ -19,7 +19,7 @@ from .score import candidate_scores, held_out_check, sensitivity_rows
 from .separate import (DEFAULT_PROBE_TARGETS, EXTRA_PRELOADS_MN, PROBE_MIN_SPEED_MM_S,
                        describe as describe_separation, probe_measurements, separation)
 from .shapes import PREFIX as SHAPE, describe, misfit_shapes, shape_scores
-from .firmup import contenders, firm_up_note, firm_up_scores, more_seeds, reorder
+from .firmup import comparable_lm, contenders, firm_up_note, firm_up_scores, leading, more_seeds, reorder
 from .stability import ranking_stability, stability_note
 from .why import (alarm_from_null, max_score_null, min_p_null, null_draws, null_strength_sd, parameter_drift,
                   plot_residuals, residual_trends, scored_rows)
@@ -108,7 +108,7 @@ def alternatives(ranking: pd.DataFrame) -> list[dict]:
     best = ranking.iloc[0]
     out = []
     for _, r in ranking.iloc[1:].iterrows():
-        d = float(best["LM"] - r["LM"])
+        d = comparable_lm(best) - comparable_lm(r)  # after a firm-up: the contenders' LMs on all its seeds
         if r["p_value_corrected"] < ALPHA and d <= TOLD_APART_CHI2:
             out.append({"candidate": r["candidate"], "delta_LM": d, "strength_hat": float(r["strength_hat"])})
     return out
@@ -213,7 +213,7 @@ def verdict(alarm: dict, ranking, refit, chi2_99: float, base: list[dict] | None
             hint = (f"; a hint below the alarm (p = {alarm['p_value']:.2g}, alarm at {ALPHA}): "
                     f"{alarm['best_shape']}")
         return "no missing effect is needed: the misfit is consistent with noise" + hint + power
-    best = ranking.iloc[0]
+    best = leading(ranking)
     recal = _recalibration_note(base, float(best["LM"]) if "LM" in ranking else 0.0)
     if best["p_value_corrected"] >= ALPHA:
         shape = f"; the misfit's clearest shape: {alarm['best_shape']}" if alarm.get("best_shape") else ""
@@ -291,9 +291,11 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     runner = TaskRunner(sims, client=client, workers=0 if client is None else None, log=log)
     batches = ModelBatches(meas, targets, seeds, sims, engine, runner, quick, tau_s, log)
 
-    def ev(m, folder):
-        batches.run([m])  # its targets as one batch, unless it went in an earlier one
-        e = evaluate(m, meas, targets, seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)
+    def ev(m, folder, on=None):
+        """Evaluate model ``m`` into ``out/folder``; ``on``: (seeds, their ModelBatches), default the first round's."""
+        run_seeds, run_batches = on or (seeds, batches)
+        run_batches.run([m])  # its targets as one batch, unless it went in an earlier one
+        e = evaluate(m, meas, targets, run_seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)
         (out / folder).mkdir(parents=True, exist_ok=True)
         e.residuals.to_csv(out / folder / "residuals.csv", index=False)
         e.simulated.to_csv(out / folder / "simulated.csv", index=False)
@@ -358,10 +360,12 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
                                                          ranking["strength_sd"])]
     ranking["strength_plausible_max"] = [p[0] for p in plaus]
     ranking["strength_plausible"] = [p[1] for p in plaus]
-    firm = None
+    firm, firmed = None, None
     if firm_up:
-        ranking, firm = _firm_up(ranking, model, stepped, firm_up, meas, targets, seeds, sims, engine, runner, quick,
-                                 tau_s, log, step, out)
+        ranking, firm, firmed = _firm_up(ranking, model, stepped, firm_up, meas, targets, seeds, sims, engine, runner,
+                                         quick, tau_s, log, step, ev)
+        if firmed:
+            firmed["scores"].to_csv(out / "firm_up.csv", index=False)
     omnibus = alarm_from_null(base.residuals, ALPHA / 2, noise=base.noise, null=null)
     directed = float(ranking["p_value_corrected"].min()) if len(ranking) else 1.0
     shaped = float(shape_table["p_value_corrected"].min()) if len(shape_table) else 1.0
@@ -393,25 +397,31 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
         result["drift"] = drifts.to_dict(orient="records")
     if firm_up:
         result["firm_up"] = firm
-    best = ranking.iloc[0]
+    best = leading(ranking)  # after a firm-up: the firm-up's lead and scores
     if refit and best["LM"] > 0:
-        rows = sensitivity_rows(base.residuals, moved[best["candidate"]], step, base.noise)
-        name, strength, sd = best["candidate"], float(best["strength_hat"]), float(best["strength_sd"])
+        name = best["candidate"]
+        # a lead the firm-up ran is refitted on all its seeds, against the base on them
+        on = (firmed["seeds"], firmed["batches"]) if firmed and name in firmed["moved"] else None
+        fit_base = firmed["base"] if on else base
+        rows = sensitivity_rows(fit_base.residuals, firmed["moved"][name].residuals if on else moved[name], step,
+                                fit_base.noise)
+        strength, sd = float(best["strength_hat"]), float(best["strength_sd"])
         # the simulated null's sd over the linearised one, carried to the secant steps' sds
         inflation = max(1.0, float(best["strength_sd"]) / float(best["strength_sd_linearised"]))
 
         def at(s, k):
             m = model.with_effects({"type": name, "strength": s})
-            return m, ev(m, f"refit-{name}" if k == 0 else f"refit-{name}-{k}")
+            return m, ev(m, ("firm-up/" if on else "") + (f"refit-{name}" if k == 0 else f"refit-{name}-{k}"), on)
 
-        fit = secant_refit(strength, sd, inflation, base.residuals, base.noise, at)
+        fit = secant_refit(strength, sd, inflation, fit_base.residuals, fit_base.noise, at)
         strength, sd, fitted, after, path = fit["strength"], fit["strength_sd"], fit["model"], fit["evaluation"], \
             fit["path"]
         result["refit"] = {"candidate": name, "strength": strength, "strength_sd": sd,
                            "strength_sd_inflation": inflation, "strength_path": path,
                            "strength_path_chi2_per_dof": fit["path_chi2_per_dof"],
                            "step_not_taken": fit["step_not_taken"],
-                           "model": fitted.to_dict(), "chi2_per_dof_before": s0["chi2_per_dof"],
+                           "seeds": list(on[0] if on else seeds),
+                           "model": fitted.to_dict(), "chi2_per_dof_before": fit_base.summary["chi2_per_dof"],
                            "chi2_per_dof_after": after.summary["chi2_per_dof"],
                            # the score test's own chi^2 (residual / its se, before the Welch quantile map of
                            # the summary's z) before and less the drop LM (linearised), per row
@@ -455,33 +465,27 @@ def diagnose(model: Model, meas, candidates, targets, seeds, out_dir, engine, qu
     return result
 
 
-def _firm_up(ranking, model, stepped, n_more, meas, targets, seeds, sims, engine, runner, quick, tau_s, log, step,
-             out: Path):
-    """The firm-up of :func:`diagnose` (``firm_up`` > 0): (the ranking, reordered where it ran, and its
-    record: contenders, seeds, scores, note)."""
+def _firm_up(ranking, model, stepped, n_more, meas, targets, seeds, sims, engine, runner, quick, tau_s, log, step, ev):
+    """The firm-up of :func:`diagnose` (``firm_up`` > 0; ``ev``: its evaluation, given the seeds and their
+    batches): (the ranking, reordered where it ran; its record: contenders, seeds, scores, note; and, where
+    it ran, the evaluations on all the seeds for the refit, else None)."""
     names = contenders(ranking)
     if not names:
         return ranking, {"contenders": [], "seeds": list(seeds), "scores": [],
                          "note": "not needed: the seeds' resampling puts no second candidate first in 5 % of the "
-                                 "resamples (or, with one seed, cannot tell)"}
+                                 "resamples (or, with one seed, cannot tell)"}, None
     all_seeds = list(seeds) + more_seeds(seeds, n_more)
     log(f"firm-up: {', '.join(names)} and the base at seeds {all_seeds}")
-    ModelBatches(meas, targets, all_seeds, sims, engine, runner, quick, tau_s, log).run(
-        [model, *(stepped[n] for n in names)])
-
-    def ev(m, folder):
-        e = evaluate(m, meas, targets, all_seeds, sims, engine, quick=quick, tau_s=tau_s, log=log, runner=runner)
-        (out / "firm-up" / folder).mkdir(parents=True, exist_ok=True)
-        e.residuals.to_csv(out / "firm-up" / folder / "residuals.csv", index=False)
-        e.simulated.to_csv(out / "firm-up" / folder / "simulated.csv", index=False)
-        return e
-
-    base = ev(model, "base")
-    scores = firm_up_scores(base, {n: ev(stepped[n], f"candidate-{n}") for n in names}, step)
-    scores.to_csv(out / "firm_up.csv", index=False)
+    batches = ModelBatches(meas, targets, all_seeds, sims, engine, runner, quick, tau_s, log)
+    batches.run([model, *(stepped[n] for n in names)])
+    on = (all_seeds, batches)
+    base = ev(model, "firm-up/base", on)
+    moved = {n: ev(stepped[n], f"firm-up/candidate-{n}", on) for n in names}
+    scores = firm_up_scores(base, moved, step)
     ranking = reorder(ranking, scores)
     return ranking, {"contenders": names, "seeds": all_seeds, "scores": scores.to_dict(orient="records"),
-                     "note": firm_up_note(ranking, all_seeds, len(seeds))}
+                     "note": firm_up_note(ranking, all_seeds, len(seeds))}, \
+        {"seeds": all_seeds, "batches": batches, "base": base, "moved": moved, "scores": scores}
 
 
 def separating_tests(fits: dict, meas, probe_targets, seeds, sims, engine, quick, tau_s, log, runner, out: Path):
