@@ -3,7 +3,7 @@
     python benchmarks/blind.py [--effects MoistureHardness,CapillaryBridge,LoadHistoryAdhesion]
         [--outside tests/plugins/wet_stiffening.py:WetStiffening] [--nulls 1] [--strengths 0.5,2.0]
         [--targets modulus,grain_curve,adhesion] [--seeds 2] [--draw-seed 2026] [--workers N]
-        [--sets-per-effect 1] [--only NAME,...]
+        [--sets-per-effect 1] [--only NAME,...] [--firm-up 0]
         [--work runs/blind] [--results benchmarks/results/blind-DATE]
 
 Per in-library effect ``--sets-per-effect`` data sets (each strength drawn uniformly from --strengths
@@ -92,6 +92,8 @@ def main():
                          "keeps the strength and data seed it has in the whole benchmark")
     ap.add_argument("--rescore", action="store_true",
                     help="score the sets already diagnosed in --work (an interrupted run) without simulating")
+    ap.add_argument("--firm-up", type=int, default=0, metavar="N",
+                    help="each diagnosis' --firm-up (N more seeds for the contenders where the ranking is not firm)")
     ap.add_argument("--work", default="runs/blind", help="data sets, diagnoses and runs (reused on a rerun)")
     ap.add_argument("--results", default=f"benchmarks/results/blind-{time.strftime('%Y-%m-%d')}",
                     help="stem of the .json and .png written")
@@ -100,8 +102,9 @@ def main():
     outside = a.outside if a.outside is not None else ["tests/plugins/wet_stiffening.py:WetStiffening"]
     outside = [o for o in outside if o != "none"]  # --outside none: no outside-library set
     load_plugins([o.split(":")[0] for o in outside])
-    if a.sets_per_effect < 1 or a.nulls < 0:
-        raise ValueError(f"--sets-per-effect {a.sets_per_effect} must be >= 1 and --nulls {a.nulls} >= 0")
+    if a.sets_per_effect < 1 or a.nulls < 0 or a.firm_up < 0:
+        raise ValueError(f"--sets-per-effect {a.sets_per_effect} must be >= 1, --nulls {a.nulls} >= 0 and "
+                         f"--firm-up {a.firm_up} >= 0")
     lo, hi = (float(v) for v in a.strengths.split(","))
     rng = np.random.default_rng(a.draw_seed)
     targets = a.targets.split(",")
@@ -142,7 +145,7 @@ def main():
             s = summarize_cases(cases, candidates, "auto", seeds)
             s["sets_not_diagnosed"] = [str(d) for d, f in done if not f.is_file()]
         else:
-            s = blind(datasets, candidates, "auto", seeds, out / "diagnoses", engine, client=client)
+            s = blind(datasets, candidates, "auto", seeds, out / "diagnoses", engine, client=client, firm_up=a.firm_up)
     s["command"] = "python " + " ".join(sys.argv)
     s["wall_s"] = time.perf_counter() - t0
     s["machine"] = f"{cpu_model()}, {os.cpu_count()} cores, platform auto, {workers} worker(s)"
