@@ -19,7 +19,7 @@ from riceomm.compare.evaluate import Evaluation
 from riceomm.diagnose import loop
 from riceomm.diagnose.firmup import comparable_lm, contenders, firm_up_note, firm_up_scores, leading, more_seeds, reorder
 from riceomm.diagnose.score import candidate_scores
-from riceomm.diagnose.stability import ranking_stability
+from riceomm.diagnose.stability import ranking_stability, stability_note
 from riceomm.effects import Model
 
 MASSES = np.arange(20.0, 28.0, 1.0)
@@ -97,6 +97,14 @@ def test_contenders_seeds_and_the_note_on_tables():
     assert contenders(r.assign(share_ranked_first=[0.97, 0.03, 0.0])) == []
     assert contenders(r.assign(share_ranked_first=np.nan)) == []  # one seed: unknown, no firm-up
     assert contenders(r.drop(columns="share_ranked_first")) == []
+    # first in every resample, yet the LMs' resampling sds overlap: the paper's data with the mouldings
+    paper = pd.DataFrame({"candidate": ["LHA", "MH", "CD", "SSL", "CB"], "LM": [344.2, 67.0, 18.6, 2.45, 0.0],
+                          "LM_sd_seeds": [151.9, 0.0, 50.1, 64.8, 51.4], "share_ranked_first": [1.0, 0, 0, 0, 0]})
+    assert contenders(paper) == ["LHA", "MH", "CD", "SSL"]  # CB: LM 0 (the wrong sign)
+    assert contenders(paper.assign(LM_sd_seeds=[40.0, 0.0, 50.1, 64.8, 51.4])) == []  # 344 - 80 > 67 + 0, 18.6 + 100
+    note = stability_note(paper)
+    assert "LHA first in 100 %" in note and "within 2 resampling sds of its LM (344 +- 1.5e+02): MH (67 +- 0)" in note
+    assert "CB" not in note
     assert more_seeds([1, 2, 3], 4) == [4, 5, 6, 7]
     with pytest.raises(ValueError, match="reserved for the truth"):
         more_seeds([1, 2, 3], 998, limit=1001)

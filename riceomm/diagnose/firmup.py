@@ -1,7 +1,8 @@
 r"""Firming up a ranking that is not firm: more seeds for the candidates that compete for first place.
 
 Where resampling the seeds (:mod:`riceomm.diagnose.stability`) puts another candidate first in at
-least :data:`MIN_SHARE` of the resamples, the base model and those contenders are simulated at more
+least :data:`MIN_SHARE` of the resamples, or its LM within :data:`OVERLAP_SD` resampling sds of the
+first's (:func:`contenders`), the base model and those contenders are simulated at more
 seeds (the same new seeds for every model: common random numbers), and the contenders' LMs, implied
 strengths and shares of first place are recomputed on all the seeds, the base's noise model
 re-estimated from them. The other candidates keep their first-round scores: the seeds put them first
@@ -18,9 +19,10 @@ import numpy as np
 import pandas as pd
 
 from .score import candidate_scores
-from .stability import ranking_stability
+from .stability import OVERLAP_SD, ranking_stability
 
-#: A candidate first in at least this share of the resamples competes for first place.
+#: A candidate first in at least this share of the resamples competes for first place, and so does one
+#: whose LM lies within :data:`~riceomm.diagnose.stability.OVERLAP_SD` resampling sds of the first's.
 MIN_SHARE = 0.05
 #: Columns the firm-up adds to the ranking (suffixed copies of the first round's).
 COLUMNS = ("LM", "strength_hat", "strength_sd", "LM_sd_seeds", "share_ranked_first", "chi2_before",
@@ -30,18 +32,26 @@ LEAD_COLUMNS = ("LM", "strength_hat", "strength_sd", "chi2_before", "chi2_after_
 SUFFIX = "_firm_up"
 
 
-def contenders(ranking: pd.DataFrame, min_share: float = MIN_SHARE) -> list[str]:
-    """The candidates that compete for first place: the first and every other first in at least
-    ``min_share`` of the seeds' resamples, with a positive LM; [] where the ranking is firm (or its
-    shares are unknown, e.g. with one seed)."""
+def contenders(ranking: pd.DataFrame, min_share: float = MIN_SHARE, overlap_sd: float = OVERLAP_SD) -> list[str]:
+    """The candidates that compete for first place: the first and every other with a positive LM that
+    the seeds' resampling puts first in at least ``min_share`` of the resamples, or whose LM lies within
+    ``overlap_sd`` resampling sds (``LM_sd_seeds``) of the first's, the two sds added; [] where there
+    is none (or the resampling is unknown, e.g. with one seed). The second rule because the resampling
+    of three seeds knows only their spread: on the paper's data with the mouldings it put
+    LoadHistoryAdhesion first in 100 % of the resamples (LM 344 +- 152) on one CPU kind's trajectories
+    and ContactDamping ahead of it on another's."""
     if len(ranking) < 2 or "share_ranked_first" not in ranking:
         return []
     r = ranking.sort_values("LM", ascending=False)
-    share = r["share_ranked_first"].to_numpy(float)
-    if not np.isfinite(share).any():
+    if not np.isfinite(r["share_ranked_first"].to_numpy(float)).any():
         return []
-    others = r.iloc[1:][(r["share_ranked_first"].iloc[1:] >= min_share) & (r["LM"].iloc[1:] > 0)]
-    return [] if others.empty else [str(r["candidate"].iloc[0]), *map(str, others["candidate"])]
+    sd = r["LM_sd_seeds"].to_numpy(float) if "LM_sd_seeds" in r else np.full(len(r), np.nan)
+    sd = np.where(np.isfinite(sd), sd, 0.0)
+    lm, share = r["LM"].to_numpy(float), r["share_ranked_first"].to_numpy(float)
+    close = (lm[1:] + overlap_sd * sd[1:]) >= (lm[0] - overlap_sd * sd[0])
+    keep = (lm[1:] > 0) & ((share[1:] >= min_share) | close)
+    names = list(map(str, r["candidate"]))
+    return [] if not keep.any() else [names[0], *(n for n, k in zip(names[1:], keep) if k)]
 
 
 def more_seeds(seeds, n: int, limit: int | None = None) -> list[int]:

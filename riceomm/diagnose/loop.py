@@ -472,8 +472,9 @@ def _firm_up(ranking, model, stepped, n_more, meas, targets, seeds, sims, engine
     names = contenders(ranking)
     if not names:
         return ranking, {"contenders": [], "seeds": list(seeds), "scores": [],
-                         "note": "not needed: the seeds' resampling puts no second candidate first in 5 % of the "
-                                 "resamples (or, with one seed, cannot tell)"}, None
+                         "note": "not needed: the seeds' resampling puts no other candidate first in 5 % of the "
+                                 "resamples nor its LM within 2 resampling sds of the first's (or, with one seed, "
+                                 "cannot tell)"}, None
     all_seeds = list(seeds) + more_seeds(seeds, n_more)
     log(f"firm-up: {', '.join(names)} and the base at seeds {all_seeds}")
     batches = ModelBatches(meas, targets, all_seeds, sims, engine, runner, quick, tau_s, log)

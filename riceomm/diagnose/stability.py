@@ -94,17 +94,30 @@ def ranking_stability(base_res: pd.DataFrame, base_sim: pd.DataFrame, moved_sim:
     return pd.DataFrame({"candidate": names, "LM_sd_seeds": lm.std(axis=0, ddof=1), "share_ranked_first": share})
 
 
-def stability_note(ranking: pd.DataFrame, min_share: float = 0.05) -> str:
+#: A candidate whose LM lies within this many resampling sds of the first's (both sds added) is not
+#: told apart from it by the seeds, whatever its share of first places.
+OVERLAP_SD = 2.0
+
+
+def stability_note(ranking: pd.DataFrame, min_share: float = 0.05, overlap_sd: float = OVERLAP_SD) -> str:
     """The verdict's clause where the seeds' resampling puts another candidate first in at least
-    ``min_share`` of the resamples: those candidates and their shares (empty otherwise)."""
+    ``min_share`` of the resamples, or leaves its LM (positive) within ``overlap_sd`` resampling sds of
+    the first's: those candidates and their shares or LMs (empty otherwise)."""
     if "share_ranked_first" not in ranking or len(ranking) < 2:
         return ""
     best = ranking.iloc[0]
     others = ranking.iloc[1:]
-    others = others[others["share_ranked_first"] >= min_share]
-    if others.empty:
+    sd = ranking["LM_sd_seeds"].fillna(0.0) if "LM_sd_seeds" in ranking else pd.Series(0.0, index=ranking.index)
+    near = (others["LM"] > 0) & (others["LM"] + overlap_sd * sd.iloc[1:] >= best["LM"] - overlap_sd * sd.iloc[0]) \
+        if "LM" in ranking else pd.Series(False, index=others.index)
+    shared = others[others["share_ranked_first"] >= min_share]
+    close = others[near & ~(others["share_ranked_first"] >= min_share)]
+    if shared.empty and close.empty:
         return ""
-    parts = [f"{r['candidate']} {100 * r['share_ranked_first']:.0f} %" for _, r in others.iterrows()]
-    return (f"; the ranking is not firm: resampling the seeds puts {best['candidate']} first in "
-            f"{100 * best['share_ranked_first']:.0f} % of the resamples, {', '.join(parts)} (more seeds "
-            f"would tell them apart)")
+    parts = [f"{r['candidate']} {100 * r['share_ranked_first']:.0f} %" for _, r in shared.iterrows()]
+    text = (f"; the ranking is not firm: resampling the seeds puts {best['candidate']} first in "
+            f"{100 * best['share_ranked_first']:.0f} % of the resamples" + (", " + ", ".join(parts) if parts else ""))
+    if not close.empty:
+        text += (f"; within {overlap_sd:g} resampling sds of its LM ({best['LM']:.3g} +- {sd.iloc[0]:.2g}): "
+                 + ", ".join(f"{r['candidate']} ({r['LM']:.3g} +- {sd.loc[i]:.2g})" for i, r in close.iterrows()))
+    return text + " (more seeds would tell them apart)"
