@@ -56,15 +56,7 @@ def test_finite_difference_forces_and_exclusions():
     x = (grid[:n] + 0.5 + rng.normal(0, 0.12, (n, 3))) * box / (4, 4, 3)  # no overlaps, some pairs near rc
     excl = [(0, 1), (2, 5), (7, 30), (3, 39)]
     ctx = force_context(plugin.grain_pair_force(n, excl, epsilon=1.0, sigma=1.0, cutoff=RC, skin=0.0), n, box=box)
-    # pair sum written out: every non-excluded pair at its minimum image
-    e_ref = 0.0
-    for i in range(n):
-        for j in range(i + 1, n):
-            if (i, j) in excl:
-                continue
-            d = x[j] - x[i]
-            d -= box * np.round(d / box)
-            e_ref += lj_ref(np.linalg.norm(d))[0]
+    e_ref = minimum_image_reference(x, box, excl)[0]  # every non-excluded pair at its minimum image
     e, f = _ef(ctx, x)
     assert e == pytest.approx(e_ref, rel=1e-11)
     assert_finite_difference_forces(ctx, x, f, particles=(0, 1, 17), rel=1e-5, abs=1e-5)
@@ -102,33 +94,43 @@ def test_list_build_for_flat_and_small_boxes(box):
     assert np.abs(f - f_ref).max() <= 1e-10 * np.abs(f_ref).max()
 
 
+def lj_sum(n, separations, rc=RC):
+    """Energy [epsilon] and forces [epsilon/sigma], shape (n, 3), of the cut-and-shifted LJ summed over
+    ``separations``: (i, j, d) with d = x_j - x_i at the image counted [sigma]."""
+    e, f = 0.0, np.zeros((n, 3))
+    for i, j, d in separations:
+        r = np.linalg.norm(d)
+        if r < rc:
+            ei, fi = lj_ref(r, rc=rc)
+            e += ei
+            f[j] += fi * d / r
+            f[i] -= fi * d / r
+    return e, f
+
+
 def minimum_image_reference(x, box, excl, rc=RC):
     """Energy [epsilon] and forces [epsilon/sigma] of every non-excluded pair at its minimum image,
     written out in numpy: x (n, 3) [sigma], box (3,) [sigma], excl: pairs (i, j)."""
     n = len(x)
     excluded = {(min(a, b), max(a, b)) for a, b in excl}
-    e, f = 0.0, np.zeros((n, 3))
-    for i in range(n):
-        for j in range(i + 1, n):
-            if (i, j) in excluded:
-                continue
-            d = x[j] - x[i]
-            d -= box * np.round(d / box)
-            r = np.linalg.norm(d)
-            if r < rc:
-                ei, fi = lj_ref(r, rc=rc)
-                e += ei
-                f[j] += fi * d / r
-                f[i] -= fi * d / r
-    return e, f
+
+    def separations():
+        for i in range(n):
+            for j in range(i + 1, n):
+                if (i, j) not in excluded:
+                    d = x[j] - x[i]
+                    yield i, j, d - box * np.round(d / box)
+
+    return lj_sum(n, separations(), rc)
 
 
 @pytest.mark.parametrize("layout", ["contiguous", "interleaved", "runs"])
 def test_list_build_skips_only_excluded_partners(layout):
-    """The minimum-image build skips, in each cell, the beads below a row's first possible partner
-    (the run of excluded or lower indices after i): grains as contiguous blocks of beads with all
-    their pairs excluded, grains interleaved (i % 4), and runs of excluded neighbours with gaps;
-    energy and forces against the all-pairs sum, also after moves that rebuild the list."""
+    """The minimum-image build (each column's z cells as contiguous runs of the cell list, images from
+    the cells' box crossings with 5+ cells per edge) leaves out excluded pairs only: grains as
+    contiguous blocks of beads with all their pairs excluded, grains interleaved (i % 4), and runs of
+    excluded neighbours with gaps; energy and forces against the all-pairs sum, also after moves
+    that rebuild the list."""
     rng = np.random.default_rng(17)
     box = np.array([9.0, 8.0, 8.5])
     m = np.round(box / 1.1).astype(int)
@@ -160,24 +162,20 @@ def all_images_reference(x, box, excl, rc=RC):
     excluded = {(min(a, b), max(a, b)) for a, b in excl}
     reach = np.ceil(rc / box).astype(int) + 1
     shifts = np.stack(np.meshgrid(*(np.arange(-k, k + 1) for k in reach), indexing="ij"), -1).reshape(-1, 3)
-    e, f = 0.0, np.zeros((n, 3))
-    for i in range(n):
-        for j in range(i, n):
-            d0 = x[j] - x[i]
-            base = -np.round(d0 / box).astype(int)
-            for s in shifts + base:
-                if i == j and tuple(s) <= (0, 0, 0):  # a bead's own images: each pair of them once
-                    continue
-                if (i, j) in excluded and not s.any():
-                    continue
-                d = d0 + s * box
-                r = np.linalg.norm(d)
-                if r < rc:
-                    ei, fi = lj_ref(r, rc=rc)
-                    e += ei
-                    f[j] += fi * d / r
-                    f[i] -= fi * d / r
-    return e, f
+
+    def separations():
+        for i in range(n):
+            for j in range(i, n):
+                d0 = x[j] - x[i]
+                base = -np.round(d0 / box).astype(int)
+                for s in shifts + base:
+                    if i == j and tuple(s) <= (0, 0, 0):  # a bead's own images: each pair of them once
+                        continue
+                    if (i, j) in excluded and not s.any():
+                        continue
+                    yield i, j, d0 + s * box
+
+    return lj_sum(n, separations(), rc)
 
 
 @pytest.mark.parametrize("platform", PLATFORMS)

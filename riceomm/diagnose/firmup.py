@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .score import candidate_scores
-from .stability import OVERLAP_SD, ranking_stability
+from .stability import OVERLAP_SD, ranking_stability, rivals
 
 #: A candidate first in at least this share of the resamples competes for first place, and so does one
 #: whose LM lies within :data:`~riceomm.diagnose.stability.OVERLAP_SD` resampling sds of the first's.
@@ -43,15 +43,10 @@ def contenders(ranking: pd.DataFrame, min_share: float = MIN_SHARE, overlap_sd: 
     if len(ranking) < 2 or "share_ranked_first" not in ranking:
         return []
     r = ranking.sort_values("LM", ascending=False)
-    if not np.isfinite(r["share_ranked_first"].to_numpy(float)).any():
-        return []
-    sd = r["LM_sd_seeds"].to_numpy(float) if "LM_sd_seeds" in r else np.full(len(r), np.nan)
-    sd = np.where(np.isfinite(sd), sd, 0.0)
-    lm, share = r["LM"].to_numpy(float), r["share_ranked_first"].to_numpy(float)
-    close = (lm[1:] + overlap_sd * sd[1:]) >= (lm[0] - overlap_sd * sd[0])
-    keep = (lm[1:] > 0) & ((share[1:] >= min_share) | close)
-    names = list(map(str, r["candidate"]))
-    return [] if not keep.any() else [names[0], *(n for n, k in zip(names[1:], keep) if k)]
+    shared, close, _ = rivals(r, min_share, overlap_sd)
+    keep = set(shared.index[shared["LM"] > 0]) | set(close.index)
+    return [] if not keep else [str(r["candidate"].iloc[0]), *(str(c) for i, c in r["candidate"].iloc[1:].items()
+                                                                if i in keep)]
 
 
 def more_seeds(seeds, n: int, limit: int | None = None) -> list[int]:

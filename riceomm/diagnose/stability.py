@@ -99,19 +99,30 @@ def ranking_stability(base_res: pd.DataFrame, base_sim: pd.DataFrame, moved_sim:
 OVERLAP_SD = 2.0
 
 
+def rivals(ranking: pd.DataFrame, min_share: float = 0.05, overlap_sd: float = OVERLAP_SD):
+    """The candidates after the ranking's first row that the seeds do not tell apart from it:
+    (``shared``, ``close``, ``sd``). ``shared``: the rows first in at least ``min_share`` of the
+    resamples; ``close``: the others with a positive LM within ``overlap_sd`` resampling sds of the
+    first's (``LM_sd_seeds``, the two added; a missing sd counts as 0); ``sd``: those sds per row. Both
+    empty where the resampling's shares are unknown (one seed)."""
+    sd = ranking["LM_sd_seeds"].fillna(0.0) if "LM_sd_seeds" in ranking else pd.Series(0.0, index=ranking.index)
+    others = ranking.iloc[1:]
+    if "share_ranked_first" not in ranking or not np.isfinite(ranking["share_ranked_first"].to_numpy(float)).any():
+        return others.iloc[:0], others.iloc[:0], sd
+    best = ranking.iloc[0]
+    first = others["share_ranked_first"] >= min_share
+    near = (others["LM"] > 0) & (others["LM"] + overlap_sd * sd.iloc[1:] >= best["LM"] - overlap_sd * sd.iloc[0])
+    return others[first], others[near & ~first], sd
+
+
 def stability_note(ranking: pd.DataFrame, min_share: float = 0.05, overlap_sd: float = OVERLAP_SD) -> str:
     """The verdict's clause where the seeds' resampling puts another candidate first in at least
     ``min_share`` of the resamples, or leaves its LM (positive) within ``overlap_sd`` resampling sds of
-    the first's: those candidates and their shares or LMs (empty otherwise)."""
+    the first's (:func:`rivals`): those candidates and their shares or LMs (empty otherwise)."""
     if "share_ranked_first" not in ranking or len(ranking) < 2:
         return ""
     best = ranking.iloc[0]
-    others = ranking.iloc[1:]
-    sd = ranking["LM_sd_seeds"].fillna(0.0) if "LM_sd_seeds" in ranking else pd.Series(0.0, index=ranking.index)
-    near = (others["LM"] > 0) & (others["LM"] + overlap_sd * sd.iloc[1:] >= best["LM"] - overlap_sd * sd.iloc[0]) \
-        if "LM" in ranking else pd.Series(False, index=others.index)
-    shared = others[others["share_ranked_first"] >= min_share]
-    close = others[near & ~(others["share_ranked_first"] >= min_share)]
+    shared, close, sd = rivals(ranking, min_share, overlap_sd)
     if shared.empty and close.empty:
         return ""
     parts = [f"{r['candidate']} {100 * r['share_ranked_first']:.0f} %" for _, r in shared.iterrows()]
