@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -9,7 +10,9 @@ import pandas as pd
 
 def load_run(run_dir):
     """(mdtraj Trajectory, frames DataFrame) of a run folder (trajectory.h5 and frames.csv; positions
-    and box in sigma). Raises ValueError naming the folder and the missing file."""
+    and box in sigma), row k of the frames the trajectory's frame k: a run resumed from a parked state
+    (run.json ``trajectory_first_frame`` > 0) has the frames before that in frames.csv only. Raises
+    ValueError naming the folder and the missing file."""
     import mdtraj as md  # slow to import: only the commands that read trajectories pay for it
 
     run_dir = Path(run_dir)
@@ -19,4 +22,8 @@ def load_run(run_dir):
     for name in ("trajectory.h5", "frames.csv"):
         if not (run_dir / name).exists():
             raise ValueError(f"{run_dir}: no {name} (a run folder of `python -m riceomm protocol`)")
-    return md.load(str(run_dir / "trajectory.h5")), pd.read_csv(run_dir / "frames.csv")
+    first = 0
+    if (run_dir / "run.json").exists():
+        first = int(json.loads((run_dir / "run.json").read_text()).get("trajectory_first_frame", 0))
+    frames = pd.read_csv(run_dir / "frames.csv").iloc[first:].reset_index(drop=True)
+    return md.load(str(run_dir / "trajectory.h5")), frames

@@ -415,32 +415,42 @@ def inspect_run(config: RunConfig, out: Path, log=print):
         if csv_path.exists():
             quarantine(out, RUN_FILES, "unfinished run without a checkpoint", log)
         return "fresh", None
+    problem, meta = checkpoint_problem(out)
+    if problem:
+        quarantine(out, RUN_FILES, problem if meta is None else f"cannot resume: {problem}", log)
+        return "fresh", None
+    return "resume", meta
+
+
+def checkpoint_problem(out: Path, trajectory: bool = True):
+    """(why the checkpoint of the unfinished run in ``out`` cannot be resumed, or None; its
+    checkpoint.json or None where that is unreadable). Read only: checkpoint.chk's checksum, its
+    platform, the frames it counts in frames.csv and (``trajectory``) in the raw trajectory frames
+    past its ``trajectory_first_frame`` (a parked run resumes without the frames before it)."""
+    ckpt, ckpt_meta, csv_path = out / "checkpoint.chk", out / "checkpoint.json", out / "frames.csv"
     try:
         meta = json.loads(ckpt_meta.read_text())
         step, n_frames = int(meta["step"]), int(meta["frames"])
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
-        quarantine(out, RUN_FILES, f"checkpoint.json is unreadable ({type(exc).__name__})", log)
-        return "fresh", None
-    problem = None
+        first = int(meta.get("trajectory_first_frame", 0))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+        return f"checkpoint.json is unreadable ({type(exc).__name__})", None
+    if not ckpt.exists():
+        return "checkpoint.chk is missing", meta
     if meta.get("sha256") and sha256_file(ckpt) != meta["sha256"]:
-        problem = "checkpoint.chk is damaged (checksum)"
-    elif meta.get("platform", "CPU") not in available_platforms():  # a checkpoint loads on its own platform only
-        problem = (f"checkpoint.json field platform={meta['platform']!r} is not a platform of this machine "
-                   f"({', '.join(available_platforms())})")
-    if problem is None:
-        try:
-            with open(csv_path, newline="") as f:  # counted as CsvTable keeps them on resuming
-                kept = sum(whole_row_up_to(r, step) for r in csv.DictReader(f))
-            if kept != n_frames:
-                problem = f"frames.csv holds {kept} of the checkpoint's {n_frames} frames"
-        except Exception as exc:  # missing or unreadable frames
-            problem = f"frames.csv is missing or unreadable ({type(exc).__name__})"
-    if problem is None:
-        problem = trajectory_problem(out / "trajectory.h5", n_frames)
-    if problem:
-        quarantine(out, RUN_FILES, f"cannot resume: {problem}", log)
-        return "fresh", None
-    return "resume", meta
+        return "checkpoint.chk is damaged (checksum)", meta
+    if meta.get("platform", "CPU") not in available_platforms():  # a checkpoint loads on its own platform only
+        return (f"checkpoint.json field platform={meta['platform']!r} is not a platform of this machine "
+                f"({', '.join(available_platforms())})"), meta
+    try:
+        with open(csv_path, newline="") as f:  # counted as CsvTable keeps them on resuming
+            kept = sum(whole_row_up_to(r, step) for r in csv.DictReader(f))
+    except Exception as exc:  # missing or unreadable frames
+        return f"frames.csv is missing or unreadable ({type(exc).__name__})", meta
+    if kept != n_frames:
+        return f"frames.csv holds {kept} of the checkpoint's {n_frames} frames", meta
+    if trajectory and n_frames > first:
+        return trajectory_problem(out / "trajectory.h5", n_frames - first), meta
+    return None, meta
 
 
 def trajectory_problem(path: Path, n_frames: int) -> str | None:
@@ -494,6 +504,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
     effects = config.effects()
     resume = what == "resume"
     meta = found if resume else None
+    first = int(meta.get("trajectory_first_frame", 0)) if resume else 0  # > 0: resumed from a parked state
     copies = (meta.get("copies", nz) if resume else 1) if one_cell else nz
     if resume:  # a checkpoint loads on the platform that wrote it only (before "auto": CPU)
         engine = config.engine
@@ -531,6 +542,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
             "n_beads_per_grain": asm.n_beads, "box0 [sigma]": box0.tolist(), "end_step": n_end,
             "final_strain": final_strain, "strain_limit_2cutoff": strain_limit, "packing": pack_info,
             "replicated_at_step": None if images else stack_step,  # None: never stacked
+            "trajectory_first_frame": first,  # trajectory.h5 holds the frames from this one on
             "simulated_grains": asm.n_grains * copies // nz, "bonded_kernel": config.engine.bonded_kernel(),
             "lj_kernel": config.engine.lj_kernel(), "integrator_kernel": config.engine.integrator_kernel(),
             "platform": sim.context.getPlatform().getName(),
@@ -546,7 +558,8 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
     np.save(out / "excluded_pairs.npy", asm.excluded_pairs())
 
     table = CsvTable(csv_path, COLUMNS, keep_until_step=meta["step"] if resume else None)
-    traj = Hdf5Trajectory(out / "trajectory.h5", build_topology(asm), keep_frames=meta["frames"] if resume else None)
+    keep = meta["frames"] - first if resume else 0  # none kept: a new file (a parked run's first resume)
+    traj = Hdf5Trajectory(out / "trajectory.h5", build_topology(asm), keep_frames=keep if keep > 0 else None)
     frames = FrameReporter(comp.output_interval, config, asm, schedule, table, traj)
     frames.frames = meta["frames"]
     frames.copies = nz // copies
@@ -562,7 +575,7 @@ def _run_compression(config: RunConfig, out: Path, packing_cache, log, progress)
     def checkpoint(step):  # the frames it counts are on the disk before it is
         table.sync()
         traj.sync()
-        _checkpoint(sim, ckpt, ckpt_meta, step, frames.frames, box0, copies, effects)
+        _checkpoint(sim, ckpt, ckpt_meta, step, frames.frames, box0, copies, effects, first)
 
     if not resume:
         frames.context = sim.context
@@ -696,10 +709,11 @@ def load_effect_state(effects, path, context) -> None:
         effects[n].load_state(state, context)
 
 
-def _checkpoint(sim, path, meta_path, step, frames, box0, copies=1, effects=()):
+def _checkpoint(sim, path, meta_path, step, frames, box0, copies=1, effects=(), first=0):
     if any(e.state for e in effects):
         save_effect_state(effects, path.parent / EFFECT_STATE)
     data = sim.context.createCheckpoint()
     atomic_write_bytes(path, data)
     atomic_write_json(meta_path, {"step": step, "frames": frames, "box0": list(map(float, box0)), "sha256": sha256_bytes(data),
-                                  "copies": int(copies), "platform": sim.context.getPlatform().getName()})
+                                  "copies": int(copies), "platform": sim.context.getPlatform().getName(),
+                                  "trajectory_first_frame": int(first)})

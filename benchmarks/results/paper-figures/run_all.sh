@@ -2,7 +2,9 @@
 # Full-size runs of the paper's Simulations 1-4 (issue 13). A sweep resumes within a machine's life;
 # finished runs outlive it only once archived into runs/*.csv.gz (analysis/sweep_figure.py --archive)
 # and committed, so every sweep is archived when it ends and `archive_loop.sh` archives the
-# finished runs of the unfinished ones every 10 minutes. Archives of one seed per sweep, so that
+# finished runs of the unfinished ones every 10 minutes and parks every sweep's resumable state
+# (`python -m riceomm park`: checkpoints, frames, packings; no trajectories) in parked/NAME-sSEED,
+# which the next machine unparks, once committed, so a run longer than a working period goes on. Archives of one seed per sweep, so that
 # a figure combines them (--archive a,b,c) and a rerun of a seed overwrites only its own file.
 # A sweep whose archive already holds every point of its TOML is skipped (a new machine starts
 # with an empty /work/paper-runs); a partial archive (a blow-up, a machine's end) is rerun.
@@ -31,10 +33,13 @@ sweep() {  # sweep TOML NAME DT SEED PARAM [sweep_figure options]; SEED may carr
   # environment runs the rigid-bond reference
   local toml=$1 name=$2 dt=$3 s=$4 param=$5; shift 5
   local seed=${s%%[a-z]*}
-  if archived $toml $name-s$s; then echo "$name-s$s: archived, skipped" >> $R/$name.log; return; fi
+  if archived $toml $name-s$s; then echo "$name-s$s: archived, skipped" >> $R/$name.log; rm -rf $HERE/parked/$name-s$s; return; fi
+  # a sweep parked on an earlier machine (archive_loop.sh: checkpoints, frames, packings) resumes from there
+  if [ -d $HERE/parked/$name-s$s ]; then $PY -m riceomm unpark $HERE/parked/$name-s$s --to $R/$name-s$s >> $R/$name.log 2>&1; fi
   $PY -m riceomm sweep $HERE/$toml --out $R/$name-s$s --dt $dt --workers 2 --threads-per-run 1 --seed $seed --bonds ${BONDS:-harmonic} --no-progress >> $R/$name.log 2>&1
   $PY /work/main/analysis/sweep_figure.py $R/$name-s$s --param $param "$@" --out /tmp/$name-s$s \
       --archive $HERE/runs/$name-s$s.csv.gz >> $R/$name.log 2>&1
+  if archived $toml $name-s$s; then rm -rf $HERE/parked/$name-s$s; fi  # done: the archive holds it all
 }
 # Simulation 1 (Fig. 8): K <= 200 at dt 0.004 (seed 3 archived as s3 (K = 10, 50) and s3b (the rest))
 for s in 1 2; do sweep sim1-soft.toml sim1-soft-dt0.004 0.004 $s K; done
