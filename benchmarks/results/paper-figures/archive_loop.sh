@@ -13,6 +13,6 @@ while kill -0 -- -$1 2>/dev/null; do
     case $n in sim4*) p=compression_rate ;; sim3*) p=free_volume ;; sim2*) p=epsilon ;; *) p=K ;; esac
     [ -f $d/catalog.sqlite ] && $PY /work/main/analysis/sweep_figure.py $d --param $p --out /tmp/arch-$n \
         --archive $HERE/runs/$n.csv.gz >> /work/paper-runs/archive.log 2>&1
-    [ -f $d/catalog.sqlite ] && $PY -m riceomm park $d --to $HERE/parked/$n >> /work/paper-runs/archive.log 2>&1
+    [ -f $d/catalog.sqlite ] && [ ! -f $d/ARCHIVED ] && $PY -m riceomm park $d --to $HERE/parked/$n >> /work/paper-runs/archive.log 2>&1
   done
 done

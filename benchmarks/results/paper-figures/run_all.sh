@@ -39,7 +39,9 @@ sweep() {  # sweep TOML NAME DT SEED PARAM [sweep_figure options]; SEED may carr
   $PY -m riceomm sweep $HERE/$toml --out $R/$name-s$s --dt $dt --workers 2 --threads-per-run 1 --seed $seed --bonds ${BONDS:-harmonic} --no-progress >> $R/$name.log 2>&1
   $PY /work/main/analysis/sweep_figure.py $R/$name-s$s --param $param "$@" --out /tmp/$name-s$s \
       --archive $HERE/runs/$name-s$s.csv.gz >> $R/$name.log 2>&1
-  if archived $toml $name-s$s; then rm -rf $HERE/parked/$name-s$s; fi  # done: the archive holds it all
+  if archived $toml $name-s$s; then  # done: the archive holds it all (archive_loop.sh parks it no more)
+    touch $R/$name-s$s/ARCHIVED; rm -rf $HERE/parked/$name-s$s
+  fi
 }
 # Simulation 1 (Fig. 8): K <= 200 at dt 0.004 (seed 3 archived as s3 (K = 10, 50) and s3b (the rest))
 for s in 1 2; do sweep sim1-soft.toml sim1-soft-dt0.004 0.004 $s K; done
@@ -59,11 +61,12 @@ sweep sim3-s1-rest.toml sim3-dt0.004 0.004 1b free_volume
 # Simulation 3's seeds 2 and 3 first: each of its runs ends within a working period, while a
 # constrained run (below: 25 steps/s, 322 000 steps) outlasts one and a machine's end loses it
 for s in 2 3; do sweep ../../../protocols/sim3.toml sim3-dt0.004 0.004 $s free_volume; done
-# Simulation 1 with the design card's rigid bonds (constraints) at dt 0.001, every K, one packing:
-# the reference the stiff-bond default is checked against over the whole K range (issue 13)
-BONDS=constraints sweep sim1-constrained.toml sim1-constrained-dt0.001 0.001 1 K
-# Simulation 4 at 0.0005/tau: one run per seed, two seeds side by side
+# Simulation 4 at 0.0005/tau (Fig. 11's missing point): one run per seed, two seeds side by side;
+# parked every 10 minutes, so each run goes on over working periods (1.5-2 h per run on one core)
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 1 compression_rate --log-x &
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 2 compression_rate --log-x
 wait
 sweep sim4-slow.toml sim4-slow-dt0.004 0.004 3 compression_rate --log-x
+# Simulation 1 with the design card's rigid bonds (constraints) at dt 0.001, every K, one packing:
+# the reference the stiff-bond default is checked against over the whole K range (issue 13)
+BONDS=constraints sweep sim1-constrained.toml sim1-constrained-dt0.001 0.001 1 K
