@@ -43,6 +43,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--rescale", action="store_true", help="time with the run's box rescale (every "
                     "rescale_interval steps at its rate), as a run steps")
+    ap.add_argument("--cpu-time", action="store_true", help="steps per CPU second of this process instead "
+                    "of per wall second (with --threads 1: a kernel change compared on a busy machine)")
     a = ap.parse_args(argv)
     d = Path(a.run_dir)
     if not (d / "run.json").is_file() or not (d / "trajectory.h5").is_file():
@@ -72,9 +74,9 @@ def main(argv=None) -> int:
         counted = st.lj_kernel() == "plugin"
         sim.step(20)
         b0 = plugin.pair_list_builds() if counted else 0
-        t0 = time.perf_counter()
+        t0 = time.perf_counter() if not a.cpu_time else time.process_time()
         sim.step(a.steps)
-        rate = a.steps / (time.perf_counter() - t0)
+        rate = a.steps / ((time.perf_counter() if not a.cpu_time else time.process_time()) - t0)
         out.append({"strain": float(df["strain"][k]), "n_grains": copies * info["n_grains"] // nz,
                     "box [sigma]": box.tolist(), "steps_per_s": rate,
                     "builds_per_1000_steps": 1000 * (plugin.pair_list_builds() - b0) / a.steps if counted else None,
