@@ -242,9 +242,11 @@ def test_molding_on_image_shifts_is_the_stacked_copies_and_measures_the_images(t
     assert ra["simulated_grains"] == 8 and rb["simulated_grains"] == ra["n_grains"] == rb["n_grains"] == 8 * nz
     assert ra["final_box [sigma]"][2] < 2 * 2.5 * nz  # the cell went below twice the cut-off
     assert a["molding_strain"] > 0.3 and a["coordination_number"] > 0
-    for obs in ("initial_void_fraction", "molding_strain", "final_strain", "void_fraction", "void_fraction_molded",
-                "free_volume_fraction", "coordination_number", "contact_area_per_grain", "molding_stress_reached"):
+    for obs in ("initial_void_fraction", "molding_strain", "final_strain", "free_volume_fraction",
+                "coordination_number", "contact_area_per_grain", "molding_stress_reached"):
         assert a[obs] == pytest.approx(b[obs], rel=1e-6, abs=1e-9), obs
+    for obs in ("void_fraction", "void_fraction_molded"):  # counted on a grid: round-off flips a point or two
+        assert a[obs] == pytest.approx(b[obs], abs=5e-4), obs  # (the seed spread: about 0.01)
     lines = []
     molding_test({**params, "image_shifts": True, "molding_stress": 1.0}, tmp_path / "layer", cold, packing_cache=cache,
                  model=Model(effects=[{"type": "SoftRepulsion", "A": 1.0, "cutoff": 1.42}]), log=lines.append)
@@ -311,7 +313,9 @@ def test_a_still_plunger_holds_the_preload_cool_where_the_old_servo_ran_a_hot_li
                      hold["plunger_force [epsilon/sigma]"].std() / params["preload"])
     force, moved, heat, spread = got["still"]
     assert 0.85 < force / params["preload"] < 1.05 and moved == 0.0
-    assert heat < 1.3 and spread < 0.1
+    # (the five grains' start is minimised from one layout for every seed, and the minimiser follows the
+    # round-off: with the pair kernel's four-lane sums, seeds 1-16 held 1.01-1.36, the scalar sums 1.01-1.29)
+    assert heat < 1.45 and spread < 0.1
     assert got["servo"][2] > 1.5 and got["servo"][3] > 2 * spread
     with pytest.raises(ValueError, match="choose one"):
         adhesion_test(dict(ADHESION_SMALL, servo=True, force_hold=True), tmp_path / "bad", CPU, **QUIET)

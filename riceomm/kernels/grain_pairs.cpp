@@ -50,6 +50,8 @@
 #include "openmm/serialization/SerializationProxy.h"
 #include "threads.h"
 
+#include <immintrin.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -57,6 +59,7 @@
 #include <map>
 #include <sstream>
 #include <string>
+#include <type_traits>
 #include <typeinfo>
 #include <utility>
 #include <vector>
@@ -644,6 +647,10 @@ private:
 
     template <class Pair>
     double computeSlice(std::vector<Vec3>& out, const double L[3], int i0, int i1, const Pair& pair) const {
+#if defined(__AVX2__) && defined(__FMA__)
+        if constexpr (std::is_same_v<Pair, LJPair>)
+            return computeSliceLJ4<false>(out, w, L, i0, i1, pair);
+#endif
         double e = 0.0;
         for (int i = i0; i < i1; i++) {
             const Vec3 wi = w[i];
@@ -671,10 +678,123 @@ private:
         return e;
     }
 
+#if defined(__AVX2__) && defined(__FMA__)
+    static __m256d minImage4(__m256d d, __m256d Lk, __m256d hLk, __m256d mhLk) {
+        d = _mm256_sub_pd(d, _mm256_and_pd(_mm256_cmp_pd(d, hLk, _CMP_GT_OQ), Lk));
+        return _mm256_add_pd(d, _mm256_and_pd(_mm256_cmp_pd(d, mhLk, _CMP_LT_OQ), Lk));
+    }
+
+    static double sum4(__m256d v) {
+        alignas(32) double b[4];
+        _mm256_store_pd(b, v);
+        return (b[0] + b[1]) + (b[2] + b[3]);
+    }
+
+    // x, y, z of beads js[0..3] of the (n, 3) array P as three vectors (masked loads: nothing read
+    // past a bead's three doubles).
+    static void load4(const double* P, const int* js, __m256d& X, __m256d& Y, __m256d& Z) {
+        const __m256i m3 = _mm256_set_epi64x(0, -1, -1, -1);
+        const __m256d r0 = _mm256_maskload_pd(P + 3 * js[0], m3), r1 = _mm256_maskload_pd(P + 3 * js[1], m3);
+        const __m256d r2 = _mm256_maskload_pd(P + 3 * js[2], m3), r3 = _mm256_maskload_pd(P + 3 * js[3], m3);
+        const __m256d t0 = _mm256_unpacklo_pd(r0, r1), t1 = _mm256_unpackhi_pd(r0, r1);  // x0 x1 z0 z1, y0 y1 0 0
+        const __m256d t2 = _mm256_unpacklo_pd(r2, r3), t3 = _mm256_unpackhi_pd(r2, r3);
+        X = _mm256_permute2f128_pd(t0, t2, 0x20), Y = _mm256_permute2f128_pd(t1, t3, 0x20);
+        Z = _mm256_permute2f128_pd(t0, t2, 0x31);
+    }
+
+    // The LJ rows four partners at a time (AVX2 + FMA): LJPair's formulas lane by lane, the forces
+    // on the partners added in the list's order, row i's own sum and the energy over four lanes (so
+    // the last bits differ from the scalar loop's; the slices, and so any thread count, are the same).
+    // Imaged: r_ij = x_j - x_i + S L from the raw positions P and the list's shift codes; else the
+    // minimum image of the wrapped positions.
+    template <bool Imaged>
+    double computeSliceLJ4(std::vector<Vec3>& out, const std::vector<Vec3>& pos, const double L[3], int i0, int i1,
+                           const LJPair& pr) const {
+        const double* P = reinterpret_cast<const double*>(pos.data());
+        double* O = reinterpret_cast<double*>(out.data());
+        __m256d Lv[3], hL[3], mhL[3];
+        for (int k = 0; k < 3; k++)
+            Lv[k] = _mm256_set1_pd(L[k]), hL[k] = _mm256_set1_pd(0.5 * L[k]), mhL[k] = _mm256_set1_pd(-0.5 * L[k]);
+        const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0);
+        const __m256d rc2 = _mm256_set1_pd(pr.rc2), sig2 = _mm256_set1_pd(pr.sig2);
+        const __m256d shift = _mm256_set1_pd(pr.shift), fs = _mm256_set1_pd(pr.fscale);
+        const __m128i smask = _mm_set1_epi32(SHIFT_MASK), soff = _mm_set1_epi32(SHIFT_OFF);
+        __m256d ev = zero;
+        double e = 0.0;
+        alignas(32) double gx[4], gy[4], gz[4];
+        alignas(16) int js[4];
+        for (int i = i0; i < i1; i++) {
+            const __m256d xi = _mm256_set1_pd(P[3 * i]), yi = _mm256_set1_pd(P[3 * i + 1]), zi = _mm256_set1_pd(P[3 * i + 2]);
+            __m256d fx4 = zero, fy4 = zero, fz4 = zero;
+            int p = start[i];
+            const int pe = start[i + 1];
+            for (; p + 4 <= pe; p += 4) {
+                _mm_store_si128(reinterpret_cast<__m128i*>(js), _mm_loadu_si128(reinterpret_cast<const __m128i*>(&neighbours[p])));
+                __m256d dx, dy, dz;
+                load4(P, js, dx, dy, dz);
+                dx = _mm256_sub_pd(dx, xi), dy = _mm256_sub_pd(dy, yi), dz = _mm256_sub_pd(dz, zi);
+                if constexpr (Imaged) {
+                    const __m128i c = _mm_loadu_si128(reinterpret_cast<const __m128i*>(&shiftCode[p]));
+                    const __m128i sx = _mm_sub_epi32(_mm_and_si128(c, smask), soff);
+                    const __m128i sy = _mm_sub_epi32(_mm_and_si128(_mm_srli_epi32(c, SHIFT_BITS), smask), soff);
+                    const __m128i sz = _mm_sub_epi32(_mm_and_si128(_mm_srli_epi32(c, 2 * SHIFT_BITS), smask), soff);
+                    dx = _mm256_fmadd_pd(_mm256_cvtepi32_pd(sx), Lv[0], dx);
+                    dy = _mm256_fmadd_pd(_mm256_cvtepi32_pd(sy), Lv[1], dy);
+                    dz = _mm256_fmadd_pd(_mm256_cvtepi32_pd(sz), Lv[2], dz);
+                } else {
+                    dx = minImage4(dx, Lv[0], hL[0], mhL[0]), dy = minImage4(dy, Lv[1], hL[1], mhL[1]);
+                    dz = minImage4(dz, Lv[2], hL[2], mhL[2]);
+                }
+                const __m256d r2 = _mm256_fmadd_pd(dx, dx, _mm256_fmadd_pd(dy, dy, _mm256_mul_pd(dz, dz)));
+                const __m256d in = _mm256_cmp_pd(r2, rc2, _CMP_LT_OQ);
+                if (_mm256_movemask_pd(in) == 0)
+                    continue;
+                const __m256d inv = _mm256_div_pd(one, r2), ir2 = _mm256_mul_pd(sig2, inv);
+                const __m256d sr6 = _mm256_mul_pd(_mm256_mul_pd(ir2, ir2), ir2), sr12 = _mm256_mul_pd(sr6, sr6);
+                ev = _mm256_add_pd(ev, _mm256_and_pd(in, _mm256_sub_pd(_mm256_sub_pd(sr12, sr6), shift)));
+                const __m256d ff = _mm256_and_pd(in, _mm256_mul_pd(_mm256_mul_pd(fs, _mm256_fmsub_pd(two, sr12, sr6)), inv));
+                const __m256d ax = _mm256_mul_pd(dx, ff), ay = _mm256_mul_pd(dy, ff), az = _mm256_mul_pd(dz, ff);
+                fx4 = _mm256_sub_pd(fx4, ax), fy4 = _mm256_sub_pd(fy4, ay), fz4 = _mm256_sub_pd(fz4, az);
+                _mm256_store_pd(gx, ax), _mm256_store_pd(gy, ay), _mm256_store_pd(gz, az);
+                for (int l = 0; l < 4; l++) {
+                    double* o = O + 3 * js[l];
+                    o[0] += gx[l], o[1] += gy[l], o[2] += gz[l];
+                }
+            }
+            double fx = sum4(fx4), fy = sum4(fy4), fz = sum4(fz4);
+            const Vec3 pi = pos[i];
+            for (; p < pe; p++) {
+                const int j = neighbours[p];
+                double dx, dy, dz;
+                if constexpr (Imaged) {
+                    const uint32_t code = shiftCode[p];
+                    dx = pos[j][0] - pi[0] + (double) ((int) (code & SHIFT_MASK) - SHIFT_OFF) * L[0];
+                    dy = pos[j][1] - pi[1] + (double) ((int) ((code >> SHIFT_BITS) & SHIFT_MASK) - SHIFT_OFF) * L[1];
+                    dz = pos[j][2] - pi[2] + (double) ((int) ((code >> (2 * SHIFT_BITS)) & SHIFT_MASK) - SHIFT_OFF) * L[2];
+                } else {
+                    dx = minImage(pos[j][0] - pi[0], L[0]), dy = minImage(pos[j][1] - pi[1], L[1]);
+                    dz = minImage(pos[j][2] - pi[2], L[2]);
+                }
+                double ff;
+                if (!pr(dx * dx + dy * dy + dz * dz, i, j, e, ff))
+                    continue;
+                out[j][0] += dx * ff, out[j][1] += dy * ff, out[j][2] += dz * ff;
+                fx -= dx * ff, fy -= dy * ff, fz -= dz * ff;
+            }
+            out[i][0] += fx, out[i][1] += fy, out[i][2] += fz;
+        }
+        return e + sum4(ev);
+    }
+#endif
+
     // The forces of the list with image shifts: r_ij = x_j - x_i + S L from the raw positions.
     template <class Pair>
     double computeSliceImaged(std::vector<Vec3>& out, const std::vector<Vec3>& x, const double L[3], int i0, int i1,
                               const Pair& pair) const {
+#if defined(__AVX2__) && defined(__FMA__)
+        if constexpr (std::is_same_v<Pair, LJPair>)
+            return computeSliceLJ4<true>(out, x, L, i0, i1, pair);
+#endif
         double e = 0.0;
         for (int i = i0; i < i1; i++) {
             const Vec3 xi = x[i];
