@@ -98,6 +98,12 @@ def test_a_damaged_run_is_not_parked_and_says_why(source, tmp_path, capsys):
     manifest = json.loads((tmp_path / "parked" / MANIFEST).read_text())
     assert list(manifest["runs"]) == ["b/seed3"]
     assert main(["park", str(source), "--to", str(source / "inside")]) == 2
+    assert main(["park", str(source), "--to", str(source.parent)]) == 2  # it holds the runs
+    other = tmp_path / "results"
+    (other / "keep.txt").parent.mkdir()
+    (other / "keep.txt").write_text("a user's file")
+    assert main(["park", str(source), "--to", str(other)]) == 2  # not park's: nothing replaced
+    assert (other / "keep.txt").read_text() == "a user's file" and (source / "a" / "seed3" / "run.json").exists()
 
 
 def test_parking_again_keeps_what_was_parked_where_a_run_cannot_be_now(source, tmp_path):

@@ -87,8 +87,11 @@ def park(src, dest, log=print) -> dict:
     src, dest = Path(src).resolve(), Path(dest).resolve()
     if not src.is_dir():
         raise ValueError(f"{src}: not a folder")
-    if dest == src or src in dest.parents:
-        raise ValueError(f"--to {dest}: must lie outside the folder parked ({src})")
+    if dest == src or src in dest.parents or dest in src.parents:
+        raise ValueError(f"--to {dest}: must lie outside the folder parked ({src}) and not contain it")
+    if dest.exists() and any(dest.iterdir()) and not (dest / MANIFEST).exists():
+        raise ValueError(f"--to {dest}: a folder that `park` did not write (no {MANIFEST}); it would be "
+                         "replaced as a whole: choose a new or empty folder")
     tmp = dest.with_name(dest.name + ".parking")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
