@@ -188,25 +188,6 @@ def _run_contacts(args) -> int:
     return 0
 
 
-def _add_parking(sub):
-    p = sub.add_parser("park", help="copy the resumable state of runs (no trajectories) into a small folder",
-                       description="Copy run.json, frames.csv, the checkpoint and the effects' state of every run "
-                                   "under SRC (a run or sweep folder), and its packings, to DEST (replaced; with "
-                                   "parked.json, their checksums): small enough for a git repository, so that long "
-                                   "runs outlive a machine. Trajectories are left behind. `unpark` brings them back.")
-    p.add_argument("src", help="a run folder or a sweep folder")
-    p.add_argument("--to", required=True, help="the folder to write (outside SRC)")
-    p.set_defaults(func=lambda a: _park(a))
-    p = sub.add_parser("unpark", help="restore parked runs into a run or sweep folder, to resume them",
-                       description="Check every checksum of a folder written by `park`, then restore its runs and "
-                                   "packings under DEST (a run dest already holds at least as far along is kept). "
-                                   "Run the same sweep or protocol into DEST to resume: the unfinished runs go on "
-                                   "from their checkpoints, their trajectories from the resumed frame on.")
-    p.add_argument("src", help="a folder written by `python -m riceomm park`")
-    p.add_argument("--to", required=True, help="the run or sweep folder to restore into")
-    p.set_defaults(func=lambda a: _unpark(a))
-
-
 def _park(args) -> int:
     manifest = park(args.src, args.to)  # exit 1 where a run's files are damaged (not a run just begun)
     return 1 if any(why != NO_CHECKPOINT for why in manifest["not_parked"].values()) else 0
@@ -215,6 +196,25 @@ def _park(args) -> int:
 def _unpark(args) -> int:
     unpark(args.src, args.to)
     return 0
+
+
+def _add_parking(sub):
+    p = sub.add_parser("park", help="copy the resumable state of runs (no trajectories) into a small folder",
+                       description="Copy run.json, frames.csv, the checkpoint and the effects' state of every run "
+                                   "under SRC (a run or sweep folder), and its packings, to DEST (replaced; with "
+                                   "parked.json, their checksums): small enough for a git repository, so that long "
+                                   "runs outlive a machine. Trajectories are left behind. `unpark` brings them back.")
+    p.add_argument("src", help="a run folder or a sweep folder")
+    p.add_argument("--to", required=True, help="the folder to write (outside SRC)")
+    p.set_defaults(func=_park)
+    p = sub.add_parser("unpark", help="restore parked runs into a run or sweep folder, to resume them",
+                       description="Check every checksum of a folder written by `park`, then restore its runs and "
+                                   "packings under DEST (a run dest already holds at least as far along is kept). "
+                                   "Run the same sweep or protocol into DEST to resume: the unfinished runs go on "
+                                   "from their checkpoints, their trajectories from the resumed frame on.")
+    p.add_argument("src", help="a folder written by `python -m riceomm park`")
+    p.add_argument("--to", required=True, help="the run or sweep folder to restore into")
+    p.set_defaults(func=_unpark)
 
 
 def build_parser() -> argparse.ArgumentParser:

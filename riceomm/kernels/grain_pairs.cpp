@@ -173,8 +173,8 @@ public:
             rebuild(x, L, pool, nt);
         auto run = [&](const auto& pair) {
             return runBuffered(pool, buffers, energies, ranges, f, includeForces, [&](std::vector<Vec3>& out, int t) {
-                return imaged ? computeSliceImaged(out, x, L, slices[t], slices[t + 1], pair)
-                              : computeSlice(out, L, slices[t], slices[t + 1], pair);
+                return imaged ? computeRows<true>(out, x, L, slices[t], slices[t + 1], pair)
+                              : computeRows<false>(out, w, L, slices[t], slices[t + 1], pair);
             });
         };
         const double rc2 = cutoff * cutoff;
@@ -645,35 +645,54 @@ private:
         }
     }
 
-    template <class Pair>
-    double computeSlice(std::vector<Vec3>& out, const double L[3], int i0, int i1, const Pair& pair) const {
+    // Row i's partners from p0 on, one at a time: the pair terms added to e, the forces on the
+    // partners to out, row i's own sum to f. Imaged: r_ij = x_j - x_i + S L from the raw positions
+    // pos and the list's shift codes; else the minimum image of the wrapped positions pos.
+    template <bool Imaged, class Pair>
+    void rowScalar(std::vector<Vec3>& out, const std::vector<Vec3>& pos, const double L[3], int i, int p0,
+                   const Pair& pair, double& e, double f[3]) const {
+        const Vec3 pi = pos[i];
+        for (int p = p0; p < start[i + 1]; p++) {
+            const int j = neighbours[p];
+            double dx, dy, dz;
+            if constexpr (Imaged) {
+                const uint32_t code = shiftCode[p];
+                dx = pos[j][0] - pi[0] + (double) ((int) (code & SHIFT_MASK) - SHIFT_OFF) * L[0];
+                dy = pos[j][1] - pi[1] + (double) ((int) ((code >> SHIFT_BITS) & SHIFT_MASK) - SHIFT_OFF) * L[1];
+                dz = pos[j][2] - pi[2] + (double) ((int) ((code >> (2 * SHIFT_BITS)) & SHIFT_MASK) - SHIFT_OFF) * L[2];
+            } else {
+                dx = minImage(pos[j][0] - pi[0], L[0]);
+                dy = minImage(pos[j][1] - pi[1], L[1]);
+                dz = minImage(pos[j][2] - pi[2], L[2]);
+            }
+            const double r2 = dx * dx + dy * dy + dz * dz;
+            double ff;
+            if (!pair(r2, i, j, e, ff))
+                continue;
+            out[j][0] += dx * ff;
+            out[j][1] += dy * ff;
+            out[j][2] += dz * ff;
+            f[0] -= dx * ff;
+            f[1] -= dy * ff;
+            f[2] -= dz * ff;
+        }
+    }
+
+    // The forces of rows i0..i1 (see rowScalar; the LJ rows four partners at a time where AVX2 is).
+    template <bool Imaged, class Pair>
+    double computeRows(std::vector<Vec3>& out, const std::vector<Vec3>& pos, const double L[3], int i0, int i1,
+                       const Pair& pair) const {
 #if defined(__AVX2__) && defined(__FMA__)
         if constexpr (std::is_same_v<Pair, LJPair>)
-            return computeSliceLJ4<false>(out, w, L, i0, i1, pair);
+            return computeSliceLJ4<Imaged>(out, pos, L, i0, i1, pair);
 #endif
         double e = 0.0;
         for (int i = i0; i < i1; i++) {
-            const Vec3 wi = w[i];
-            double fx = 0.0, fy = 0.0, fz = 0.0;
-            for (int p = start[i]; p < start[i + 1]; p++) {
-                const int j = neighbours[p];
-                const double dx = minImage(w[j][0] - wi[0], L[0]);
-                const double dy = minImage(w[j][1] - wi[1], L[1]);
-                const double dz = minImage(w[j][2] - wi[2], L[2]);
-                const double r2 = dx * dx + dy * dy + dz * dz;
-                double ff;
-                if (!pair(r2, i, j, e, ff))
-                    continue;
-                out[j][0] += dx * ff;
-                out[j][1] += dy * ff;
-                out[j][2] += dz * ff;
-                fx -= dx * ff;
-                fy -= dy * ff;
-                fz -= dz * ff;
-            }
-            out[i][0] += fx;
-            out[i][1] += fy;
-            out[i][2] += fz;
+            double f[3] = {0.0, 0.0, 0.0};
+            rowScalar<Imaged>(out, pos, L, i, start[i], pair, e, f);
+            out[i][0] += f[0];
+            out[i][1] += f[1];
+            out[i][2] += f[2];
         }
         return e;
     }
@@ -761,67 +780,13 @@ private:
                     o[0] += gx[l], o[1] += gy[l], o[2] += gz[l];
                 }
             }
-            double fx = sum4(fx4), fy = sum4(fy4), fz = sum4(fz4);
-            const Vec3 pi = pos[i];
-            for (; p < pe; p++) {
-                const int j = neighbours[p];
-                double dx, dy, dz;
-                if constexpr (Imaged) {
-                    const uint32_t code = shiftCode[p];
-                    dx = pos[j][0] - pi[0] + (double) ((int) (code & SHIFT_MASK) - SHIFT_OFF) * L[0];
-                    dy = pos[j][1] - pi[1] + (double) ((int) ((code >> SHIFT_BITS) & SHIFT_MASK) - SHIFT_OFF) * L[1];
-                    dz = pos[j][2] - pi[2] + (double) ((int) ((code >> (2 * SHIFT_BITS)) & SHIFT_MASK) - SHIFT_OFF) * L[2];
-                } else {
-                    dx = minImage(pos[j][0] - pi[0], L[0]), dy = minImage(pos[j][1] - pi[1], L[1]);
-                    dz = minImage(pos[j][2] - pi[2], L[2]);
-                }
-                double ff;
-                if (!pr(dx * dx + dy * dy + dz * dz, i, j, e, ff))
-                    continue;
-                out[j][0] += dx * ff, out[j][1] += dy * ff, out[j][2] += dz * ff;
-                fx -= dx * ff, fy -= dy * ff, fz -= dz * ff;
-            }
-            out[i][0] += fx, out[i][1] += fy, out[i][2] += fz;
+            double f[3] = {sum4(fx4), sum4(fy4), sum4(fz4)};
+            rowScalar<Imaged>(out, pos, L, i, p, pr, e, f);  // the row's last partners
+            out[i][0] += f[0], out[i][1] += f[1], out[i][2] += f[2];
         }
         return e + sum4(ev);
     }
 #endif
-
-    // The forces of the list with image shifts: r_ij = x_j - x_i + S L from the raw positions.
-    template <class Pair>
-    double computeSliceImaged(std::vector<Vec3>& out, const std::vector<Vec3>& x, const double L[3], int i0, int i1,
-                              const Pair& pair) const {
-#if defined(__AVX2__) && defined(__FMA__)
-        if constexpr (std::is_same_v<Pair, LJPair>)
-            return computeSliceLJ4<true>(out, x, L, i0, i1, pair);
-#endif
-        double e = 0.0;
-        for (int i = i0; i < i1; i++) {
-            const Vec3 xi = x[i];
-            double fx = 0.0, fy = 0.0, fz = 0.0;
-            for (int p = start[i]; p < start[i + 1]; p++) {
-                const int j = neighbours[p];
-                const uint32_t code = shiftCode[p];
-                const double dx = x[j][0] - xi[0] + (double) ((int) (code & SHIFT_MASK) - SHIFT_OFF) * L[0];
-                const double dy = x[j][1] - xi[1] + (double) ((int) ((code >> SHIFT_BITS) & SHIFT_MASK) - SHIFT_OFF) * L[1];
-                const double dz = x[j][2] - xi[2] + (double) ((int) ((code >> (2 * SHIFT_BITS)) & SHIFT_MASK) - SHIFT_OFF) * L[2];
-                const double r2 = dx * dx + dy * dy + dz * dz;
-                double ff;
-                if (!pair(r2, i, j, e, ff))
-                    continue;
-                out[j][0] += dx * ff;
-                out[j][1] += dy * ff;
-                out[j][2] += dz * ff;
-                fx -= dx * ff;
-                fy -= dy * ff;
-                fz -= dz * ff;
-            }
-            out[i][0] += fx;
-            out[i][1] += fy;
-            out[i][2] += fz;
-        }
-        return e;
-    }
 
     int n = 0, numBuilds = 0, kind = KIND_LJ;  // numBuilds: of this kernel
     bool built = false, imaged = false, interOnly = false;  // imaged: the list holds image shifts (shiftCode)

@@ -402,11 +402,7 @@ def inspect_run(config: RunConfig, out: Path, log=print):
         raise ValueError(f"output folder {out} holds a different run ({diff}); choose another output folder")
     if old.get("status") == "done":
         Hdf5Trajectory.frames_path(out / "trajectory.h5").unlink(missing_ok=True)  # left by a kill at the end
-        problem = frames_problem(csv_path, COLUMNS, old.get("frames"), old.get("last_step"), NUMERIC)
-        sums = {k: v for k, v in (old.get("sha256") or {}).items() if v}  # before 2026-12-22: no trajectory sum
-        bad = changed_file(out, sums) if problem is None else None
-        if bad:
-            problem = f"{bad} is missing or was changed after the run finished (checksum)"
+        problem = finished_problem(out, old)
         if problem is None:
             return "done", old
         quarantine(out, RUN_FILES, f"finished run is damaged: {problem}", log)
@@ -420,6 +416,16 @@ def inspect_run(config: RunConfig, out: Path, log=print):
         quarantine(out, RUN_FILES, problem if meta is None else f"cannot resume: {problem}", log)
         return "fresh", None
     return "resume", meta
+
+
+def finished_problem(out: Path, info: dict, trajectory: bool = True) -> str | None:
+    """Why the finished run in ``out`` (its run.json ``info``) is damaged, or None; read only: its
+    frames table's content and the checksums run.json holds (``trajectory``: that of trajectory.h5 too)."""
+    problem = frames_problem(out / "frames.csv", COLUMNS, info.get("frames"), info.get("last_step"), NUMERIC)
+    sums = {k: v for k, v in (info.get("sha256") or {}).items()  # before 2026-12-22: no trajectory sum
+            if v and (trajectory or k != "trajectory.h5")}
+    bad = changed_file(out, sums) if problem is None else None
+    return f"{bad} is missing or was changed after the run finished (checksum)" if bad else problem
 
 
 def checkpoint_problem(out: Path, trajectory: bool = True):

@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 from .. import __version__
-from .compression import COLUMNS, EFFECT_STATE, NUMERIC, RUN_FILES, checkpoint_problem
 from ..io import atomic_write_json
-from .integrity import changed_file, frames_problem, quarantine, sha256_file
+from .compression import EFFECT_STATE, RUN_FILES, checkpoint_problem, finished_problem
+from .integrity import quarantine, sha256_file
 
 MANIFEST = "parked.json"
 NO_CHECKPOINT = "unfinished and no checkpoint yet"
@@ -34,20 +34,19 @@ def _runs_under(src: Path) -> list[Path]:
                   if not any(part.startswith("damaged-") for part in p.relative_to(src).parts))
 
 
-def run_state(run: Path) -> tuple[str | None, dict]:
-    """(why the run folder ``run`` cannot be parked or None, {status, step, frames}); read only."""
+def run_state(run: Path, trajectory: bool = False) -> tuple[str | None, dict]:
+    """(why the run folder ``run`` cannot be parked or None, {status, step, frames}); read only
+    (``trajectory``: its trajectory checked too, as a run resumed or reused here needs it)."""
     try:
         info = json.loads((run / "run.json").read_text())
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         return f"run.json is unreadable ({type(exc).__name__})", {}
     if info.get("status") == "done":
-        problem = frames_problem(run / "frames.csv", COLUMNS, info.get("frames"), info.get("last_step"), NUMERIC)
-        sums = {k: v for k, v in (info.get("sha256") or {}).items() if k == "frames.csv" and v}
-        problem = problem or (changed_file(run, sums) and "frames.csv differs from run.json's checksum")
-        return problem, {"status": "done", "step": info.get("last_step"), "frames": info.get("frames")}
+        return (finished_problem(run, info, trajectory),
+                {"status": "done", "step": info.get("last_step"), "frames": info.get("frames")})
     if not (run / "checkpoint.json").exists():
         return NO_CHECKPOINT, {}
-    problem, meta = checkpoint_problem(run, trajectory=False)
+    problem, meta = checkpoint_problem(run, trajectory)
     meta = meta or {}
     return problem, {"status": "running", "step": meta.get("step"), "frames": meta.get("frames")}
 
@@ -160,9 +159,7 @@ def _further(run: Path, step) -> bool:
     """Whether the run folder ``run`` already holds this run at ``step`` or beyond, intact."""
     if not (run / "run.json").exists():
         return False
-    problem, state = run_state(run)
-    if problem is None and state["status"] == "running":
-        problem = checkpoint_problem(run)[0]  # its own trajectory frames too
+    problem, state = run_state(run, trajectory=True)
     return problem is None and (state["status"] == "done" or (state["step"] or 0) >= (step or 0))
 
 
