@@ -72,8 +72,11 @@ def test_an_extra_pair_term_in_another_group_counts_in_the_pull_off_force(tmp_pa
     load_plugin(PLUGIN)
     small = dict(n_beads=40, preload=100.0, approach_speed=0.5, hold_time=1.0, pull_speed=0.4, max_pull_distance=4.0)
     glue = Model(cutoff=WCA, effects=[{"type": "StarchGlue", "eps_g": 2.0}])
-    rows = {r["observable"]: r["value"] for r in adhesion_test(small, tmp_path, CPU, model=glue, **QUIET)}
-    assert rows["pull_off_force"] > 5.0  # vs < 1 without it (test_virtual)
+    got = {}
+    for name, model in (("glue", glue), ("bare", Model(cutoff=WCA))):  # the same seed: the same placement
+        rows = {r["observable"]: r["value"] for r in adhesion_test(small, tmp_path / name, CPU, model=model, **QUIET)}
+        got[name] = rows["pull_off_force"]
+    assert got["bare"] < 1.0 and got["glue"] > 3.0 and got["glue"] > 5 * got["bare"]
 
 
 def test_an_extra_hardness_term_leaves_a_looser_moulded_ball(tmp_path):

@@ -15,9 +15,10 @@ import pytest
 
 from riceomm.cli import main
 from riceomm.effects import Model
-from riceomm.engine import EngineSettings
+from riceomm.engine import EngineSettings, SimulationBlewUpError
+from riceomm.model.grain import GrainSpec, build_grain
 from riceomm.protocols.sweep import Protocol
-from riceomm.virtual.adhesion import adhesion_test
+from riceomm.virtual.adhesion import adhesion_test, five_grain_layout, top_grain_placement
 from riceomm.virtual.inflection import inflection_point
 from riceomm.virtual.molding import compression_rate, initial_free_volume
 from riceomm.virtual.registry import BASE_COLUMNS, VIRTUAL_TESTS, run_virtual_protocol
@@ -78,6 +79,37 @@ def test_single_grain_modulus_rises_with_K_and_rows_have_units(tmp_path):
 
 ADHESION_SMALL = dict(n_beads=40, preload=100.0, approach_speed=0.5, hold_time=1.0, pull_speed=0.4,
                       max_pull_distance=4.0)
+
+
+def test_each_seed_places_the_top_grain_anew_within_its_stated_bounds():
+    # version 3: the seed shifts the top grain in a disc of radius placement_offset and turns it about z
+    # within +-placement_angle (so the seeds sample the start's variability); the same seed, the same
+    # placement; the layer and the top grain's shape are untouched, and it still rests at one gap above
+    grain = build_grain(GrainSpec(water_ratio=1.4, n_beads=125))
+    nb = grain.n_beads
+    base, _ = five_grain_layout(grain, 2 ** (1 / 6), 2.5, 12.0)
+    shifts, angles = [], []
+    for seed in range(1, 41):
+        shift, angle = top_grain_placement(seed, 1.0, 10.0)
+        assert np.hypot(*shift) <= 1.0 and abs(angle) <= np.deg2rad(10.0)
+        shifts.append(shift)
+        angles.append(angle)
+        pos, _ = five_grain_layout(grain, 2 ** (1 / 6), 2.5, 12.0, shift, angle)
+        top, layer = pos[4 * nb:], pos[:4 * nb]
+        rel = base[:4 * nb] - base[:4 * nb].mean(axis=0)
+        np.testing.assert_allclose(layer - layer.mean(axis=0), rel, atol=1e-9)      # the layer as before
+        d = np.linalg.norm(top - top.mean(axis=0), axis=1)
+        np.testing.assert_allclose(np.sort(d), np.sort(np.linalg.norm(base[4 * nb:] - base[4 * nb:].mean(axis=0), axis=1)),
+                                   atol=1e-9)                                         # a rigid turn
+        assert top[:, 2].min() - layer[:, 2].max() == pytest.approx(2 ** (1 / 6), abs=1e-9)
+        rel_top = (top.mean(axis=0) - layer.mean(axis=0))[:2]
+        np.testing.assert_allclose(rel_top, shift, atol=1e-9)
+    shifts = np.array(shifts)
+    assert len({tuple(np.round(s, 12)) for s in shifts}) == 40                      # every seed its own
+    assert np.abs(shifts).max() > 0.6 and np.ptp(angles) > np.deg2rad(12)           # it uses its range
+    np.testing.assert_array_equal(top_grain_placement(7, 1.0, 10.0)[0], top_grain_placement(7, 1.0, 10.0)[0])
+    zero = top_grain_placement(7, 0.0, 0.0)
+    assert np.all(zero[0] == 0.0) and zero[1] == 0.0                                # version 2's layout
 
 
 def test_pull_off_force_vanishes_for_the_purely_repulsive_cutoff(tmp_path):
@@ -301,7 +333,10 @@ def test_a_still_plunger_holds_the_preload_cool_where_the_old_servo_ran_a_hot_li
     # hold's force is the preload less the contacts' relaxation (125-bead grains at the quick
     # setting: 1.00 +- 0.01 x) and the packing stays near the set temperature. The height servo
     # of METHOD_VERSION 1 (servo = true) steps at its clip in a limit cycle and heats the packing.
-    params = dict(ADHESION_SMALL, hold_time=2.0, max_pull_distance=0.5, preload=300.0, approach_speed=0.2)
+    # (the layout centred: this compares ways of holding; at this preload an off-centre 40-bead top grain is
+    # pushed off the layer, which has no floor beside it, and the test says so, below)
+    params = dict(ADHESION_SMALL, hold_time=2.0, max_pull_distance=0.5, preload=300.0, approach_speed=0.2,
+                  placement_offset=0.0, placement_angle=0.0)
     got = {}
     for mode in ("still", "servo"):
         rows = {r["observable"]: r["value"] for r in adhesion_test(dict(params, servo=mode == "servo"),
@@ -313,12 +348,14 @@ def test_a_still_plunger_holds_the_preload_cool_where_the_old_servo_ran_a_hot_li
                      hold["plunger_force [epsilon/sigma]"].std() / params["preload"])
     force, moved, heat, spread = got["still"]
     assert 0.85 < force / params["preload"] < 1.05 and moved == 0.0
-    # (the five grains' start is minimised from one layout for every seed, and the minimiser follows the
-    # round-off: with the pair kernel's four-lane sums, seeds 1-16 held 1.01-1.36, the scalar sums 1.01-1.29)
+    # (with the layout fixed the start is minimised from one layout for every seed, and the minimiser follows
+    # the round-off: with the pair kernel's four-lane sums, seeds 1-16 held 1.01-1.36, the scalar sums 1.01-1.29)
     assert heat < 1.45 and spread < 0.1
     assert got["servo"][2] > 1.5 and got["servo"][3] > 2 * spread
     with pytest.raises(ValueError, match="choose one"):
         adhesion_test(dict(ADHESION_SMALL, servo=True, force_hold=True), tmp_path / "bad", CPU, **QUIET)
+    with pytest.raises(SimulationBlewUpError, match="slid off the layer .* lower placement_offset"):
+        adhesion_test(dict(params, placement_offset=0.5, placement_angle=10.0), tmp_path / "off", CPU, **QUIET)
 
 
 def test_force_hold_presses_with_the_preload_and_the_layer_carries_it(tmp_path):

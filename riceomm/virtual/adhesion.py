@@ -9,9 +9,18 @@ epsilon, cutoff and extra effects):
 
 * **Layout.** Five copies of the grain, each lying flat (major axis along x, smallest extent
   along z). Four form a 2 x 2 layer, side by side at the LJ contact distance ``gap`` between
-  bead centres; the fifth lies on top, centred over the layer and parallel to it, so it rests
+  bead centres; the fifth lies on top, over the layer's centre and parallel to it, so it rests
   on all four. The cell is periodic but large: every edge >= 2 cutoff plus the span of the grains
   (and the pull distance along z), so no grain meets an image.
+* **Placement (version 3).** A hand never puts the top grain twice at the same spot: each seed
+  shifts it by a random offset, uniform in a disc in the x-y plane of radius ``placement_offset``
+  times the grain's width (its y extent; 0.3 x 3.5 sigma for the paper's grain), and turns it
+  about z by an angle uniform in +-``placement_angle``, from a random stream of its own (the
+  seed's, not the Langevin noise's). So the seeds sample the start's variability (which contacts
+  form, how many) as well as the thermal noise; before version 3 every seed minimised the same
+  layout, and the seeds sampled only the noise around one start (whose preload moved by 5 % with
+  a change of floating-point round-off). Both 0: version 2's fixed layout. The same seed gives the
+  same placement for every model, so common random numbers still hold.
 * **Substrate.** The lowest bead layer of each bottom grain is tethered to its initial position
   (harmonic, ``tether_k``): the grains are glued to the wiper, their upper parts free to deform.
 * **Plunger (preload).** A flat one-sided harmonic wall above the top grain, as the plates of
@@ -80,7 +89,7 @@ from .single_grain import BEAD_RADIUS
 
 #: Version of this test's method; raise it when a change of the code changes its results, so that
 #: runs made before get other run ids and are not reused (``riceomm.sweeps.tasks.virtual_task``).
-METHOD_VERSION = 2  # 2: the plunger holds its position (1: the height servo, now ``servo = true``)
+METHOD_VERSION = 3  # 3: seeded placement of the top grain; 2: the plunger holds its position (1: the height servo)
 
 #: name -> Parameter (default, unit, meaning, bounds); validated by :func:`riceomm.virtual.params.resolve`.
 PARAMS = {
@@ -105,17 +114,38 @@ PARAMS = {
     "relax_time": Parameter(1.0, "tau", "Langevin relaxation of the set-up before the preload", low=0.0),
     "sample_interval": Parameter(20, "steps", "steps between force samples", low=0.0, low_open=True),
     "smooth_time": Parameter(0.5, "tau", "moving-average window of the force signals", low=0.0),
-    "seed": Parameter(1, "", "seed of the Langevin noise"),
+    "placement_offset": Parameter(0.3, "", "radius of the disc in which each seed shifts the top grain in x-y, "
+                                  "a fraction of the grain's width (its y extent; 0: centred)", low=0.0, high=1.0),
+    "placement_angle": Parameter(10.0, "degree", "each seed turns the top grain about z by an angle uniform in "
+                                 "+- this (0: parallel)", low=0.0, high=90.0),
+    "seed": Parameter(1, "", "seed of the Langevin noise and of the top grain's placement"),
 }
 
+#: Salt of the placement's random stream, so it is not the Langevin noise's.
+PLACEMENT_STREAM = 0x5EED_A5
 
-def five_grain_layout(grain, gap: float, cutoff: float, pull_room: float):
-    """Positions [sigma] of the 2 x 2 layer and the top grain (grain by grain, top grain last) and the box."""
+
+def top_grain_placement(seed: int, offset: float, angle_deg: float):
+    """(dx, dy) [sigma] and angle [rad] of the top grain for ``seed``: uniform in a disc of radius
+    ``offset`` [sigma] and in +-``angle_deg`` [degree]; a stream of its own, reproducible."""
+    rng = np.random.default_rng([PLACEMENT_STREAM, int(seed)])
+    r = offset * np.sqrt(rng.uniform())
+    phi = rng.uniform(0.0, 2 * np.pi)
+    return np.array([r * np.cos(phi), r * np.sin(phi)]), float(np.deg2rad(angle_deg) * rng.uniform(-1.0, 1.0))
+
+
+
+def five_grain_layout(grain, gap: float, cutoff: float, pull_room: float, shift=(0.0, 0.0), angle: float = 0.0):
+    """Positions [sigma] of the 2 x 2 layer and the top grain (grain by grain, top grain last) and the box.
+
+    ``shift`` (dx, dy) [sigma] and ``angle`` [rad] about z place the top grain off the layer's centre."""
     x0 = grain.positions - grain.positions.mean(axis=0)
     ext = np.ptp(x0, axis=0)
     dx, dy = (ext[0] + gap) / 2, (ext[1] + gap) / 2
     blocks = [x0 + np.array([sx * dx, sy * dy, 0.0]) for sx in (-1, 1) for sy in (-1, 1)]
-    blocks.append(x0 + np.array([0.0, 0.0, ext[2] + gap]))
+    c, s = np.cos(angle), np.sin(angle)
+    turned = x0 @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # rows rotated by +angle about z
+    blocks.append(turned + np.array([shift[0], shift[1], ext[2] + gap]))
     pos = np.concatenate(blocks)
     lo, hi = pos.min(axis=0), pos.max(axis=0)
     margin = 2 * cutoff + 2.0
@@ -146,7 +176,9 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     out.mkdir(parents=True, exist_ok=True)
     grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
     nb = grain.n_beads
-    pos, box = five_grain_layout(grain, p["gap"], reach, p["max_pull_distance"] + 4.0)
+    width = float(np.ptp(grain.positions[:, 1]))  # [sigma]
+    shift, angle = top_grain_placement(p["seed"], p["placement_offset"] * width, p["placement_angle"])
+    pos, box = five_grain_layout(grain, p["gap"], reach, p["max_pull_distance"] + 4.0, shift, angle)
     asm = GrainAssembly(grain, pos, box)
     top = np.arange(4 * nb, 5 * nb)
     bottom = np.arange(4 * nb)
@@ -260,8 +292,12 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
                 cKDTree(x[bottom]).query(x[top], k=1, distance_upper_bound=CONTACT_DISTANCE)[0].min() < CONTACT_DISTANCE:
             break
         if t[0] > max_approach:
+            slid = x[top, 2].mean() < x[bottom, 2].max()  # pushed off the layer's edge: nothing holds it below
+            hint = (f"; the top grain slid off the layer (placed {np.hypot(*shift):.2f} sigma off its centre, "
+                    f"turned {np.rad2deg(angle):.1f} degree by seed {p['seed']}: lower placement_offset or "
+                    f"placement_angle)" if slid else "")
             raise SimulationBlewUpError(f"adhesion test: the plunger did not reach the preload {p['preload']} "
-                                        f"epsilon/sigma within {max_approach:.1f} tau (force {np.mean(recent):.3g})")
+                                        f"epsilon/sigma within {max_approach:.1f} tau (force {np.mean(recent):.3g}){hint}")
     # 2. hold: the plunger stays where it reached the preload; or (force_hold) the preload as a
     #    constant force on the top layer with the wall withdrawn; or (servo) version 1's height servo
     n_hold = int(round(p["hold_time"] / (every * dt)))
