@@ -1,7 +1,7 @@
 """How the pull-off test holds its preload: the still plunger (version 2) against the height servo (version 1).
 
     python benchmarks/adhesion_hold.py [--preload-mn 80] [--seeds 2] [--hold-time 4] [--work runs/adhesion-hold]
-        [--json benchmarks/results/adhesion-hold.json]
+        [--json benchmarks/results/adhesion-hold.json] [--placed]
 
 One pull-off test (``riceomm.virtual.adhesion``, the base model, W/R 1.4) per seed and hold mode:
 ``still`` (the default), ``servo`` (``servo = true``) and ``force`` (``force_hold = true``), each at the
@@ -54,7 +54,11 @@ def main(argv=None) -> int:
     ap.add_argument("--hold-time", type=float, default=4.0, help="hold [tau] (the quick test's is 2)")
     ap.add_argument("--work", default="runs/adhesion-hold")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--placed", action="store_true",
+                    help="each seed places the top grain anew (version 3's default); without it the layout is "
+                         "centred, version 2's, which the figures of 2026-12-21 had")
     a = ap.parse_args(argv)
+    placement = {} if a.placed else {"placement_offset": 0.0, "placement_angle": 0.0}
     if a.seeds < 1 or a.preload_mn <= 0 or a.hold_time <= 0:
         raise SystemExit("adhesion_hold.py: --seeds >= 1, --preload-mn > 0 and --hold-time > 0 are needed")
     engine = EngineSettings(threads=1)
@@ -66,8 +70,8 @@ def main(argv=None) -> int:
             eng = replace(engine, dt=dt)
             for seed in range(1, a.seeds + 1):
                 out = Path(a.work) / f"{mode}-dt{dt:g}-s{seed}"
-                got = adhesion_test({"preload": preload, "hold_time": a.hold_time, "seed": seed, **extra}, out, eng,
-                                    log=lambda *x: None)
+                got = adhesion_test({"preload": preload, "hold_time": a.hold_time, "seed": seed, **placement, **extra},
+                                    out, eng, log=lambda *x: None)
                 pull = {r["observable"]: r["value"] for r in got}["pull_off_force"]
                 figures = hold_figures(pd.read_csv(out / "trace.csv"), preload, eng.temperature)
                 rows.append({"hold": mode, "dt [tau]": dt, "seed": seed, **figures,

@@ -22,7 +22,8 @@ force [mN] and its seed sd per setting, z = (quick - full) / se with se from bot
 loop assumes for the row: the paper's sd / sqrt(n) at that preload); for each effect also its shift (effect - base, seed by
 seed) in each setting and z of the shifts' difference (the sensitivity the loop's score test
 reads). |z_loop| < 2: the quick test predicts the full one within the loop's noise. Also the mean kinetic
-temperature per phase relative to the set one, and the time of one run [s] of each setting.
+temperature per phase relative to the set one, the contact pairs at the end of the hold and the held
+force over the preload (mean and seed sd: how the start varies), and the time of one run [s] of each setting.
 """
 
 from __future__ import annotations
@@ -67,6 +68,25 @@ def setting_runs(work: Path, setting: str, params: dict) -> list[Path]:
     """The run folders of one setting under ``work/setting``: those whose point folder carries the
     setting's tag (an earlier invocation's other ``--full`` shares the folder ``work/full``)."""
     return [f.parent for f in (work / setting).rglob("result.json") if of_setting(f.parent.parent.name, params or None)]
+
+
+def start_spread(runs: list[Path]) -> list[dict]:
+    """Per preload [epsilon/sigma] over the runs' folders: mean and seed sd of the contact pairs at the end of
+    the hold [1] and of the held force over the set preload [1] (how much the start varies from seed to seed)."""
+    per = {}
+    for d in runs:
+        got = json.loads((d / "result.json").read_text())
+        rows = {r["observable"]: r["value"] for r in got["rows"]}
+        per.setdefault(round(got["params"]["preload"], 6), []).append(
+            (rows["contact_pairs_preload"], rows["preload_force"] / got["params"]["preload"]))
+    out = []
+    for preload, v in sorted(per.items()):
+        v = np.array(v)
+        out.append({"preload [epsilon/sigma]": preload, "n": len(v),
+                    "contact_pairs_mean [1]": float(v[:, 0].mean()), "contact_pairs_sd [1]": float(v[:, 0].std(ddof=1)),
+                    "held_over_preload_mean [1]": float(v[:, 1].mean()),
+                    "held_over_preload_sd [1]": float(v[:, 1].std(ddof=1))})
+    return out
 
 
 def temperatures(runs: list[Path], set_temperature: float) -> dict:
@@ -116,7 +136,8 @@ def main(argv=None) -> int:
            "settings": settings, "preloads [mN]": preloads, "water_ratio": a.water_ratio, "seeds": seeds,
            "dt [tau]": engine.dt, "friction [1/tau]": engine.friction,
            "set_temperature [epsilon/k_B]": engine.temperature, "force_unit [mN per epsilon/sigma]":
-           float(scale.force_N(1.0)) * 1e3, "run_s": {}, "temperature_over_set": {}}
+           float(scale.force_N(1.0)) * 1e3, "run_s": {}, "temperature_over_set": {},
+           "start_spread": {}}
     forces = {}
     for s, params in settings.items():
         for m, model in models.items():
@@ -129,6 +150,7 @@ def main(argv=None) -> int:
     for s, params in settings.items():  # per setting: kinetic temperatures, one run's own time on its worker [s]
         folders = setting_runs(work, s, params)
         out["temperature_over_set"][s] = temperatures(folders, engine.temperature)
+        out["start_spread"][s] = {m: start_spread([f for f in folders if (work / s / m) in f.parents]) for m in models}
         where = {f.resolve() for f in folders}
         mine = runs[runs["out_dir"].map(lambda d: Path(d).resolve() in where)]
         out["run_s"][s] = float((mine["finished_at"] - mine["started_at"]).mean())
@@ -149,6 +171,10 @@ def main(argv=None) -> int:
         temps = ", ".join(f"{ph} {v['mean']:.2f} (max {v['max']:.2f})" for ph, v in out["temperature_over_set"][s].items())
         print(f"{s}: {out['run_s'][s]:.1f} s per run (its worker's time, {a.workers if a.workers is not None else 'one per core'} "
               f"workers); kinetic temperature / set: {temps}")
+    for s in settings:
+        for m, spread in out["start_spread"][s].items():
+            print(f"{s}, {m}: contact pairs " + ", ".join(f"{r['contact_pairs_mean [1]']:.1f} +- {r['contact_pairs_sd [1]']:.1f}"
+                                                          for r in spread) + " (per preload, seed sd)")
     write_json(a.json, out)
     return 0
 

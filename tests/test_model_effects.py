@@ -76,6 +76,8 @@ def test_an_extra_pair_term_in_another_group_counts_in_the_pull_off_force(tmp_pa
     for name, model in (("glue", glue), ("bare", Model(cutoff=WCA))):  # the same seed: the same placement
         rows = {r["observable"]: r["value"] for r in adhesion_test(small, tmp_path / name, CPU, model=model, **QUIET)}
         got[name] = rows["pull_off_force"]
+    # (measured on the pull-off test's version 3, seed 1's placement: glue 4.7, bare 0.0; version 2's centred
+    # layout gave the glue > 5, the bound before)
     assert got["bare"] < 1.0 and got["glue"] > 3.0 and got["glue"] > 5 * got["bare"]
 
 

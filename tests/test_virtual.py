@@ -18,9 +18,12 @@ from riceomm.effects import Model
 from riceomm.engine import EngineSettings, SimulationBlewUpError
 from riceomm.model.grain import GrainSpec, build_grain
 from riceomm.protocols.sweep import Protocol
-from riceomm.virtual.adhesion import adhesion_test, five_grain_layout, top_grain_placement
+from riceomm.virtual import adhesion as adhesion_module
+from riceomm.virtual.adhesion import PARAMS as ADHESION_PARAMS
+from riceomm.virtual.adhesion import adhesion_test, five_grain_layout, placed_layout, top_grain_placement
 from riceomm.virtual.inflection import inflection_point
 from riceomm.virtual.molding import compression_rate, initial_free_volume
+from riceomm.virtual.params import resolve
 from riceomm.virtual.registry import BASE_COLUMNS, VIRTUAL_TESTS, run_virtual_protocol
 from riceomm.virtual.single_grain import single_grain_test
 
@@ -82,34 +85,77 @@ ADHESION_SMALL = dict(n_beads=40, preload=100.0, approach_speed=0.5, hold_time=1
 
 
 def test_each_seed_places_the_top_grain_anew_within_its_stated_bounds():
-    # version 3: the seed shifts the top grain in a disc of radius placement_offset and turns it about z
-    # within +-placement_angle (so the seeds sample the start's variability); the same seed, the same
-    # placement; the layer and the top grain's shape are untouched, and it still rests at one gap above
+    # version 3: the seed shifts the top grain in a disc of radius placement_offset x its width and turns it
+    # about z by an angle within +-placement_angle [degree] (so the seeds sample the start's variability); the
+    # same seed, the same placement; the layer untouched, the top grain the same grain turned by that angle
+    # about its centre, one gap above the layer
     grain = build_grain(GrainSpec(water_ratio=1.4, n_beads=125))
-    nb = grain.n_beads
-    base, _ = five_grain_layout(grain, 2 ** (1 / 6), 2.5, 12.0)
+    nb, width = grain.n_beads, np.ptp(grain.positions[:, 1])
+    x0 = grain.positions - grain.positions.mean(axis=0)
+    p = resolve(ADHESION_PARAMS, {}, "adhesion")
+    assert (p["placement_offset"], p["placement_angle"]) == (0.3, 10.0)
+    base, _ = five_grain_layout(grain, p["gap"], 2.5, 12.0)
     shifts, angles = [], []
     for seed in range(1, 41):
-        shift, angle = top_grain_placement(seed, 1.0, 10.0)
-        assert np.hypot(*shift) <= 1.0 and abs(angle) <= np.deg2rad(10.0)
+        pos, _, shift, angle, draws = placed_layout(grain, dict(p, seed=seed), 2.5, 12.0)
+        assert draws == 1                                                            # none beyond the layer
+        assert np.hypot(*shift) <= 0.3 * width and abs(angle) <= np.deg2rad(10.0)
         shifts.append(shift)
         angles.append(angle)
-        pos, _ = five_grain_layout(grain, 2 ** (1 / 6), 2.5, 12.0, shift, angle)
         top, layer = pos[4 * nb:], pos[:4 * nb]
         rel = base[:4 * nb] - base[:4 * nb].mean(axis=0)
         np.testing.assert_allclose(layer - layer.mean(axis=0), rel, atol=1e-9)      # the layer as before
-        d = np.linalg.norm(top - top.mean(axis=0), axis=1)
-        np.testing.assert_allclose(np.sort(d), np.sort(np.linalg.norm(base[4 * nb:] - base[4 * nb:].mean(axis=0), axis=1)),
-                                   atol=1e-9)                                         # a rigid turn
-        assert top[:, 2].min() - layer[:, 2].max() == pytest.approx(2 ** (1 / 6), abs=1e-9)
-        rel_top = (top.mean(axis=0) - layer.mean(axis=0))[:2]
-        np.testing.assert_allclose(rel_top, shift, atol=1e-9)
+        c, s = np.cos(angle), np.sin(angle)
+        turned = np.column_stack([c * x0[:, 0] - s * x0[:, 1], s * x0[:, 0] + c * x0[:, 1], x0[:, 2]])
+        np.testing.assert_allclose(top - top.mean(axis=0), turned, atol=1e-9)        # turned by +angle about z
+        assert top[:, 2].min() - layer[:, 2].max() == pytest.approx(p["gap"], abs=1e-9)
+        np.testing.assert_allclose((top.mean(axis=0) - layer.mean(axis=0))[:2], shift, atol=1e-9)
     shifts = np.array(shifts)
     assert len({tuple(np.round(s, 12)) for s in shifts}) == 40                      # every seed its own
-    assert np.abs(shifts).max() > 0.6 and np.ptp(angles) > np.deg2rad(12)           # it uses its range
-    np.testing.assert_array_equal(top_grain_placement(7, 1.0, 10.0)[0], top_grain_placement(7, 1.0, 10.0)[0])
-    zero = top_grain_placement(7, 0.0, 0.0)
-    assert np.all(zero[0] == 0.0) and zero[1] == 0.0                                # version 2's layout
+    assert np.hypot(*shifts.T).max() > 0.2 * width and np.ptp(angles) > np.deg2rad(12)  # it uses its range
+    again = placed_layout(grain, dict(p, seed=7), 2.5, 12.0)
+    np.testing.assert_array_equal(again[0], placed_layout(grain, dict(p, seed=7), 2.5, 12.0)[0])
+    fixed = placed_layout(grain, dict(p, seed=7, placement_offset=0.0, placement_angle=0.0), 2.5, 12.0)
+    np.testing.assert_array_equal(fixed[0], base)                                   # version 2's layout
+    assert np.all(top_grain_placement(-3, 1.0, 10.0)[0] == top_grain_placement(-3, 1.0, 10.0)[0])
+
+
+def test_a_placement_beyond_the_layer_is_drawn_again_or_refused(monkeypatch):
+    # the whole grain's offset (placement_offset 1) puts a third of the first draws beyond the layer's x-y
+    # extent: those seeds draw again and end over the layer; with one draw allowed the test says why it stops
+    grain = build_grain(GrainSpec(water_ratio=1.4, n_beads=125))
+    nb = grain.n_beads
+    p = resolve(ADHESION_PARAMS, {"placement_offset": 1.0}, "adhesion")
+    redrawn = 0
+    for seed in range(1, 21):
+        pos, _, _, _, draws = placed_layout(grain, dict(p, seed=seed), 2.5, 12.0)
+        redrawn += draws > 1
+        lo, hi = pos[:4 * nb, :2].min(axis=0), pos[:4 * nb, :2].max(axis=0)
+        assert np.all(pos[4 * nb:, :2] >= lo) and np.all(pos[4 * nb:, :2] <= hi)
+    assert redrawn >= 3
+    bad = next(s for s in range(1, 21) if placed_layout(grain, dict(p, seed=s), 2.5, 12.0)[4] > 1)
+    monkeypatch.setattr(adhesion_module, "PLACEMENT_TRIES", 1)
+    with pytest.raises(ValueError, match="placement_offset 1.0 and placement_angle 10.0 put the top grain beyond"):
+        placed_layout(grain, dict(p, seed=bad), 2.5, 12.0)
+
+
+def test_a_top_grain_beside_the_layer_is_told_from_one_pressed_into_its_groove():
+    grain = build_grain(GrainSpec(water_ratio=1.4, n_beads=125))
+    nb = grain.n_beads
+    pos, _ = five_grain_layout(grain, 2 ** (1 / 6), 2.5, 12.0)
+    top, bottom = np.arange(4 * nb, 5 * nb), np.arange(4 * nb)
+    assert adhesion_module.on_layer(pos, top, bottom)
+    pressed = pos.copy()
+    pressed[top, 2] -= 2.0                                   # sunk a grain's thickness into the groove
+    assert adhesion_module.on_layer(pressed, top, bottom)
+    for axis, span in ((1, np.ptp(pos[bottom, 1])), (0, np.ptp(pos[bottom, 0]))):
+        beside = pos.copy()
+        beside[top, axis] += 0.5 * span + 2.0                # off the layer's edge, at its height
+        beside[top, 2] -= 3.0
+        assert not adhesion_module.on_layer(beside, top, bottom)
+    below = pos.copy()
+    below[top, 2] -= 4.0                                     # through the layer
+    assert not adhesion_module.on_layer(below, top, bottom)
 
 
 def test_pull_off_force_vanishes_for_the_purely_repulsive_cutoff(tmp_path):
@@ -354,7 +400,8 @@ def test_a_still_plunger_holds_the_preload_cool_where_the_old_servo_ran_a_hot_li
     assert got["servo"][2] > 1.5 and got["servo"][3] > 2 * spread
     with pytest.raises(ValueError, match="choose one"):
         adhesion_test(dict(ADHESION_SMALL, servo=True, force_hold=True), tmp_path / "bad", CPU, **QUIET)
-    with pytest.raises(SimulationBlewUpError, match="slid off the layer .* lower placement_offset"):
+    # (measured: it slides at every offset 0.1-0.5 of its width tried, still plunger and servo alike)
+    with pytest.raises(SimulationBlewUpError, match="(slid off|left) the layer.* lower placement_offset"):
         adhesion_test(dict(params, placement_offset=0.5, placement_angle=10.0), tmp_path / "off", CPU, **QUIET)
 
 

@@ -9,8 +9,8 @@ epsilon, cutoff and extra effects):
 
 * **Layout.** Five copies of the grain, each lying flat (major axis along x, smallest extent
   along z). Four form a 2 x 2 layer, side by side at the LJ contact distance ``gap`` between
-  bead centres; the fifth lies on top, over the layer's centre and parallel to it, so it rests
-  on all four. The cell is periodic but large: every edge >= 2 cutoff plus the span of the grains
+  bead centres; the fifth lies on top, over the layer's centre and parallel to it (before the
+  seed's placement, below), so it rests on all four. The cell is periodic but large: every edge >= 2 cutoff plus the span of the grains
   (and the pull distance along z), so no grain meets an image.
 * **Placement (version 3).** A hand never puts the top grain twice at the same spot: each seed
   shifts it by a random offset, uniform in a disc in the x-y plane of radius ``placement_offset``
@@ -20,7 +20,10 @@ epsilon, cutoff and extra effects):
   form, how many) as well as the thermal noise; before version 3 every seed minimised the same
   layout, and the seeds sampled only the noise around one start (whose preload moved by 5 % with
   a change of floating-point round-off). Both 0: version 2's fixed layout. The same seed gives the
-  same placement for every model, so common random numbers still hold.
+  same placement for every model, so common random numbers still hold. A draw that puts a bead of
+  the top grain beyond the layer's x-y extent is drawn again (none at the defaults), and a top
+  grain that has left the layer after the preload (pushed off its edge: the layer has no floor
+  beside it) fails the run with the placement named; ``result.json`` records the placement.
 * **Substrate.** The lowest bead layer of each bottom grain is tethered to its initial position
   (harmonic, ``tether_k``): the grains are glued to the wiper, their upper parts free to deform.
 * **Plunger (preload).** A flat one-sided harmonic wall above the top grain, as the plates of
@@ -123,16 +126,23 @@ PARAMS = {
 
 #: Salt of the placement's random stream, so it is not the Langevin noise's.
 PLACEMENT_STREAM = 0x5EED_A5
+#: Draws of the placement before it gives up finding one that keeps the top grain over the layer.
+PLACEMENT_TRIES = 1000
+
+
+def placement_draws(seed: int, offset: float, angle_deg: float):
+    """Endless (dx, dy) [sigma], angle [rad] of the top grain for ``seed``: uniform in a disc of radius
+    ``offset`` [sigma] and in +-``angle_deg`` [degree]; a stream of its own, reproducible."""
+    rng = np.random.default_rng([PLACEMENT_STREAM, int(seed) % 2**63])
+    while True:
+        r = offset * np.sqrt(rng.uniform())
+        phi = rng.uniform(0.0, 2 * np.pi)
+        yield np.array([r * np.cos(phi), r * np.sin(phi)]), float(np.deg2rad(angle_deg) * rng.uniform(-1.0, 1.0))
 
 
 def top_grain_placement(seed: int, offset: float, angle_deg: float):
-    """(dx, dy) [sigma] and angle [rad] of the top grain for ``seed``: uniform in a disc of radius
-    ``offset`` [sigma] and in +-``angle_deg`` [degree]; a stream of its own, reproducible."""
-    rng = np.random.default_rng([PLACEMENT_STREAM, int(seed)])
-    r = offset * np.sqrt(rng.uniform())
-    phi = rng.uniform(0.0, 2 * np.pi)
-    return np.array([r * np.cos(phi), r * np.sin(phi)]), float(np.deg2rad(angle_deg) * rng.uniform(-1.0, 1.0))
-
+    """The first draw of :func:`placement_draws`: (dx, dy) [sigma] and angle [rad]."""
+    return next(placement_draws(seed, offset, angle_deg))
 
 
 def five_grain_layout(grain, gap: float, cutoff: float, pull_room: float, shift=(0.0, 0.0), angle: float = 0.0):
@@ -152,6 +162,34 @@ def five_grain_layout(grain, gap: float, cutoff: float, pull_room: float, shift=
     box = hi - lo + margin + np.array([0.0, 0.0, pull_room])
     pos = pos - lo + margin / 2  # inside the box, room for the pull above
     return pos, box
+
+
+def placed_layout(grain, p: dict, cutoff: float, pull_room: float):
+    """The seed's placement of the top grain (``p``: the test's resolved parameters) and its layout:
+    (positions [sigma], box [sigma], (dx, dy) [sigma], angle [rad], draws). A draw that puts a bead of the
+    top grain beyond the layer's x-y extent is drawn again (an experimenter sets the grain on the layer),
+    so the placement is uniform over those that keep it there; at the defaults every first draw does."""
+    nb = grain.n_beads
+    width = float(np.ptp(grain.positions[:, 1]))  # [sigma]
+    draws = placement_draws(p["seed"], p["placement_offset"] * width, p["placement_angle"])
+    for n in range(1, PLACEMENT_TRIES + 1):
+        shift, angle = next(draws)
+        pos, box = five_grain_layout(grain, p["gap"], cutoff, pull_room, shift, angle)
+        layer, top = pos[:4 * nb, :2], pos[4 * nb:, :2]
+        if np.all(top >= layer.min(axis=0)) and np.all(top <= layer.max(axis=0)):
+            return pos, box, shift, angle, n
+    raise ValueError(f"adhesion: placement_offset {p['placement_offset']} and placement_angle "
+                     f"{p['placement_angle']} put the top grain beyond the layer in {PLACEMENT_TRIES} draws "
+                     f"(seed {p['seed']}): lower them")
+
+
+def on_layer(x, top, bottom) -> bool:
+    """Whether the top grain (bead indices ``top`` of positions ``x`` [sigma]) still rests on the layer
+    (``bottom``): its centre over the layer's x-y extent and above the layer's mid-plane (pressed into the
+    groove between the rows it stays above it; pushed off an edge it lies beside the layer)."""
+    c_top, c_lay = x[top].mean(axis=0), x[bottom].mean(axis=0)
+    lo, hi = x[bottom, :2].min(axis=0), x[bottom, :2].max(axis=0)
+    return bool(c_top[2] >= c_lay[2] and np.all(c_top[:2] >= lo) and np.all(c_top[:2] <= hi))
 
 
 def _moving_average(x, n):
@@ -176,9 +214,8 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     out.mkdir(parents=True, exist_ok=True)
     grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
     nb = grain.n_beads
-    width = float(np.ptp(grain.positions[:, 1]))  # [sigma]
-    shift, angle = top_grain_placement(p["seed"], p["placement_offset"] * width, p["placement_angle"])
-    pos, box = five_grain_layout(grain, p["gap"], reach, p["max_pull_distance"] + 4.0, shift, angle)
+    pos, box, shift, angle, draws = placed_layout(grain, p, reach, p["max_pull_distance"] + 4.0)
+    placed = p["placement_offset"] > 0 or p["placement_angle"] > 0
     asm = GrainAssembly(grain, pos, box)
     top = np.arange(4 * nb, 5 * nb)
     bottom = np.arange(4 * nb)
@@ -293,9 +330,10 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
             break
         if t[0] > max_approach:
             slid = x[top, 2].mean() < x[bottom, 2].max()  # pushed off the layer's edge: nothing holds it below
-            hint = (f"; the top grain slid off the layer (placed {np.hypot(*shift):.2f} sigma off its centre, "
-                    f"turned {np.rad2deg(angle):.1f} degree by seed {p['seed']}: lower placement_offset or "
-                    f"placement_angle)" if slid else "")
+            hint = "; the top grain slid off the layer" if slid else ""
+            if slid and placed:
+                hint += (f" (placed {np.hypot(*shift):.2f} sigma off its centre, turned {np.rad2deg(angle):.1f} "
+                         f"degree by seed {p['seed']}: lower placement_offset or placement_angle)")
             raise SimulationBlewUpError(f"adhesion test: the plunger did not reach the preload {p['preload']} "
                                         f"epsilon/sigma within {max_approach:.1f} tau (force {np.mean(recent):.3g}){hint}")
     # 2. hold: the plunger stays where it reached the preload; or (force_hold) the preload as a
@@ -317,6 +355,16 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
         ctx.setParameter("hold_f", 0.0)
     preload_force = float(np.mean(hold_forces[len(hold_forces) // 2:])) if hold_forces else float(recent[-1])
     x = read_state(ctx)["positions"]
+    if not on_layer(x, top, bottom):
+        c_top, c_lay = x[top].mean(axis=0), x[bottom].mean(axis=0)
+        lo, hi = x[bottom, :2].min(axis=0), x[bottom, :2].max(axis=0)
+        raise SimulationBlewUpError(
+            f"adhesion test: the top grain left the layer under the preload {p['preload']} epsilon/sigma (its centre "
+            f"at ({c_top[0] - c_lay[0]:.2f}, {c_top[1] - c_lay[1]:.2f}, {c_top[2] - c_lay[2]:.2f}) sigma from the "
+            f"layer's, whose beads span x {lo[0] - c_lay[0]:.2f}..{hi[0] - c_lay[0]:.2f}, y {lo[1] - c_lay[1]:.2f}.."
+            f"{hi[1] - c_lay[1]:.2f})"
+            + (f"; placed {np.hypot(*shift):.2f} sigma off its centre, turned {np.rad2deg(angle):.1f} degree by "
+               f"seed {p['seed']}: lower placement_offset or placement_angle" if placed else ""))
     tree_bottom = cKDTree(x[bottom])
     contact_pairs = int(tree_bottom.count_neighbors(cKDTree(x[top]), CONTACT_DISTANCE))
 
@@ -375,8 +423,12 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
                                             "kinetic_temperature_mean [epsilon/k_B]": {
                                                 ph: float(g.mean()) for ph, g in
                                                 df.groupby("phase", sort=False)["kinetic_temperature [epsilon/k_B]"]},
-                                            "n_beads_total": int(asm.n_particles), "box [sigma]": box.tolist()})
+                                            "n_beads_total": int(asm.n_particles), "box [sigma]": box.tolist(),
+                                            "placement": {"dx [sigma]": float(shift[0]), "dy [sigma]": float(shift[1]),
+                                                          "angle [degree]": float(np.rad2deg(angle)), "draws": draws,
+                                                          "numpy": np.__version__}})
     log(f"adhesion: {model}, preload {p['preload']} -> pull-off "
         f"{pull_off:.3g} epsilon/sigma (spring {pull_off_spring:.3g}), {contact_pairs} contact pairs, "
-        f"{'detached' if detached else 'NOT detached'} after {t[0]:.1f} tau")
+        f"{'detached' if detached else 'NOT detached'} after {t[0]:.1f} tau; top grain placed "
+        f"({shift[0]:+.2f}, {shift[1]:+.2f}) sigma, {np.rad2deg(angle):+.1f} degree")
     return rows
