@@ -20,7 +20,7 @@ from riceomm.model.grain import GrainSpec, build_grain
 from riceomm.protocols.sweep import Protocol
 from riceomm.virtual import adhesion as adhesion_module
 from riceomm.virtual.adhesion import PARAMS as ADHESION_PARAMS
-from riceomm.virtual.adhesion import adhesion_test, five_grain_layout, placed_layout, top_grain_placement
+from riceomm.virtual.adhesion import adhesion_test, five_grain_layout, placed_layout, placement_draws
 from riceomm.virtual.inflection import inflection_point
 from riceomm.virtual.molding import compression_rate, initial_free_volume
 from riceomm.virtual.params import resolve
@@ -117,7 +117,7 @@ def test_each_seed_places_the_top_grain_anew_within_its_stated_bounds():
     np.testing.assert_array_equal(again[0], placed_layout(grain, dict(p, seed=7), 2.5, 12.0)[0])
     fixed = placed_layout(grain, dict(p, seed=7, placement_offset=0.0, placement_angle=0.0), 2.5, 12.0)
     np.testing.assert_array_equal(fixed[0], base)                                   # version 2's layout
-    assert np.all(top_grain_placement(-3, 1.0, 10.0)[0] == top_grain_placement(-3, 1.0, 10.0)[0])
+    assert np.all(next(placement_draws(-3, 1.0, 10.0))[0] == next(placement_draws(-3, 1.0, 10.0))[0])
 
 
 def test_a_placement_beyond_the_layer_is_drawn_again_or_refused(monkeypatch):
@@ -144,18 +144,18 @@ def test_a_top_grain_beside_the_layer_is_told_from_one_pressed_into_its_groove()
     nb = grain.n_beads
     pos, _ = five_grain_layout(grain, 2 ** (1 / 6), 2.5, 12.0)
     top, bottom = np.arange(4 * nb, 5 * nb), np.arange(4 * nb)
-    assert adhesion_module.on_layer(pos, top, bottom)
+    assert adhesion_module.off_layer(pos, top, bottom) is None
     pressed = pos.copy()
     pressed[top, 2] -= 2.0                                   # sunk a grain's thickness into the groove
-    assert adhesion_module.on_layer(pressed, top, bottom)
+    assert adhesion_module.off_layer(pressed, top, bottom) is None
     for axis, span in ((1, np.ptp(pos[bottom, 1])), (0, np.ptp(pos[bottom, 0]))):
         beside = pos.copy()
         beside[top, axis] += 0.5 * span + 2.0                # off the layer's edge, at its height
         beside[top, 2] -= 3.0
-        assert not adhesion_module.on_layer(beside, top, bottom)
+        assert adhesion_module.off_layer(beside, top, bottom)
     below = pos.copy()
     below[top, 2] -= 4.0                                     # through the layer
-    assert not adhesion_module.on_layer(below, top, bottom)
+    assert adhesion_module.off_layer(below, top, bottom)
 
 
 def test_pull_off_force_vanishes_for_the_purely_repulsive_cutoff(tmp_path):

@@ -140,11 +140,6 @@ def placement_draws(seed: int, offset: float, angle_deg: float):
         yield np.array([r * np.cos(phi), r * np.sin(phi)]), float(np.deg2rad(angle_deg) * rng.uniform(-1.0, 1.0))
 
 
-def top_grain_placement(seed: int, offset: float, angle_deg: float):
-    """The first draw of :func:`placement_draws`: (dx, dy) [sigma] and angle [rad]."""
-    return next(placement_draws(seed, offset, angle_deg))
-
-
 def five_grain_layout(grain, gap: float, cutoff: float, pull_room: float, shift=(0.0, 0.0), angle: float = 0.0):
     """Positions [sigma] of the 2 x 2 layer and the top grain (grain by grain, top grain last) and the box.
 
@@ -183,13 +178,17 @@ def placed_layout(grain, p: dict, cutoff: float, pull_room: float):
                      f"(seed {p['seed']}): lower them")
 
 
-def on_layer(x, top, bottom) -> bool:
-    """Whether the top grain (bead indices ``top`` of positions ``x`` [sigma]) still rests on the layer
+def off_layer(x, top, bottom) -> str | None:
+    """None while the top grain (bead indices ``top`` of positions ``x`` [sigma]) rests on the layer
     (``bottom``): its centre over the layer's x-y extent and above the layer's mid-plane (pressed into the
-    groove between the rows it stays above it; pushed off an edge it lies beside the layer)."""
+    groove between the rows it stays above it; pushed off an edge it lies beside the layer); else where it is."""
     c_top, c_lay = x[top].mean(axis=0), x[bottom].mean(axis=0)
-    lo, hi = x[bottom, :2].min(axis=0), x[bottom, :2].max(axis=0)
-    return bool(c_top[2] >= c_lay[2] and np.all(c_top[:2] >= lo) and np.all(c_top[:2] <= hi))
+    lo, hi = x[bottom, :2].min(axis=0) - c_lay[:2], x[bottom, :2].max(axis=0) - c_lay[:2]
+    c = c_top - c_lay
+    if c[2] >= 0 and np.all(c[:2] >= lo) and np.all(c[:2] <= hi):
+        return None
+    return (f"its centre at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) sigma from the layer's, whose beads span "
+            f"x {lo[0]:.2f}..{hi[0]:.2f}, y {lo[1]:.2f}..{hi[1]:.2f}")
 
 
 def _moving_average(x, n):
@@ -215,7 +214,9 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
     grain = build_grain(GrainSpec(water_ratio=p["water_ratio"], n_beads=p["n_beads"]))
     nb = grain.n_beads
     pos, box, shift, angle, draws = placed_layout(grain, p, reach, p["max_pull_distance"] + 4.0)
-    placed = p["placement_offset"] > 0 or p["placement_angle"] > 0
+    placement_hint = (f"; placed {np.hypot(*shift):.2f} sigma off its centre, turned {np.rad2deg(angle):.1f} degree "
+                      f"by seed {p['seed']}: lower placement_offset or placement_angle"
+                      if p["placement_offset"] > 0 or p["placement_angle"] > 0 else "")
     asm = GrainAssembly(grain, pos, box)
     top = np.arange(4 * nb, 5 * nb)
     bottom = np.arange(4 * nb)
@@ -329,11 +330,8 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
                 cKDTree(x[bottom]).query(x[top], k=1, distance_upper_bound=CONTACT_DISTANCE)[0].min() < CONTACT_DISTANCE:
             break
         if t[0] > max_approach:
-            slid = x[top, 2].mean() < x[bottom, 2].max()  # pushed off the layer's edge: nothing holds it below
-            hint = "; the top grain slid off the layer" if slid else ""
-            if slid and placed:
-                hint += (f" (placed {np.hypot(*shift):.2f} sigma off its centre, turned {np.rad2deg(angle):.1f} "
-                         f"degree by seed {p['seed']}: lower placement_offset or placement_angle)")
+            where = off_layer(x, top, bottom)  # pushed off the layer's edge: nothing holds it below
+            hint = f"; the top grain left the layer ({where}){placement_hint}" if where else ""
             raise SimulationBlewUpError(f"adhesion test: the plunger did not reach the preload {p['preload']} "
                                         f"epsilon/sigma within {max_approach:.1f} tau (force {np.mean(recent):.3g}){hint}")
     # 2. hold: the plunger stays where it reached the preload; or (force_hold) the preload as a
@@ -355,16 +353,10 @@ def adhesion_test(params: dict, out_dir, engine, log=print, model: Model | None 
         ctx.setParameter("hold_f", 0.0)
     preload_force = float(np.mean(hold_forces[len(hold_forces) // 2:])) if hold_forces else float(recent[-1])
     x = read_state(ctx)["positions"]
-    if not on_layer(x, top, bottom):
-        c_top, c_lay = x[top].mean(axis=0), x[bottom].mean(axis=0)
-        lo, hi = x[bottom, :2].min(axis=0), x[bottom, :2].max(axis=0)
-        raise SimulationBlewUpError(
-            f"adhesion test: the top grain left the layer under the preload {p['preload']} epsilon/sigma (its centre "
-            f"at ({c_top[0] - c_lay[0]:.2f}, {c_top[1] - c_lay[1]:.2f}, {c_top[2] - c_lay[2]:.2f}) sigma from the "
-            f"layer's, whose beads span x {lo[0] - c_lay[0]:.2f}..{hi[0] - c_lay[0]:.2f}, y {lo[1] - c_lay[1]:.2f}.."
-            f"{hi[1] - c_lay[1]:.2f})"
-            + (f"; placed {np.hypot(*shift):.2f} sigma off its centre, turned {np.rad2deg(angle):.1f} degree by "
-               f"seed {p['seed']}: lower placement_offset or placement_angle" if placed else ""))
+    where = off_layer(x, top, bottom)
+    if where:
+        raise SimulationBlewUpError(f"adhesion test: the top grain left the layer under the preload {p['preload']} "
+                                    f"epsilon/sigma ({where}){placement_hint}")
     tree_bottom = cKDTree(x[bottom])
     contact_pairs = int(tree_bottom.count_neighbors(cKDTree(x[top]), CONTACT_DISTANCE))
 
