@@ -8,6 +8,8 @@ stress leaves less void. Small grains (40 beads) on the CPU platform keep the fi
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -403,6 +405,19 @@ def test_a_still_plunger_holds_the_preload_cool_where_the_old_servo_ran_a_hot_li
     # (measured: it slides at every offset 0.1-0.5 of its width tried, still plunger and servo alike)
     with pytest.raises(SimulationBlewUpError, match="(slid off|left) the layer.* lower placement_offset"):
         adhesion_test(dict(params, placement_offset=0.5, placement_angle=10.0), tmp_path / "off", CPU, **QUIET)
+
+
+@pytest.mark.parametrize("line,msg", [("placement_ofset = 0.2", r"unknown parameter\(s\) \['placement_ofset'\]"),
+                                      ("placement_angle = 120.0", r"placement_angle=120.0 is outside \[0, 90\]")])
+def test_a_bad_test_parameter_in_a_protocol_file_names_the_file_and_writes_nothing(tmp_path, capsys, line, msg):
+    src = (Path(__file__).resolve().parents[1] / "protocols" / "virtual_adhesion.toml").read_text()
+    assert "\nsmooth_time = 0.5 " in src
+    bad = tmp_path / "virtual_adhesion.toml"
+    bad.write_text(src.replace("\nsmooth_time = 0.5 ", f"\n{line}\nsmooth_time = 0.5 ", 1))
+    assert main(["protocol", str(bad), "--scale", "quick", "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and re.search(msg, err) and "Traceback" not in err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
 def test_force_hold_presses_with_the_preload_and_the_layer_carries_it(tmp_path):

@@ -134,14 +134,14 @@ def run_virtual_protocol(proto, out_root, engine, seed=None, overrides=None, onl
                   if all(any(abs(float(p[k]) - v) < 1e-12 for v in vs) for k, vs in only.items())]
         if not points:
             raise ValueError(f"--only {only}: no sweep point of {proto.name} matches")
-    out = Path(out_root) / (proto.name if proto.scale == "full" else f"{proto.name}-{proto.scale}")
-    out.mkdir(parents=True, exist_ok=True)
     swept = [k for k in proto.sweep]
     for k in swept:
         if k not in table and k != "seeds" and k not in model_keys and "." not in k:
             raise ValueError(f"{proto.path}: swept parameter {k!r} is not a parameter of the {kind!r} test; "
                              f"known: {sorted(table)}")
-    runs = virtual_runs(proto, points, seed)
+    runs = virtual_runs(proto, points, seed)  # every run's parameters checked before anything is written
+    out = Path(out_root) / (proto.name if proto.scale == "full" else f"{proto.name}-{proto.scale}")
+    out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "run.json", _json_clean({
         "protocol": proto.name, "kind": kind, "title": proto.title, "scale": proto.scale, "path": str(proto.path),
         "sweep": {**proto.sweep, "mode": proto.mode}, "engine": engine.to_dict(), "riceomm_version": __version__,
@@ -189,6 +189,9 @@ def virtual_runs(proto, points, seed=None) -> list[tuple]:
         model = proto.model(params, label)  # takes the model's keys out of params
         for s in seeds:
             p = {**params, "seed": int(s)}
-            resolve(table, p, kind)  # fail early, before any run
+            try:  # fail early, before any run
+                resolve(table, p, kind)
+            except ValueError as exc:
+                raise ValueError(f"{proto.path}: {exc}") from None
             runs.append((label, int(s), p, model, point))
     return runs
